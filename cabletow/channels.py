@@ -1,0 +1,50 @@
+"""Every LCM channel of the system and the message type it carries: the one list.
+
+Processes, the recorder, replay and the fault injector all look channels up here.
+"""
+
+from __future__ import annotations
+
+from cabletow import msgs
+
+CHANNELS: dict[str, type] = {
+    # sim plant / robot low level
+    "SIM_CLOCK": msgs.sim_clock_t,
+    "LOW_STATE": msgs.low_state_t,
+    "LOW_CMD": msgs.low_cmd_t,
+    "GROUND_TRUTH": msgs.ground_truth_t,
+    "QUADRUPED_ODOM": msgs.odometry_pose_t,
+    "QUADROTOR_ODOM": msgs.odometry_pose_t,
+    "QUADRUPED_CLOUD": msgs.point_cloud_t,
+    # quadruped stack
+    "BASE_STATE": msgs.base_state_t,
+    "OBSTACLES": msgs.obstacle_list_t,
+    "QUADRUPED_OBSERVER": msgs.quadruped_observer_t,
+    "QUADRUPED_PLAN": msgs.quadruped_plan_t,
+    "QUADRUPED_TRAJECTORY": msgs.predicted_trajectory_t,
+    "QUADRUPED_GRF": msgs.contact_forces_t,
+    # quadrotor stack
+    "QUADROTOR_STATE": msgs.quadrotor_state_t,
+    "QUADROTOR_OBSERVER": msgs.quadrotor_observer_t,
+    "QUADROTOR_COMMAND": msgs.quadrotor_command_t,
+    "QUADROTOR_TRAJECTORY": msgs.predicted_trajectory_t,
+    # mission and operations
+    "MISSION_GOAL": msgs.mission_goal_t,
+    "PARAM_REQUEST": msgs.param_request_t,
+    "PARAM_RESPONSE": msgs.param_response_t,
+    "FAULT_EVENT": msgs.fault_event_t,
+}
+
+STATUS_PREFIX = "STATUS_"
+"""Each process publishes ``node_status_t`` on ``STATUS_<PROCESS>`` (upper case)."""
+
+
+def status_channel(process: str) -> str:
+    return STATUS_PREFIX + process.upper()
+
+
+def type_of(channel: str) -> type:
+    """The message type of ``channel``; raises KeyError for a channel nobody declared."""
+    if channel.startswith(STATUS_PREFIX):
+        return msgs.node_status_t
+    return CHANNELS[channel]

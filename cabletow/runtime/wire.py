@@ -1,0 +1,158 @@
+"""Message types on the wire: registry, strict decoding and finiteness checks.
+
+Every byte string that arrives from LCM, a log or a fuzzer goes through :func:`decode`, which
+rejects (with a typed reason, never a crash) wrong fingerprints, truncated messages, trailing
+garbage, out-of-range array sizes and non-finite numbers.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import io
+import math
+import pathlib
+import struct
+from dataclasses import dataclass
+
+from cabletow import msgs
+
+SOURCES_DIR = pathlib.Path(msgs.__file__).resolve().parent / "lcm"
+
+MAX_ARRAY_LEN = 200_000
+"""Largest variable-length array any message may carry [elements] (point clouds)."""
+
+
+class Reject(enum.Enum):
+    """Why a payload was dropped; each reason has its own counter in node status."""
+
+    FINGERPRINT = "fingerprint"
+    TRUNCATED = "truncated"
+    TRAILING = "trailing"
+    ARRAY_SIZE = "array_size"
+    NONFINITE = "nonfinite"
+    MALFORMED = "malformed"
+
+
+class DecodeError(ValueError):
+    def __init__(self, reason: Reject, detail: str):
+        super().__init__(f"{reason.value}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class MessageType:
+    cls: type
+    name: str
+    """Full LCM type name, e.g. ``cabletow.msgs.low_state_t`` (MCAP schema name)."""
+    fingerprint: bytes
+    source: str
+    """The ``.lcm`` definition (MCAP schema data)."""
+
+
+def _type_classes() -> list[type]:
+    out = []
+    for attr in dir(msgs):
+        obj = getattr(msgs, attr)
+        if isinstance(obj, type) and hasattr(obj, "_get_packed_fingerprint"):
+            out.append(obj)
+    return out
+
+
+@functools.cache
+def registry() -> dict[str, MessageType]:
+    """All message types by full name."""
+    out: dict[str, MessageType] = {}
+    for cls in _type_classes():
+        short = cls.__name__
+        name = f"cabletow.msgs.{short}"
+        src = (SOURCES_DIR / f"{short}.lcm").read_text()
+        out[name] = MessageType(cls, name, cls._get_packed_fingerprint(), src)
+    return out
+
+
+@functools.cache
+def by_fingerprint() -> dict[bytes, MessageType]:
+    return {t.fingerprint: t for t in registry().values()}
+
+
+def message_type(cls: type) -> MessageType:
+    return registry()[f"cabletow.msgs.{cls.__name__}"]
+
+
+def _walk_check(msg: object, cls: type) -> None:
+    """Recursively check array sizes and finiteness of every float field."""
+    for name, tname, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+        value = getattr(msg, name)
+        if dims is not None:
+            _check_array(value, tname, dims, name)
+        else:
+            _check_scalar(value, tname, name)
+
+
+def _check_scalar(value: object, tname: str, name: str) -> None:
+    if tname in ("double", "float"):
+        if not math.isfinite(value):  # type: ignore[arg-type]
+            raise DecodeError(Reject.NONFINITE, f"field {name} = {value}")
+    elif tname.startswith("cabletow.msgs."):
+        _walk_check(value, type(value))
+
+
+def _check_array(value: object, tname: str, dims: list, name: str) -> None:
+    if isinstance(value, (bytes, bytearray)):
+        return
+    seq = list(value)  # type: ignore[call-overload]
+    if len(seq) > MAX_ARRAY_LEN:
+        raise DecodeError(Reject.ARRAY_SIZE, f"field {name} has {len(seq)} elements")
+    if len(dims) > 1:
+        for item in seq:
+            _check_array(item, tname, dims[1:], name)
+        return
+    for item in seq:
+        _check_scalar(item, tname, name)
+
+
+def decode(data: bytes, expected: type | None = None, check_finite: bool = True) -> object:
+    """Decode ``data`` strictly.
+
+    ``expected``: the message class the channel carries (fingerprint must match); ``None``
+    looks the type up by fingerprint. Raises :class:`DecodeError` with a :class:`Reject` reason.
+    """
+    if len(data) < 8:
+        raise DecodeError(Reject.TRUNCATED, f"{len(data)} bytes, no fingerprint")
+    fp = bytes(data[:8])
+    if expected is None:
+        mt = by_fingerprint().get(fp)
+        if mt is None:
+            raise DecodeError(Reject.FINGERPRINT, f"unknown fingerprint {fp.hex()}")
+        cls = mt.cls
+    else:
+        cls = expected
+        if fp != cls._get_packed_fingerprint():
+            raise DecodeError(Reject.FINGERPRINT, f"not a {cls.__name__} ({fp.hex()})")
+    buf = io.BytesIO(data)
+    buf.seek(8)
+    try:
+        msg = cls._decode_one(buf)
+    except (struct.error, ValueError, UnicodeDecodeError, IndexError, MemoryError, OverflowError) as exc:
+        raise DecodeError(Reject.TRUNCATED, f"{cls.__name__}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - generated decoders raise assorted errors
+        raise DecodeError(Reject.MALFORMED, f"{cls.__name__}: {type(exc).__name__}: {exc}") from None
+    if buf.tell() != len(data):
+        raise DecodeError(Reject.TRAILING, f"{len(data) - buf.tell()} bytes after {cls.__name__}")
+    try:
+        _walk_check(msg, cls)
+    except DecodeError as exc:
+        if exc.reason is Reject.NONFINITE and not check_finite:
+            return msg
+        raise
+    return msg
+
+
+def is_finite(msg: object) -> bool:
+    """True when every float field of ``msg`` (recursively) is finite."""
+    try:
+        _walk_check(msg, type(msg))
+    except DecodeError:
+        return False
+    return True
