@@ -43,8 +43,20 @@ def status_channel(process: str) -> str:
     return STATUS_PREFIX + process.upper()
 
 
+_EXTRA: dict[str, type] = {}
+
+
+def register(channel: str, cls: type) -> None:
+    """Declare an extra channel (tests and tools); product channels belong in CHANNELS."""
+    if CHANNELS.get(channel, cls) is not cls:
+        raise ValueError(f"{channel} already carries {CHANNELS[channel].__name__}")
+    _EXTRA[channel] = cls
+
+
 def type_of(channel: str) -> type:
     """The message type of ``channel``; raises KeyError for a channel nobody declared."""
     if channel.startswith(STATUS_PREFIX):
         return msgs.node_status_t
-    return CHANNELS[channel]
+    if channel in CHANNELS:
+        return CHANNELS[channel]
+    return _EXTRA[channel]

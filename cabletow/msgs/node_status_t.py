@@ -13,11 +13,11 @@ class node_status_t(object):
     what lcm-spy and the log show about why a node did what it did.
     """
 
-    __slots__ = ["utime", "seq", "process", "pid", "state", "fallback", "steps", "rate_hz", "step_p50_ms", "step_max_ms", "deadline_misses", "received", "decode_errors", "nonfinite", "stale", "queue_drops", "exceptions", "fallbacks", "n_values", "keys", "values"]
+    __slots__ = ["utime", "seq", "process", "pid", "state", "fallback", "steps", "rate_hz", "step_p50_ms", "step_p99_ms", "step_max_ms", "deadline_misses", "received", "decode_errors", "nonfinite", "stale", "seq_gaps", "lockstep_timeouts", "exceptions", "fallbacks", "n_values", "keys", "values"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "int32_t", "int8_t", "string", "int64_t", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int32_t", "string", "double"]
+    __typenames__ = ["int64_t", "int64_t", "string", "int32_t", "int8_t", "string", "int64_t", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int32_t", "string", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, ["n_values"], ["n_values"]]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, ["n_values"], ["n_values"]]
 
     def __init__(self):
         self.utime = 0
@@ -70,9 +70,15 @@ class node_status_t(object):
         LCM Type: double
         """
 
-        self.step_max_ms = 0.0
+        self.step_p99_ms = 0.0
         """
         median step compute time over the last report period [ms]
+        LCM Type: double
+        """
+
+        self.step_max_ms = 0.0
+        """
+        99th-percentile step compute time over the last report period [ms]
         LCM Type: double
         """
 
@@ -106,15 +112,21 @@ class node_status_t(object):
         LCM Type: int64_t
         """
 
-        self.queue_drops = 0
+        self.seq_gaps = 0
         """
         steps that found a required input older than its max age [-]
         LCM Type: int64_t
         """
 
+        self.lockstep_timeouts = 0
+        """
+        messages missing from sequence numbers (queue overflow, loss) [-]
+        LCM Type: int64_t
+        """
+
         self.exceptions = 0
         """
-        messages lost to a full subscription queue [-]
+        lockstep steps taken without all inputs after the wait limit [-]
         LCM Type: int64_t
         """
 
@@ -160,7 +172,7 @@ class node_status_t(object):
         buf.write(struct.pack('>I', len(__fallback_encoded)+1))
         buf.write(__fallback_encoded)
         buf.write(b"\0")
-        buf.write(struct.pack(">qdddqqqqqqqqi", self.steps, self.rate_hz, self.step_p50_ms, self.step_max_ms, self.deadline_misses, self.received, self.decode_errors, self.nonfinite, self.stale, self.queue_drops, self.exceptions, self.fallbacks, self.n_values))
+        buf.write(struct.pack(">qddddqqqqqqqqqi", self.steps, self.rate_hz, self.step_p50_ms, self.step_p99_ms, self.step_max_ms, self.deadline_misses, self.received, self.decode_errors, self.nonfinite, self.stale, self.seq_gaps, self.lockstep_timeouts, self.exceptions, self.fallbacks, self.n_values))
         for i0 in range(self.n_values):
             __keys_encoded = self.keys[i0].encode('utf-8')
             buf.write(struct.pack('>I', len(__keys_encoded)+1))
@@ -187,7 +199,7 @@ class node_status_t(object):
         self.pid, self.state = struct.unpack(">ib", buf.read(5))
         __fallback_len = struct.unpack('>I', buf.read(4))[0]
         self.fallback = buf.read(__fallback_len)[:-1].decode('utf-8', 'replace')
-        self.steps, self.rate_hz, self.step_p50_ms, self.step_max_ms, self.deadline_misses, self.received, self.decode_errors, self.nonfinite, self.stale, self.queue_drops, self.exceptions, self.fallbacks, self.n_values = struct.unpack(">qdddqqqqqqqqi", buf.read(100))
+        self.steps, self.rate_hz, self.step_p50_ms, self.step_p99_ms, self.step_max_ms, self.deadline_misses, self.received, self.decode_errors, self.nonfinite, self.stale, self.seq_gaps, self.lockstep_timeouts, self.exceptions, self.fallbacks, self.n_values = struct.unpack(">qddddqqqqqqqqqi", buf.read(116))
         self.keys = []
         for i0 in range(self.n_values):
             __keys_len = struct.unpack('>I', buf.read(4))[0]
@@ -198,7 +210,7 @@ class node_status_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if node_status_t in parents: return 0
-        tmphash = (0xc724d221c0f3f57b) & 0xffffffffffffffff
+        tmphash = (0x8d9d6791b716c4b5) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

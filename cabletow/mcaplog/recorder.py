@@ -1,0 +1,312 @@
+"""The recorder process: every LCM channel into one MCAP file.
+
+:class:`Recorder` subscribes to ``".*"`` with a deep subscription queue (LCM's default of 30
+silently drops bursts) and writes each payload inline into a :class:`McapLcmWriter`, stamped
+with its receive time. Writing costs ~6 µs per message and the fsync runs on the writer's
+helper thread, so inline writing sustains well over 20 000 msg/s (see
+:func:`bench_recorder_throughput`). The loop flushes at least every ``flush_period_s``.
+
+``python -m cabletow.mcaplog.recorder --out PATH [--lcm-url URL] [--meta NAME.KEY=VALUE ...]``
+records until SIGINT/SIGTERM, then finishes the file and prints its counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+
+import lcm
+
+from cabletow.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, McapLcmWriter
+
+DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
+QUEUE_CAPACITY = 10_000
+"""Messages the subscription may hold before LCM drops [-] (LCM default: 30)."""
+READY_LINE = "recorder: ready"
+RECV_BUF_BYTES = 4 * 1024 * 1024
+"""Socket receive buffer the recorder asks for on udpm [bytes] (capped by net.core.rmem_max);
+the kernel default (~208 KiB, ~100 small datagrams) overflows during a 10 ms scheduling stall
+at 20 kHz."""
+
+
+def recorder_url(url: str, recv_buf_bytes: int = RECV_BUF_BYTES) -> str:
+    """``url`` with a large ``recv_buf_size`` added for udpm (unless it already sets one)."""
+    if not url.startswith("udpm://") or "recv_buf_size=" in url:
+        return url
+    sep = "&" if "?" in url else "?"
+    return f"{url}{sep}recv_buf_size={recv_buf_bytes}"
+
+
+class Recorder:
+    """Subscribes to every channel of ``lc`` and hands each message to ``writer``.
+
+    Args:
+        lc: the LCM instance (its URL decides which bus is recorded).
+        writer: an open :class:`McapLcmWriter` (``close()`` closes it).
+        queue_capacity: subscription queue depth [messages].
+        clock_ns: receive-time clock [ns since the Unix epoch]; ``time.time_ns`` by default.
+        flush_clock_s: the clock ``maybe_flush`` runs on [s]; ``time.monotonic`` by default.
+
+    Counters: ``received`` (handler calls), ``written``, ``dropped`` (writes that failed; the
+    message is lost, the loop goes on), ``errors`` (last error text in ``last_error``).
+    """
+
+    def __init__(
+        self,
+        lc: lcm.LCM,
+        writer: McapLcmWriter,
+        queue_capacity: int = QUEUE_CAPACITY,
+        clock_ns: Callable[[], int] = time.time_ns,
+        flush_clock_s: Callable[[], float] = time.monotonic,
+    ):
+        self.lc = lc
+        self.writer = writer
+        self._clock_ns = clock_ns
+        self._flush_clock_s = flush_clock_s
+        self.received = 0
+        self.written = 0
+        self.dropped = 0
+        self.last_error = ""
+        self.interrupts = 0
+        self._sub = lc.subscribe(".*", self._on_message)
+        self._sub.set_queue_capacity(queue_capacity)
+        self._closed = False
+
+    def _on_message(self, channel: str, data: bytes) -> None:
+        self.received += 1
+        try:
+            self.writer.write(channel, data, self._clock_ns())
+        except Exception as exc:  # noqa: BLE001 - one bad record must not stop the recording
+            self.dropped += 1
+            self.last_error = f"{channel}: {type(exc).__name__}: {exc}"
+            return
+        self.written += 1
+
+    def poll(self, timeout_ms: int = 100) -> None:
+        """Handle at most one message (waiting up to ``timeout_ms``), then flush if due."""
+        self.lc.handle_timeout(timeout_ms)
+        self.writer.maybe_flush(self._flush_clock_s())
+
+    def run(self, stop_event: threading.Event, timeout_ms: int = 100) -> None:
+        """Record until ``stop_event`` is set; flushes at least every writer flush period."""
+        handle = self.lc.handle_timeout
+        maybe_flush = self.writer.maybe_flush
+        clock = self._flush_clock_s
+        while not stop_event.is_set():
+            try:
+                handle(timeout_ms)
+            except OSError:
+                # lcm_handle_timeout() returns -1 when a signal interrupts select(); the loop
+                # condition decides whether that was the stop request.
+                self.interrupts += 1
+            maybe_flush(clock())
+
+    def drain(self, timeout_ms: int = 50) -> None:
+        """Handle what is already queued (until the bus stays quiet for ``timeout_ms``)."""
+        while True:
+            try:
+                if self.lc.handle_timeout(timeout_ms) <= 0:
+                    return
+            except OSError:
+                self.interrupts += 1
+                return
+
+    def counts(self) -> dict[str, int]:
+        return {
+            "received": self.received,
+            "written": self.written,
+            "dropped": self.dropped,
+            "unknown_type": self.writer.unknown_type,
+            "flushes": self.writer.flushes,
+        }
+
+    def close(self) -> pathlib.Path:
+        """Unsubscribe and finish the file (renamed from ``.part``); idempotent."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self.lc.unsubscribe(self._sub)
+            except Exception:  # noqa: BLE001 - the LCM instance may already be gone
+                pass
+        return self.writer.close()
+
+
+def _parse_meta(items: list[str]) -> dict[str, dict[str, str]]:
+    out: dict[str, dict[str, str]] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        name, dot, field = key.partition(".")
+        if not sep or not dot:
+            raise SystemExit(f"--meta wants NAME.KEY=VALUE, got {item!r}")
+        out.setdefault(name, {})[field] = value
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m cabletow.mcaplog.recorder", description=__doc__)
+    ap.add_argument("--out", required=True, help="MCAP file to write (PATH.part until done)")
+    ap.add_argument("--lcm-url", default=os.environ.get("LCM_DEFAULT_URL", DEFAULT_URL))
+    ap.add_argument("--meta", action="append", default=[], help="metadata NAME.KEY=VALUE")
+    ap.add_argument("--meta-json", help="JSON file {name: {key: value}} of metadata records")
+    ap.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="[bytes]")
+    ap.add_argument("--flush-period", type=float, default=DEFAULT_FLUSH_PERIOD_S, help="[s]")
+    args = ap.parse_args(argv)
+
+    meta: dict[str, dict[str, str]] = {}
+    if args.meta_json:
+        meta.update(json.loads(pathlib.Path(args.meta_json).read_text()))
+    for name, fields in _parse_meta(args.meta).items():
+        meta.setdefault(name, {}).update(fields)
+    meta.setdefault("recorder", {}).update({"lcm_url": args.lcm_url, "pid": str(os.getpid())})
+
+    stop = threading.Event()
+
+    def _on_signal(signum: int, _frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+
+    lc = lcm.LCM(recorder_url(args.lcm_url))
+    writer = McapLcmWriter(args.out, meta, chunk_size=args.chunk_size,
+                           flush_period_s=args.flush_period)
+    rec = Recorder(lc, writer)
+    print(READY_LINE, flush=True)
+    try:
+        rec.run(stop)
+        rec.drain(timeout_ms=20)
+    finally:
+        path = rec.close()
+    print(json.dumps({"path": str(path), **rec.counts()}), flush=True)
+    return 0
+
+
+# -- benchmark -------------------------------------------------------------------------------
+
+def _publish_paced(url: str, rate_hz: float, n: int, channel: str = "BASE_STATE") -> int:
+    """Publish ``n`` base_state_t messages (348 bytes) at ``rate_hz``; returns the count sent.
+
+    Pacing is done in batches against ``time.perf_counter`` so the average rate is exact.
+    """
+    from cabletow import msgs
+
+    lc = lcm.LCM(url)
+    msg = msgs.base_state_t()
+    t0 = time.perf_counter()
+    period = 1.0 / rate_hz
+    for i in range(n):
+        msg.seq = i
+        msg.utime = i
+        lc.publish(channel, msg.encode())
+        if i % 20 == 19:
+            target = t0 + (i + 1) * period
+            while True:
+                dt = target - time.perf_counter()
+                if dt <= 0:
+                    break
+                if dt > 0.0005:
+                    time.sleep(dt - 0.0003)
+    return n
+
+
+def _bench_driver(out: str, url: str, rate_hz: float, n: int) -> None:
+    """Runs inside the namespace: start the recorder process, publish, stop, print counts."""
+    rec = subprocess.Popen(
+        [sys.executable, "-m", "cabletow.mcaplog.recorder", "--out", out, "--lcm-url", url],
+        stdout=subprocess.PIPE, text=True,
+    )
+    assert rec.stdout is not None
+    line = rec.stdout.readline().strip()
+    if line != READY_LINE:
+        rec.kill()
+        raise RuntimeError(f"recorder did not start: {line!r}")
+    t0 = time.perf_counter()
+    _publish_paced(url, rate_hz, n)
+    elapsed = time.perf_counter() - t0
+    time.sleep(0.3)
+    rec.send_signal(signal.SIGINT)
+    tail = rec.stdout.read()
+    rec.wait()
+    counts = json.loads(tail.strip().splitlines()[-1])
+    from cabletow import msgs
+    from cabletow.mcaplog.reader import iter_lcm_messages
+
+    seqs = sorted(msgs.base_state_t.decode(m.data).seq for m in iter_lcm_messages(counts["path"]))
+    missing = sorted(set(range(n)) - set(seqs))
+    print(json.dumps({"sent": n, "publish_s": elapsed, "missing_first": missing[:10], **counts}))
+
+
+def netns_argv(argv: list[str]) -> list[str]:
+    """``argv`` run inside a fresh private network namespace with multicast routed on lo."""
+    import shlex
+
+    inner = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec " + shlex.join(argv)
+    return ["unshare", "-rn", "sh", "-c", inner]
+
+
+def bench_recorder_throughput(
+    rate_hz: float = 20_000.0, duration_s: float = 3.0, url: str = DEFAULT_URL,
+    in_netns: bool = True,
+) -> dict:
+    """Publisher process -> recorder process over UDP multicast in a private netns.
+
+    Returns {"p50": achieved msg/s, "p99": same (one run), "unit": "msg/s", "messages",
+    "lost", "offered_hz"}. Achieved = messages recorded / publishing time.
+    """
+    n = int(rate_hz * duration_s)
+    with tempfile.TemporaryDirectory() as d:
+        out = os.path.join(d, "bench.mcap")
+        code = (
+            "from cabletow.mcaplog.recorder import _bench_driver; "
+            f"_bench_driver({out!r}, {url!r}, {rate_hz!r}, {n!r})"
+        )
+        argv = [sys.executable, "-c", code]
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(pathlib.Path(__file__).resolve().parents[2]), env.get("PYTHONPATH", "")]
+        )
+        res = subprocess.run(netns_argv(argv) if in_netns else argv, capture_output=True,
+                             text=True, env=env, check=False)
+        if res.returncode != 0:
+            raise RuntimeError(f"bench failed: {res.stderr[-2000:]}")
+        r = json.loads(res.stdout.strip().splitlines()[-1])
+    rate = r["written"] / r["publish_s"]
+    return {"p50": rate, "p99": rate, "unit": "msg/s", "messages": r["written"],
+            "lost": r["sent"] - r["written"], "offered_hz": rate_hz}
+
+
+def bench_recorder_memq(n: int = 100_000) -> dict:
+    """In-process figure: publish ``n`` messages on memq:// then record them all.
+
+    memq delivers inside ``handle``, so this measures the recorder's per-message cost
+    (LCM dispatch + MCAP write) without the network.
+    """
+    from cabletow import msgs
+
+    lc = lcm.LCM("memq://")
+    data = msgs.base_state_t().encode()
+    with tempfile.TemporaryDirectory() as d:
+        rec = Recorder(lc, McapLcmWriter(os.path.join(d, "m.mcap")), queue_capacity=n + 10)
+        for _ in range(n):
+            lc.publish("BASE_STATE", data)
+        t0 = time.perf_counter()
+        while rec.received < n:
+            rec.poll(0)
+        elapsed = time.perf_counter() - t0
+        rec.close()
+    rate = rec.written / elapsed
+    return {"p50": rate, "p99": rate, "unit": "msg/s", "messages": rec.written,
+            "lost": n - rec.written}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""The registry of every node: name -> factory building it from a params dict.
+
+``cabletow run``, replay (which rebuilds nodes from the parameters stored in a log) and the
+registry smoke test all go through :data:`REGISTRY`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, Callable
+
+from cabletow.runtime.node import Node
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeEntry:
+    module: str
+    node_class: str
+    params_class: str
+
+    def build(self, params: dict[str, Any] | None = None) -> Node:
+        mod = importlib.import_module(self.module)
+        pcls = getattr(mod, self.params_class)
+        p = params_from_dict(pcls, params or {})
+        return getattr(mod, self.node_class)(p)
+
+
+def params_from_dict(cls: type, values: dict[str, Any]) -> Any:
+    """Rebuild a (nested) frozen params dataclass from ``dataclasses.asdict`` output."""
+    kwargs = {}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key, value in values.items():
+        if key not in fields:
+            raise KeyError(f"{cls.__name__} has no parameter {key!r}")
+        ftype = fields[key].type
+        sub = _dataclass_type(cls, key)
+        if sub is not None and isinstance(value, dict):
+            kwargs[key] = params_from_dict(sub, value)
+        elif isinstance(value, list):
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+        del ftype
+    return cls(**kwargs)
+
+
+def _dataclass_type(cls: type, key: str) -> type | None:
+    default = {f.name: f for f in dataclasses.fields(cls)}[key]
+    obj = default.default if default.default is not dataclasses.MISSING else (
+        default.default_factory() if default.default_factory is not dataclasses.MISSING else None)  # type: ignore[misc]
+    return type(obj) if dataclasses.is_dataclass(obj) else None
+
+
+def params_to_dict(params: Any) -> dict[str, Any]:
+    return dataclasses.asdict(params) if dataclasses.is_dataclass(params) else {}
+
+
+REGISTRY: dict[str, NodeEntry] = {
+    "toy_source": NodeEntry("cabletow.nodes.toy", "ToySource", "SourceParams"),
+    "toy_filter": NodeEntry("cabletow.nodes.toy", "ToyFilter", "FilterParams"),
+}
+
+
+def build(name: str, params: dict[str, Any] | None = None) -> Node:
+    if name not in REGISTRY:
+        raise KeyError(f"unknown node {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    return REGISTRY[name].build(params)
+
+
+def register(name: str, entry: NodeEntry) -> None:
+    REGISTRY[name] = entry
+
+
+Factory = Callable[[dict[str, Any] | None], Node]

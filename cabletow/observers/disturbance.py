@@ -1,0 +1,178 @@
+"""Generic high-gain disturbance observer: the common form of the paper's (6)/(7).
+
+Each of the paper's observers pairs an output y (p^q, omega or v) whose nominal dynamics are
+known with an unknown additive term tau:
+
+    d/dt y   = f_nominal(x, u) + tau                            (the plant, e.g. (1c), (1d), (4a))
+    d/dt tau = phi(x, u)                                        (Assumption 1, (5))
+
+and estimates both, per axis, with
+
+    d/dt y_hat   = (k2/eps) (y - y_hat) + f_nominal + tau_hat    (7a) / (7b) / (7c)
+    d/dt tau_hat = (k1/eps^2) (y - y_hat) + phi_hat              (6a) / (6b) / (6c)
+
+i.e. d/dt [y_hat, tau_hat] = [[-k2/eps, 1], [-k1/eps^2, 0]] [y_hat, tau_hat]
+                             + [k2/eps, k1/eps^2]^T y + [f_nominal, phi_hat]^T.
+
+(k1, k2) = (alpha_1, alpha_2) for the quadrotor, (beta_1, beta_2) for tau_1, (gamma_1, gamma_2)
+for tau_2. phi_hat is Remark 2's "predefined estimation function" (the paper uses 0).
+
+Discretisation is exact for the sampled inputs: y is taken piecewise linear between samples
+(first-order hold), f_nominal and phi_hat constant over the interval (zero-order hold; the
+shell supplies the forces applied during the interval that ends at the sample). The transition
+matrices come from one matrix exponential per distinct dt (cached), so the observer is stable
+at any sample rate for any epsilon > 0 — the error dynamics' eigenvalues map to |z| < 1.
+
+Time: ``update(t, ...)`` takes the sample stamp t [s]; dt = t - t_prev is clamped to
+[dt_min_s, dt_max_s]. A stamp that does not advance (dt <= 0) or a non-finite input holds the
+estimate and returns ok=False; the state is left untouched.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class HighGainParams:
+    """Parameters of :class:`HighGainObserver` (one per observer (6x)/(7x))."""
+
+    k1: float = 1.0
+    """Gain on the disturbance channel (alpha_1 / beta_1 / gamma_1) [-], > 0."""
+    k2: float = 2.0
+    """Gain on the output channel (alpha_2 / beta_2 / gamma_2) [-], > 0. With k1 = 1, k2 = 2
+    the error dynamics have a double pole at s = -1/eps (critically damped)."""
+    epsilon: float = 0.05
+    """High-gain time scale eps [s], > 0: error poles at ~ -1/eps; the steady error bound of
+    Proposition 1 ((8)) scales with eps."""
+    dim: int = 3
+    """Number of axes [-], >= 1."""
+    enabled: bool = True
+    """False: tau_hat is held at zero (the 'observer off' ablation)."""
+    dt_min_s: float = 1e-4
+    """Lower clamp of the sample interval [s]."""
+    dt_max_s: float = 0.05
+    """Upper clamp of the sample interval [s] (a longer gap is integrated as this long)."""
+    cache_size: int = 256
+    """Number of distinct dt whose transition matrices are cached [-]."""
+
+    def __post_init__(self) -> None:
+        if not (self.k1 > 0 and self.k2 > 0 and self.epsilon > 0):
+            raise ValueError("HighGainParams: k1, k2, epsilon must be > 0")
+        if self.dim < 1:
+            raise ValueError("HighGainParams: dim must be >= 1")
+        if not (0 < self.dt_min_s <= self.dt_max_s):
+            raise ValueError("HighGainParams: need 0 < dt_min_s <= dt_max_s")
+
+
+def discretise(params: HighGainParams, dt: float) -> np.ndarray:
+    """Exact discrete-time coefficients of the per-axis observer over ``dt`` [s].
+
+    Returns a (2, 6) array C = [Phi (2 cols), Gamma_y0, Gamma_f, Gamma_phi, Lambda] with, for
+    the per-axis state z = [y_hat, tau_hat],
+        z+ = Phi z + Gamma_y0 y0 + Gamma_f f + Gamma_phi phi + Lambda (y1 - y0)
+    where y0, y1 are the output samples at the start and end of the interval.
+    """
+    a = params.k2 / params.epsilon
+    b = params.k1 / params.epsilon**2
+    # Augmented system [z (2); u = (y, f, phi) (3); r (1)], u_y' = r, r' = 0 (first-order hold).
+    m = np.zeros((6, 6))
+    m[0:2, 0:2] = [[-a, 1.0], [-b, 0.0]]
+    m[0:2, 2:5] = [[a, 1.0, 0.0], [b, 0.0, 1.0]]
+    m[2, 5] = 1.0
+    e = expm(m * dt)
+    c = np.empty((2, 6))
+    c[:, 0:2] = e[0:2, 0:2]
+    c[:, 2:5] = e[0:2, 2:5]
+    c[:, 5] = e[0:2, 5] / dt  # ramp r = (y1 - y0)/dt
+    return c
+
+
+class HighGainObserver:
+    """High-gain disturbance observer (6)/(7) on ``dim`` axes; see the module docstring.
+
+    Inputs of :meth:`update` (per call): t [s] sample stamp; y (dim,) measured output (its
+    unit U: m, rad/s, m/s ...); f_nominal (dim,) the nominal model's d/dt y [U/s];
+    phi_hat (dim,) the prior for d/dt tau [U/s^3] (Remark 2; default 0).
+    Outputs: tau_hat (dim,) [U/s] the disturbance estimate, y_hat (dim,) [U], ok (bool).
+    """
+
+    def __init__(self, params: HighGainParams) -> None:
+        self.params = params
+        self._cache: dict[int, np.ndarray] = {}
+        self.y_hat = np.zeros(params.dim)
+        self.tau_hat = np.zeros(params.dim)
+        self.t_prev: float | None = None
+        self.y_prev = np.zeros(params.dim)
+        self._u = np.zeros((6, params.dim))
+        self.n_rejected = 0
+        """Count of updates rejected (non-finite input, non-advancing stamp)."""
+
+    def reset(self, y0: np.ndarray | None = None, t0: float | None = None,
+              tau0: np.ndarray | None = None) -> None:
+        """Restart: y_hat = y0 (or: initialised from the first sample), tau_hat = tau0 or 0."""
+        d = self.params.dim
+        self.tau_hat = np.zeros(d) if tau0 is None or not self.params.enabled else \
+            np.array(tau0, dtype=float).reshape(d)
+        if y0 is None:
+            self.t_prev = None
+            self.y_hat = np.zeros(d)
+            self.y_prev = np.zeros(d)
+        else:
+            self.y_hat = np.array(y0, dtype=float).reshape(d)
+            self.y_prev = self.y_hat.copy()
+            self.t_prev = t0
+
+    def coefficients(self, dt: float) -> np.ndarray:
+        """Cached :func:`discretise` for a clamped dt [s] (keyed to the nanosecond)."""
+        key = int(round(dt * 1e9))
+        c = self._cache.get(key)
+        if c is None:
+            if len(self._cache) >= self.params.cache_size:
+                self._cache.clear()
+            c = discretise(self.params, key * 1e-9)
+            self._cache[key] = c
+        return c
+
+    def update(self, t: float, y: np.ndarray, f_nominal: np.ndarray,
+               phi_hat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Advance the observer to the sample (t, y); see the class docstring."""
+        p = self.params
+        u = self._u  # rows: y_hat, tau_hat, y0, f, phi, y1 - y0  (each (dim,))
+        u[3] = f_nominal
+        u[4] = 0.0 if phi_hat is None else phi_hat
+        u[5] = y
+        if not (math.isfinite(t) and math.isfinite(float(u[3:].sum()))):
+            self.n_rejected += 1
+            return self.tau_hat.copy(), self.y_hat.copy(), False
+        y1 = u[5].copy()
+        if self.t_prev is None:  # first sample: start at the measurement, tau_hat as it is
+            self.t_prev = float(t)
+            self.y_hat = y1
+            self.y_prev = y1.copy()
+            return self.tau_hat.copy(), self.y_hat.copy(), True
+        dt_raw = float(t) - self.t_prev
+        if dt_raw <= 0.0:
+            self.n_rejected += 1
+            return self.tau_hat.copy(), self.y_hat.copy(), False
+        dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
+        c = self.coefficients(dt)
+        u[0] = self.y_hat
+        u[1] = self.tau_hat
+        u[2] = self.y_prev
+        u[5] -= self.y_prev
+        z = c @ u  # exact FOH(y)/ZOH(f, phi) step of (6)/(7)
+        if not math.isfinite(float(z.sum())):
+            self.n_rejected += 1
+            return self.tau_hat.copy(), self.y_hat.copy(), False
+        if p.enabled:
+            self.y_hat, self.tau_hat = z[0], z[1]
+        else:  # tau_hat held at zero; y_hat simply follows the measurement
+            self.y_hat, self.tau_hat = y1.copy(), np.zeros(p.dim)
+        self.t_prev = float(t)
+        self.y_prev = y1
+        return self.tau_hat.copy(), self.y_hat.copy(), True

@@ -1,0 +1,1 @@
+"""Quadrotor-side nodes: MPC, observer and the PX4 offboard link."""

@@ -1,0 +1,232 @@
+"""High-gain disturbance observer of the quadrotor (paper III-C, (6a)/(7a)), plus the same
+structure on the velocity equation (2b).
+
+Per axis, for a measured signal y with model  dy/dt = f_nominal + tau,  d tau/dt = phi:
+
+    d/dt y_hat   = (a2/eps)   (y - y_hat) + f_nominal + tau_hat      (7a)
+    d/dt tau_hat = (a1/eps^2) (y - y_hat) + phi_hat                  (6a)
+
+i.e. d/dt [y_hat, tau_hat] = [[-a2/eps, 1], [-a1/eps^2, 0]] [y_hat, tau_hat]
+                              + [a2/eps, a1/eps^2]^T y + [f_nominal, phi_hat]^T.
+
+Two instances run side by side:
+
+* position level, tau_1^q on (2a): y = p^q, f_nominal = delta v^q + v^qd = v^q (the measured
+  velocity, as in (7a)), gains ``alpha_1``, ``alpha_2``. tau_1^q is the part of dp/dt that the
+  measured velocity does not explain (velocity bias / estimator inconsistency).
+* velocity level, tau_2^q on (2b): y = v^q, f_nominal = -g e3 + a^q R^q e3 (commanded thrust
+  acceleration, measured attitude), gains ``gamma_1``, ``gamma_2``. tau_2^q is the cable's pull
+  divided by the quadrotor's mass, plus unmodelled drag [m/s^2].
+
+Frame mapping to the paper: the paper writes (2b) as dv/dt = g - a R e3 + tau_2 with
+g = [0, 0, 9.81] and R "from the global to body frame" (a NED-like reading). Here the world is
+ENU and R^q maps body (FLU) to world, so the physically identical equation is
+dv/dt = -g e3 + a R e3 + tau_2; tau_2 has the same physical meaning (world-frame acceleration).
+
+Discretisation: the linear system is discretised exactly (matrix exponential) over the
+measured interval dt = t_k - t_{k-1} (clamped to [min_dt_s, max_dt_s]) with a first-order hold
+on y, f_nominal and phi_hat between the two samples, so it is stable and consistent at any
+sample rate. The discrete matrices are cached per dt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.linalg import expm
+
+from cabletow.math.so3 import quat_to_rot
+from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.types import QuadrotorState
+
+_E3 = np.array([0.0, 0.0, 1.0])
+
+PhiHat = Callable[[float, QuadrotorState, float], np.ndarray]
+"""Known/learned model of d tau/dt (Remark 2): (t [s], state, thrust accel [m/s^2]) -> (3,)."""
+
+
+@dataclass(frozen=True)
+class QuadrotorObserverParams:
+    enabled: bool = True
+    """False: both estimates held at zero (``observer.enabled=false``)."""
+    epsilon: float = 0.1
+    """High-gain parameter eps in (0, 1) [s] (sets the observer time scale); smaller = faster,
+    smaller steady error bound (8a), more noise. Bounds: 1e-3 .. 1."""
+    alpha_1: float = 1.0
+    """(6a) gain on the position innovation [-] (> 0). alpha_1 = 1, alpha_2 = 2 gives a double
+    pole at -1/eps."""
+    alpha_2: float = 2.0
+    """(7a) gain on the position innovation [-] (> 0)."""
+    gamma_1: float = 1.0
+    """Velocity-level analogue of alpha_1 for tau_2^q [-] (> 0)."""
+    gamma_2: float = 2.0
+    """Velocity-level analogue of alpha_2 for tau_2^q [-] (> 0)."""
+    min_dt_s: float = 1e-4
+    """Sample intervals shorter than this are rejected as duplicates [s]."""
+    max_dt_s: float = 0.05
+    """Sample intervals are clamped to this [s] (a gap is not integrated blindly)."""
+    max_tau_1_m_s: float = 5.0
+    """Saturation of |tau_1^q| per axis [m/s]."""
+    max_tau_2_m_s2: float = 30.0
+    """Saturation of |tau_2^q| per axis [m/s^2]."""
+
+    def __post_init__(self) -> None:
+        if not (1e-3 <= self.epsilon <= 1.0):
+            raise ValueError(f"epsilon must be in [1e-3, 1], got {self.epsilon}")
+        for name in ("alpha_1", "alpha_2", "gamma_1", "gamma_2", "min_dt_s", "max_dt_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0")
+        if self.max_dt_s < self.min_dt_s:
+            raise ValueError("max_dt_s must be >= min_dt_s")
+
+
+@dataclass(frozen=True)
+class ObserverEstimate:
+    """Observer output at time ``t`` [s] (world ENU)."""
+
+    t: float
+    tau_1: np.ndarray
+    """tau_1^q hat, position-level disturbance (2a) [m/s] (3,)."""
+    tau_2: np.ndarray
+    """tau_2^q hat, velocity-level disturbance (2b) [m/s^2] (3,) (cable pull / mass + drag)."""
+    p_hat: np.ndarray
+    """Auxiliary position estimate p^q hat (7a) [m] (3,)."""
+    v_hat: np.ndarray
+    """Auxiliary velocity estimate v^q hat [m/s] (3,)."""
+    valid: bool
+    """False if this sample was rejected (non-finite, duplicate/out-of-order stamp) or the
+    observer is not initialised; the other fields then hold the last accepted estimate."""
+
+
+def _discretise(a1: float, a2: float, eps: float, dt: float) -> tuple[np.ndarray, ...]:
+    """Exact discretisation with first-order hold of w = [y, f, phi] over dt.
+
+    Returns (Ad (2,2), G0 (2,3), G1 (2,3)) with x_{k+1} = Ad x_k + G0 w_k + G1 w_{k+1}.
+    """
+    A = np.array([[-a2 / eps, 1.0], [-a1 / eps**2, 0.0]])
+    B = np.array([[a2 / eps, 1.0, 0.0], [a1 / eps**2, 0.0, 1.0]])
+    M = np.zeros((8, 8))
+    M[0:2, 0:2] = A
+    M[0:2, 2:5] = B
+    M[2:5, 5:8] = np.eye(3)  # w(s) = w_k + s * (w_{k+1} - w_k)/dt
+    Phi = expm(M * dt)
+    Ad = Phi[0:2, 0:2]
+    Gamma1 = Phi[0:2, 2:5]
+    Gamma2 = Phi[0:2, 5:8] / dt
+    return Ad, Gamma1 - Gamma2, Gamma2
+
+
+@dataclass
+class _Channel:
+    """One 3-axis observer; x = [[y_hat], [tau_hat]] of shape (2, 3)."""
+
+    a1: float
+    a2: float
+    eps: float
+    x: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
+    w_prev: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    cache_dt: float = -1.0
+    cache: tuple[np.ndarray, ...] | None = None
+
+    def reset(self, y: np.ndarray, f: np.ndarray, phi: np.ndarray) -> None:
+        self.x = np.vstack([y, np.zeros(3)])
+        self.w_prev = np.vstack([y, f, phi])
+
+    def step(self, dt: float, y: np.ndarray, f0: np.ndarray, f: np.ndarray, phi: np.ndarray,
+             tau_max: float) -> None:
+        """Advance over dt; ``f0``/``f`` = nominal rate at the interval's start/end."""
+        if self.cache is None or abs(dt - self.cache_dt) > 1e-9:
+            self.cache = _discretise(self.a1, self.a2, self.eps, dt)
+            self.cache_dt = dt
+        Ad, G0, G1 = self.cache
+        w0 = self.w_prev.copy()
+        w0[1] = f0
+        w = np.vstack([y, f, phi])
+        self.x = Ad @ self.x + G0 @ w0 + G1 @ w
+        self.x[1] = np.clip(self.x[1], -tau_max, tau_max)
+        self.w_prev = w
+
+
+class QuadrotorObserver:
+    """tau_1^q (6a)/(7a) and tau_2^q (same structure on (2b)) estimator.
+
+    ``update(t, state, applied_thrust_accel)``: ``t`` [s] is the sample stamp (normally
+    ``state.t``); ``state`` the measured quadrotor state (world ENU, attitude body->world);
+    ``applied_thrust_accel`` [m/s^2] the thrust acceleration a^q that was commanded during the
+    interval ending at ``t``. Returns an :class:`ObserverEstimate`. Non-finite inputs and
+    non-increasing stamps are rejected: the held estimate is returned with ``valid=False``.
+    """
+
+    def __init__(self, params: QuadrotorObserverParams | None = None, phi_hat_1: PhiHat | None = None,
+                 phi_hat_2: PhiHat | None = None) -> None:
+        self.params = params or QuadrotorObserverParams()
+        p = self.params
+        self._pos = _Channel(p.alpha_1, p.alpha_2, p.epsilon)
+        self._vel = _Channel(p.gamma_1, p.gamma_2, p.epsilon)
+        self._phi_1 = phi_hat_1  # (6a) hat phi_1^q; None = 0 (Remark 2)
+        self._phi_2 = phi_hat_2
+        self._t_prev: float | None = None
+        self._zb_prev = _E3.copy()
+        self._last: ObserverEstimate = ObserverEstimate(
+            0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
+        self.rejected_count = 0
+        """Number of rejected samples (for the node's status message)."""
+
+    @property
+    def last(self) -> ObserverEstimate:
+        return self._last
+
+    def reset(self) -> None:
+        self._t_prev = None
+        self._last = ObserverEstimate(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
+
+    def _phi(self, fn: PhiHat | None, t: float, state: QuadrotorState, a: float) -> np.ndarray:
+        if fn is None:
+            return np.zeros(3)
+        out = np.asarray(fn(t, state, a), dtype=float).reshape(3)
+        return out if np.all(np.isfinite(out)) else np.zeros(3)
+
+    def _reject(self) -> ObserverEstimate:
+        self.rejected_count += 1
+        e = self._last
+        self._last = ObserverEstimate(e.t, e.tau_1, e.tau_2, e.p_hat, e.v_hat, False)
+        return self._last
+
+    def update(self, t: float, state: QuadrotorState, applied_thrust_accel: float) -> ObserverEstimate:
+        prm = self.params
+        p = np.asarray(state.p_world, dtype=float)
+        v = np.asarray(state.v_world, dtype=float)
+        q = np.asarray(state.quat_wxyz, dtype=float)
+        a = float(applied_thrust_accel)
+        if not (np.isfinite(t) and np.isfinite(a) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))
+                and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5):
+            return self._reject()
+        if not prm.enabled:
+            self._t_prev = t
+            self._last = ObserverEstimate(t, np.zeros(3), np.zeros(3), p.copy(), v.copy(), True)
+            return self._last
+        R = quat_to_rot(q)
+        zb = R @ _E3
+        f_vel = -GRAVITY_M_S2 * _E3 + a * zb  # (2b) nominal, ENU
+        phi1 = self._phi(self._phi_1, t, state, a)
+        phi2 = self._phi(self._phi_2, t, state, a)
+        if self._t_prev is None:
+            self._pos.reset(p, v, phi1)
+            self._vel.reset(v, f_vel, phi2)
+        else:
+            dt = t - self._t_prev
+            if dt < prm.min_dt_s:
+                return self._reject()
+            dt = min(dt, prm.max_dt_s)
+            # (6a), (7a): f = delta v^q + v^qd = v^q (measured), first-order hold between samples
+            self._pos.step(dt, p, self._pos.w_prev[1], v, phi1, prm.max_tau_1_m_s)
+            # same structure on (2b): the thrust a held over the interval, attitude interpolated
+            f_vel0 = -GRAVITY_M_S2 * _E3 + a * self._zb_prev
+            self._vel.step(dt, v, f_vel0, f_vel, phi2, prm.max_tau_2_m_s2)
+        self._t_prev = t
+        self._zb_prev = zb
+        self._last = ObserverEstimate(
+            t, self._pos.x[1].copy(), self._vel.x[1].copy(), self._pos.x[0].copy(), self._vel.x[0].copy(), True)
+        return self._last

@@ -1,0 +1,690 @@
+"""px4_link: the offboard MAVLink client that runs on the quadrotor's companion computer.
+
+Two parts, as every node in cabletow:
+
+* :class:`Px4LinkLogic` — pure. ``step(t, inbound, command)`` turns the MAVLink messages
+  received since the last step, the latest MPC command and the time ``t`` [s] into the MAVLink
+  messages to send, the quadrotor state (world ENU / body FLU) and a status dict. It reads no
+  clock or socket, so it replays from a log message for message.
+* :class:`MavlinkConnection` — the thin UDP shell (pymavlink codec on a plain non-blocking
+  socket). It listens on PX4's onboard-client port (14540) and sends to the address the
+  autopilot's packets came from, like MAVSDK/MAVROS do with PX4 SITL.
+
+Typical shell loop (the LCM process wraps exactly this)::
+
+    conn = MavlinkConnection()                    # bind 127.0.0.1:14540
+    link = Px4LinkLogic(Px4LinkParams())
+    link.request("arm"); link.request("offboard")
+    while True:
+        conn.wait(0.005)
+        out = link.step(t, conn.receive(), latest_command)
+        conn.send(out.messages)
+        if out.state is not None: publish(out.state)
+
+Clock: ``t`` must be on the clock of ``QuadrotorCommand.t``. With
+``use_autopilot_time`` (default, simulation/lockstep) the published state is stamped with the
+autopilot's sample time (``time_boot_ms``), commands carry that stamp back, and the shell should
+pass ``t = max(host/sim clock, link.autopilot_time_s)`` on the same time base.
+
+This module also holds the PX4 conventions shared with the emulator (custom-mode encoding and
+the thrust-curve family), so both ends agree by construction.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from cabletow import frames
+from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
+from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.types import QuadrotorCommand, QuadrotorState
+
+# --------------------------------------------------------------------------- PX4 conventions
+PX4_MAIN_MODE_MANUAL = 1
+PX4_MAIN_MODE_ALTCTL = 2
+PX4_MAIN_MODE_POSCTL = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_MAIN_MODE_ACRO = 5
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_MAIN_MODE_STABILIZED = 7
+PX4_AUTO_SUB_MODE_LOITER = 3
+PX4_AUTO_SUB_MODE_LAND = 6
+
+MODE_POSCTL = (PX4_MAIN_MODE_POSCTL, 0)
+MODE_OFFBOARD = (PX4_MAIN_MODE_OFFBOARD, 0)
+MODE_LOITER = (PX4_MAIN_MODE_AUTO, PX4_AUTO_SUB_MODE_LOITER)
+MODE_LAND = (PX4_MAIN_MODE_AUTO, PX4_AUTO_SUB_MODE_LAND)
+
+ATTITUDE_TARGET_TYPEMASK_RATES_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+"""type_mask 128: ignore the attitude quaternion; use body rates and collective thrust."""
+
+FORCE_DISARM_MAGIC = 21196.0
+"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces (dis)arming in PX4."""
+
+
+def encode_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """PX4 ``custom_mode`` of HEARTBEAT: bytes [reserved, reserved, main_mode, sub_mode]."""
+    return ((int(main_mode) & 0xFF) << 16) | ((int(sub_mode) & 0xFF) << 24)
+
+
+def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """(main_mode, sub_mode) of a PX4 ``custom_mode``."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+_MODE_NAMES = {
+    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (5, 0): "ACRO", (6, 0): "OFFBOARD",
+    (7, 0): "STABILIZED", (4, 1): "AUTO.READY", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER",
+    (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND",
+}
+
+
+def mode_name(main_mode: int, sub_mode: int) -> str:
+    """Human-readable PX4 mode name, e.g. ``"AUTO.LAND"``."""
+    if main_mode != PX4_MAIN_MODE_AUTO:
+        sub_mode = 0
+    return _MODE_NAMES.get((main_mode, sub_mode), f"UNKNOWN({main_mode},{sub_mode})")
+
+
+def normalized_thrust(throttle: float, thrust_model_factor: float) -> float:
+    """Thrust curve family (PX4 THR_MDL_FAC): thrust / max_thrust = k u^2 + (1 - k) u.
+
+    ``throttle`` u in [0, 1] (clipped), ``thrust_model_factor`` k in [0, 1]. Returns [0, 1].
+    """
+    u = min(max(float(throttle), 0.0), 1.0)
+    k = float(thrust_model_factor)
+    return k * u * u + (1.0 - k) * u
+
+
+def normalized_thrust_inverse(thrust_ratio: float, thrust_model_factor: float) -> float:
+    """Throttle u in [0, 1] producing thrust / max_thrust = ``thrust_ratio`` (clipped to [0, 1])."""
+    s = min(max(float(thrust_ratio), 0.0), 1.0)
+    k = float(thrust_model_factor)
+    if k < 1e-9:
+        return s
+    b = 1.0 - k
+    return (-b + math.sqrt(b * b + 4.0 * k * s)) / (2.0 * k)
+
+
+def thrust_model_factor_for_hover(hover_throttle: float, hover_thrust_ratio: float) -> float:
+    """The k of :func:`normalized_thrust` with k h^2 + (1 - k) h = r (hover at throttle h).
+
+    ``hover_thrust_ratio`` r = weight / max_thrust. Valid (k in [0, 1]) for r <= h <= sqrt(r).
+    """
+    h, r = float(hover_throttle), float(hover_thrust_ratio)
+    k = (h - r) / (h - h * h)
+    if not 0.0 <= k <= 1.0:
+        raise ValueError(f"hover throttle {h} impossible for weight/max-thrust ratio {r}")
+    return k
+
+
+_DEFAULT_HOVER_THROTTLE = 0.5
+_DEFAULT_THRUST_MODEL_FACTOR = thrust_model_factor_for_hover(
+    _DEFAULT_HOVER_THROTTLE,
+    DEFAULT_QUADROTOR.mass_kg * GRAVITY_M_S2 / (4.0 * DEFAULT_QUADROTOR.rotor_max_thrust_n),
+)
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(float(v)) for v in values)
+
+
+# --------------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class Px4LinkParams:
+    """Parameters of :class:`Px4LinkLogic` (units in names)."""
+
+    system_id: int = 1
+    """Our MAVLink system id (same vehicle as the autopilot)."""
+    component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+    """Our MAVLink component id (191, onboard computer)."""
+    link_timeout_s: float = 1.0
+    """No autopilot HEARTBEAT for longer than this => link lost [s]."""
+    heartbeat_period_s: float = 1.0
+    """Period of our own HEARTBEAT [s]."""
+    setpoint_min_rate_hz: float = 50.0
+    """SET_ATTITUDE_TARGET is sent on every new command and at least this often [Hz]."""
+    stale_command_s: float = 0.1
+    """An MPC command older than this is stale => hover setpoint [s]."""
+    stale_land_s: float = 2.0
+    """A command stale for longer than this (airborne, offboard) => request AUTO.LAND [s]."""
+    hover_throttle: float = _DEFAULT_HOVER_THROTTLE
+    """Initial throttle that hovers the vehicle [0..1] (refined by calibration)."""
+    thrust_model_factor: float = _DEFAULT_THRUST_MODEL_FACTOR
+    """Assumed thrust-curve shape k (THR_MDL_FAC) of the autopilot's throttle [-]."""
+    idle_throttle: float = 0.05
+    """Throttle sent while landed without a fresh command [0..1]."""
+    offboard_prestream_s: float = 1.0
+    """Stream setpoints at least this long before requesting OFFBOARD [s]."""
+    retry_initial_s: float = 0.3
+    """First retry delay of an unconfirmed arm/mode request [s]."""
+    retry_backoff: float = 2.0
+    """Retry delay multiplier per attempt [-]."""
+    retry_max_s: float = 2.0
+    """Largest retry delay [s]."""
+    max_attempts: int = 8
+    """Attempts before a request is given up (counted in ``failed_requests``)."""
+    calibration_time_constant_s: float = 2.0
+    """Low-pass time constant of the hover-throttle estimate [s]."""
+    calibration_max_vz_m_s: float = 0.3
+    """Calibrate only while |vertical velocity| is below this [m/s]."""
+    calibration_max_tilt_rad: float = 0.2
+    """Calibrate only while the tilt is below this [rad]."""
+    calibration_max_rate_rad_s: float = 0.5
+    """Calibrate only while |body rate| is below this [rad/s]."""
+    hover_throttle_bounds: tuple[float, float] = (0.15, 0.85)
+    """The hover-throttle estimate is kept inside these bounds [0..1]."""
+    max_quat_norm_error: float = 0.1
+    """Reject ATTITUDE_QUATERNION whose | |q| - 1 | exceeds this [-]."""
+    use_autopilot_time: bool = True
+    """Stamp the published state with the autopilot's sample time (else with ``t``)."""
+    gravity_m_s2: float = GRAVITY_M_S2
+    """|g| [m/s^2]."""
+
+
+@dataclass(frozen=True)
+class LinkOutput:
+    """What one :meth:`Px4LinkLogic.step` produces."""
+
+    messages: list
+    """pymavlink message objects to send to the autopilot, in order."""
+    state: QuadrotorState | None
+    """Quadrotor state if new telemetry (attitude or position) arrived in this step, else None."""
+    status: dict
+    """Internals for the status message and the log (see :meth:`Px4LinkLogic.status`)."""
+
+
+@dataclass
+class _Request:
+    """A pending arm/disarm or mode goal, retried with exponential backoff until confirmed."""
+
+    kind: str  # "arm" | "disarm" | "mode"
+    mode: tuple[int, int] = (0, 0)
+    next_send_s: float = -math.inf
+    delay_s: float = 0.0
+    attempts: int = 0
+
+
+@dataclass
+class _Telemetry:
+    quat_enu_flu: np.ndarray | None = None
+    omega_flu: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    p_enu: np.ndarray | None = None
+    v_enu: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    specific_force_flu: np.ndarray | None = None
+    sample_time_s: float = 0.0
+
+
+ACTIONS = ("arm", "disarm", "offboard", "land", "hold", "calibrate_start", "calibrate_stop")
+
+
+class Px4LinkLogic:
+    """Offboard client logic: PX4 telemetry in, rate+thrust setpoints out (pure, replayable).
+
+    Inputs of :meth:`step`:
+      ``t`` [s] — time of the step (see module doc for the clock);
+      ``inbound`` — pymavlink messages received since the last step (any order, any source);
+      ``command`` — the latest :class:`QuadrotorCommand` (a^q [m/s^2] along body +z, body
+      rates FLU [rad/s]) or None.
+    Outputs: :class:`LinkOutput`.
+
+    Behaviour: waits for an autopilot HEARTBEAT; then streams SET_ATTITUDE_TARGET (type_mask
+    128, rates FRD, thrust = throttle 0..1) on every new command and at least at
+    ``setpoint_min_rate_hz``; stale command (> ``stale_command_s``) => hover setpoint (hover
+    throttle, zero rates), still stale after ``stale_land_s`` while airborne in OFFBOARD =>
+    one AUTO.LAND request per stale episode; requests from :meth:`request` are sent as
+    COMMAND_LONG and retried with backoff until the HEARTBEAT shows them (ACKs are recorded).
+    """
+
+    def __init__(self, params: Px4LinkParams | None = None) -> None:
+        self.params = params or Px4LinkParams()
+        p = self.params
+        self.hover_throttle = float(p.hover_throttle)
+        self.calibrating = False
+        self._target_system = 0
+        self._target_component = 0
+        self._last_heartbeat_s: float | None = None
+        self._link_ok = False
+        self._armed = False
+        self._main_mode = 0
+        self._sub_mode = 0
+        self._landed = True
+        self._tel = _Telemetry()
+        self._last_own_heartbeat_s = -math.inf
+        self._last_setpoint_s = -math.inf
+        self._stream_start_s: float | None = None
+        self._last_command_t: float | None = None
+        self._last_sent_throttle = 0.0
+        self._setpoint_source = "none"
+        self._stale = False
+        self._stale_land_done = False
+        self._last_calib_s: float | None = None
+        self._arm_request: _Request | None = None
+        self._mode_request: _Request | None = None
+        self._last_ack: dict[int, int] = {}
+        self._statustext: str = ""
+        self.counters = {
+            "sent": 0,
+            "received": 0,
+            "rejected": 0,
+            "stale_command_events": 0,
+            "land_requests": 0,
+            "link_lost_events": 0,
+            "command_retries": 0,
+            "command_denied": 0,
+            "failed_requests": 0,
+        }
+
+    # ----------------------------------------------------------------- mission API
+    def request(self, action: str) -> None:
+        """Ask for ``action`` in :data:`ACTIONS`; pursued (with retries) by later steps.
+
+        "arm"/"disarm" replace each other; "offboard"/"land"/"hold" replace each other.
+        "calibrate_start"/"calibrate_stop" switch the hover-throttle estimator (use it only
+        while hovering free, before a cable is taut: it attributes all thrust error to the
+        hover throttle).
+        """
+        if action == "arm":
+            self._arm_request = _Request("arm")
+        elif action == "disarm":
+            self._arm_request = _Request("disarm")
+        elif action == "offboard":
+            self._mode_request = _Request("mode", MODE_OFFBOARD)
+        elif action == "land":
+            self._mode_request = _Request("mode", MODE_LAND)
+        elif action == "hold":
+            self._mode_request = _Request("mode", MODE_LOITER)
+        elif action == "calibrate_start":
+            self.calibrating = True
+            self._last_calib_s = None
+        elif action == "calibrate_stop":
+            self.calibrating = False
+        else:
+            raise ValueError(f"unknown action {action!r}; expected one of {ACTIONS}")
+
+    @property
+    def autopilot_time_s(self) -> float:
+        """Sample time of the newest telemetry, autopilot clock [s]."""
+        return self._tel.sample_time_s
+
+    # ----------------------------------------------------------------- conversions
+    def throttle_for_accel(self, thrust_accel_m_s2: float) -> float:
+        """Throttle [0..1] for thrust acceleration a^q [m/s^2]: s(u) = s(hover) a^q / g."""
+        k = self.params.thrust_model_factor
+        ratio = normalized_thrust(self.hover_throttle, k) * thrust_accel_m_s2 / self.params.gravity_m_s2
+        return normalized_thrust_inverse(ratio, k)
+
+    def accel_for_throttle(self, throttle: float) -> float:
+        """Inverse of :meth:`throttle_for_accel` [m/s^2]."""
+        k = self.params.thrust_model_factor
+        return self.params.gravity_m_s2 * normalized_thrust(throttle, k) / normalized_thrust(
+            self.hover_throttle, k
+        )
+
+    # ----------------------------------------------------------------- step
+    def step(self, t: float, inbound: list, command: QuadrotorCommand | None) -> LinkOutput:
+        """One cycle at time ``t`` [s]; see the class doc."""
+        new_state = False
+        for msg in inbound:
+            new_state |= self._handle(t, msg)
+        self._update_link(t)
+        out: list = []
+        if self._target_system:
+            self._own_heartbeat(t, out)
+            self._setpoint(t, command, out)
+            self._pursue_requests(t, out)
+        self.counters["sent"] += len(out)
+        state = self._state(t) if new_state else None
+        return LinkOutput(out, state, self.status())
+
+    def status(self) -> dict:
+        """Status dict: link_ok, mode, armed, landed, hover_throttle, counters, ..."""
+        return {
+            "link_ok": self._link_ok,
+            "mode": mode_name(self._main_mode, self._sub_mode) if self._target_system else "NONE",
+            "armed": self._armed,
+            "offboard": self._main_mode == PX4_MAIN_MODE_OFFBOARD,
+            "landed": self._landed,
+            "hover_throttle": self.hover_throttle,
+            "calibrating": self.calibrating,
+            "setpoint_source": self._setpoint_source,
+            "last_throttle": self._last_sent_throttle,
+            "pending": [r.kind if r.kind != "mode" else mode_name(*r.mode)
+                        for r in (self._arm_request, self._mode_request) if r is not None],
+            "last_ack": dict(self._last_ack),
+            "last_statustext": self._statustext,
+            **self.counters,
+        }
+
+    # ----------------------------------------------------------------- inbound
+    def _handle(self, t: float, msg) -> bool:
+        """Digest one message; True if it is new state telemetry."""
+        try:
+            mtype = msg.get_type()
+        except Exception:  # noqa: BLE001 - anything odd off the wire is counted, not raised
+            self.counters["rejected"] += 1
+            return False
+        if mtype == "BAD_DATA":
+            self.counters["rejected"] += 1
+            return False
+        self.counters["received"] += 1
+        src = msg.get_srcSystem()
+        if mtype == "HEARTBEAT":
+            return self._on_heartbeat(t, msg)
+        if not self._target_system or src != self._target_system:
+            return False
+        try:
+            if mtype == "ATTITUDE_QUATERNION":
+                return self._on_attitude(msg)
+            if mtype == "LOCAL_POSITION_NED":
+                return self._on_position(msg)
+            if mtype == "HIGHRES_IMU":
+                self._on_imu(msg)
+            elif mtype == "EXTENDED_SYS_STATE":
+                if msg.landed_state in (mavlink.MAV_LANDED_STATE_ON_GROUND,):
+                    self._landed = True
+                elif msg.landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
+                    self._landed = False
+            elif mtype == "COMMAND_ACK":
+                self._on_ack(t, msg)
+            elif mtype == "STATUSTEXT":
+                text = msg.text
+                self._statustext = text.decode(errors="replace") if isinstance(text, bytes) else str(text)
+        except (TypeError, ValueError, AttributeError):
+            self.counters["rejected"] += 1
+        return False
+
+    def _on_heartbeat(self, t: float, msg) -> bool:
+        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type in (
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        ):
+            return False  # another client or a GCS, not an autopilot
+        if self._target_system and msg.get_srcSystem() != self._target_system:
+            return False
+        self._target_system = msg.get_srcSystem()
+        self._target_component = msg.get_srcComponent()
+        self._last_heartbeat_s = t
+        self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._main_mode, self._sub_mode = decode_custom_mode(msg.custom_mode)
+        return False
+
+    def _on_attitude(self, msg) -> bool:
+        q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+        w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))) or abs(
+            np.linalg.norm(q) - 1.0
+        ) > self.params.max_quat_norm_error:
+            self.counters["rejected"] += 1
+            return False
+        self._tel.quat_enu_flu = frames.quat_ned_frd_to_enu_flu(q)
+        self._tel.omega_flu = frames.frd_to_flu(w)
+        self._tel.sample_time_s = max(self._tel.sample_time_s, msg.time_boot_ms * 1e-3)
+        return True
+
+    def _on_position(self, msg) -> bool:
+        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz):
+            self.counters["rejected"] += 1
+            return False
+        self._tel.p_enu = frames.ned_to_enu(np.array([msg.x, msg.y, msg.z]))
+        self._tel.v_enu = frames.ned_to_enu(np.array([msg.vx, msg.vy, msg.vz]))
+        self._tel.sample_time_s = max(self._tel.sample_time_s, msg.time_boot_ms * 1e-3)
+        return True
+
+    def _on_imu(self, msg) -> None:
+        if not _finite(msg.xacc, msg.yacc, msg.zacc, msg.xgyro, msg.ygyro, msg.zgyro):
+            self.counters["rejected"] += 1
+            return
+        self._tel.specific_force_flu = frames.frd_to_flu(np.array([msg.xacc, msg.yacc, msg.zacc]))
+        self._calibrate(msg.time_usec * 1e-6)
+
+    def _on_ack(self, t: float, msg) -> None:
+        self._last_ack[int(msg.command)] = int(msg.result)
+        if msg.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
+            return
+        self.counters["command_denied"] += 1
+
+    # ----------------------------------------------------------------- calibration
+    def _calibrate(self, sample_s: float) -> None:
+        """Hover-throttle estimate from the specific force along body z (HIGHRES_IMU).
+
+        Hovering at throttle u gives f_z = g s(u) / s(h), so h = s^-1(s(u) g / f_z); the estimate
+        follows it through a first-order low-pass with ``calibration_time_constant_s``.
+        """
+        p = self.params
+        tel = self._tel
+        prev, self._last_calib_s = self._last_calib_s, sample_s
+        if not (self.calibrating and self._armed and not self._landed
+                and self._main_mode == PX4_MAIN_MODE_OFFBOARD and self._setpoint_source == "command"):
+            return
+        if tel.quat_enu_flu is None or tel.specific_force_flu is None or prev is None:
+            return
+        tilt = math.acos(min(1.0, max(-1.0, frames.quat_to_rotmat(tel.quat_enu_flu)[2, 2])))
+        f_z = float(tel.specific_force_flu[2])
+        if (abs(float(tel.v_enu[2])) > p.calibration_max_vz_m_s or tilt > p.calibration_max_tilt_rad
+                or float(np.max(np.abs(tel.omega_flu))) > p.calibration_max_rate_rad_s
+                or f_z < 0.3 * p.gravity_m_s2):
+            return
+        k = p.thrust_model_factor
+        h_meas = normalized_thrust_inverse(
+            normalized_thrust(self._last_sent_throttle, k) * p.gravity_m_s2 / f_z, k
+        )
+        dt = min(max(sample_s - prev, 0.0), 0.1)
+        alpha = dt / (p.calibration_time_constant_s + dt)
+        lo, hi = p.hover_throttle_bounds
+        self.hover_throttle = float(np.clip(self.hover_throttle + alpha * (h_meas - self.hover_throttle), lo, hi))
+
+    # ----------------------------------------------------------------- link and requests
+    def _update_link(self, t: float) -> None:
+        ok = self._last_heartbeat_s is not None and t - self._last_heartbeat_s <= self.params.link_timeout_s
+        if self._link_ok and not ok:
+            self.counters["link_lost_events"] += 1
+        self._link_ok = ok
+
+    def _own_heartbeat(self, t: float, out: list) -> None:
+        if t - self._last_own_heartbeat_s >= self.params.heartbeat_period_s:
+            self._last_own_heartbeat_s = t
+            out.append(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE, 3))
+
+    def _request_done(self, r: _Request) -> bool:
+        if r.kind == "arm":
+            return self._armed
+        if r.kind == "disarm":
+            return not self._armed
+        main, sub = r.mode
+        return self._main_mode == main and (main != PX4_MAIN_MODE_AUTO or self._sub_mode == sub)
+
+    def _pursue_requests(self, t: float, out: list) -> None:
+        p = self.params
+        for attr in ("_arm_request", "_mode_request"):
+            r: _Request | None = getattr(self, attr)
+            if r is None:
+                continue
+            if self._request_done(r):
+                setattr(self, attr, None)
+                continue
+            if not self._link_ok or t < r.next_send_s:
+                continue
+            if r.mode == MODE_OFFBOARD and (
+                self._stream_start_s is None or t - self._stream_start_s < p.offboard_prestream_s
+            ):
+                continue  # PX4 needs the setpoint stream before it accepts OFFBOARD
+            if r.attempts >= p.max_attempts:
+                self.counters["failed_requests"] += 1
+                setattr(self, attr, None)
+                continue
+            if r.attempts:
+                self.counters["command_retries"] += 1
+            r.attempts += 1
+            r.delay_s = p.retry_initial_s if r.delay_s == 0.0 else min(r.delay_s * p.retry_backoff, p.retry_max_s)
+            r.next_send_s = t + r.delay_s
+            out.append(self._command_for(r))
+
+    def _command_for(self, r: _Request):
+        if r.kind in ("arm", "disarm"):
+            return mavlink.MAVLink_command_long_message(
+                self._target_system, self._target_component, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                min(r.attempts - 1, 255), 1.0 if r.kind == "arm" else 0.0, 0, 0, 0, 0, 0, 0)
+        main, sub = r.mode
+        return mavlink.MAVLink_command_long_message(
+            self._target_system, self._target_component, mavlink.MAV_CMD_DO_SET_MODE,
+            min(r.attempts - 1, 255), float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
+            float(main), float(sub), 0, 0, 0, 0)
+
+    # ----------------------------------------------------------------- setpoints
+    def _valid_command(self, c: QuadrotorCommand | None) -> bool:
+        if c is None:
+            return False
+        try:
+            rates = np.asarray(c.body_rates, dtype=float)
+            ok = rates.shape == (3,) and np.all(np.isfinite(rates)) and _finite(c.t, c.thrust_accel)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            self.counters["rejected"] += 1
+        return bool(ok)
+
+    def _setpoint(self, t: float, command: QuadrotorCommand | None, out: list) -> None:
+        p = self.params
+        fresh = self._valid_command(command) and t - command.t <= p.stale_command_s
+        new = fresh and command.t != self._last_command_t
+        if fresh:
+            self._stale = False
+            self._stale_land_done = False
+        elif self._last_command_t is not None and not self._stale:
+            self._stale = True
+            self.counters["stale_command_events"] += 1
+        if self._stale and not self._stale_land_done and self._last_command_t is not None and (
+            t - self._last_command_t > p.stale_land_s and self._armed and not self._landed
+            and self._main_mode == PX4_MAIN_MODE_OFFBOARD
+        ):
+            self._stale_land_done = True
+            self.counters["land_requests"] += 1
+            self._mode_request = _Request("mode", MODE_LAND)
+        if not new and t - self._last_setpoint_s < 1.0 / p.setpoint_min_rate_hz - 1e-9:
+            return
+        if fresh:
+            self._last_command_t = command.t
+            throttle = self.throttle_for_accel(command.thrust_accel)
+            rates_frd = frames.flu_to_frd(command.body_rates)
+            stamp_s = command.t
+            self._setpoint_source = "command"
+        else:
+            hover = self._last_command_t is not None and not self._landed
+            throttle = self.hover_throttle if hover else p.idle_throttle
+            rates_frd = np.zeros(3)
+            stamp_s = self._tel.sample_time_s if p.use_autopilot_time else t
+            self._setpoint_source = "hover" if hover else "idle"
+        if self._stream_start_s is None:
+            self._stream_start_s = t
+        self._last_setpoint_s = t
+        self._last_sent_throttle = float(throttle)
+        out.append(mavlink.MAVLink_set_attitude_target_message(
+            int(round(max(stamp_s, 0.0) * 1000.0)) & 0xFFFFFFFF, self._target_system,
+            self._target_component, ATTITUDE_TARGET_TYPEMASK_RATES_THRUST, [1.0, 0.0, 0.0, 0.0],
+            float(rates_frd[0]), float(rates_frd[1]), float(rates_frd[2]), float(throttle)))
+
+    # ----------------------------------------------------------------- state
+    def _state(self, t: float) -> QuadrotorState | None:
+        tel = self._tel
+        if tel.quat_enu_flu is None or tel.p_enu is None:
+            return None
+        return QuadrotorState(
+            t=tel.sample_time_s if self.params.use_autopilot_time else t,
+            p_world=tel.p_enu.copy(), v_world=tel.v_enu.copy(), quat_wxyz=tel.quat_enu_flu.copy(),
+            omega_body=tel.omega_flu.copy(), armed=self._armed,
+            offboard=self._main_mode == PX4_MAIN_MODE_OFFBOARD, landed=self._landed)
+
+
+# --------------------------------------------------------------------------- I/O shell
+class MavlinkConnection:
+    """Non-blocking MAVLink-over-UDP endpoint (pymavlink codec on a plain socket).
+
+    Binds ``bind_host:bind_port``; sends to ``remote`` if given, else to the address of the
+    last datagram received (``follow_sender``, PX4 onboard-client style). Undecodable bytes are
+    counted in ``decode_errors``; send failures in ``send_errors``; nothing raises per packet.
+    """
+
+    def __init__(self, bind_host: str = "127.0.0.1", bind_port: int = 14540, *,
+                 remote: tuple[str, int] | None = None, follow_sender: bool = True,
+                 system_id: int = 1, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((bind_host, bind_port))
+        self.sock.setblocking(False)
+        self.remote = remote
+        self.follow_sender = follow_sender and remote is None
+        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._decoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._decoder.robust_parsing = True
+        self.rx_packets = 0
+        self.tx_packets = 0
+        self.decode_errors = 0
+        self.send_errors = 0
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block (select, no busy loop) until a datagram is readable or ``timeout_s`` passes."""
+        try:
+            readable, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):
+            return False
+        return bool(readable)
+
+    def receive(self, max_packets: int = 10_000) -> list:
+        """All datagrams pending now, decoded into pymavlink messages (BAD_DATA filtered out)."""
+        msgs: list = []
+        for _ in range(max_packets):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable surfaced on a UDP socket
+                continue
+            self.rx_packets += 1
+            if self.follow_sender:
+                self.remote = addr
+            try:
+                decoded = self._decoder.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - pymavlink raises various errors on garbage
+                self.decode_errors += 1
+                continue
+            for m in decoded:
+                if m.get_type() == "BAD_DATA":
+                    self.decode_errors += 1
+                else:
+                    msgs.append(m)
+        return msgs
+
+    def send(self, msgs: list) -> int:
+        """Pack and send ``msgs`` to the remote; returns how many went out."""
+        if self.remote is None:
+            return 0
+        n = 0
+        for m in msgs:
+            try:
+                self.sock.sendto(m.pack(self._encoder), self.remote)
+                n += 1
+            except (OSError, ValueError, TypeError, Exception):  # noqa: BLE001
+                self.send_errors += 1
+        self.tx_packets += n
+        return n
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def __enter__(self) -> MavlinkConnection:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,1 @@
+"""The Unitree A1 side of the stack: estimation, observer, MPC, whole-body control."""

@@ -1,0 +1,167 @@
+"""Pinocchio helpers for the A1 used by the estimator, the observer and the WBC.
+
+Conventions at this boundary: feet and joints in Unitree order (FR, FL, RR, RL), world ENU,
+body FLU, quaternions (w, x, y, z). Inside: pinocchio's free-flyer configuration
+q = [p_base (3), quat (x, y, z, w), joints (pin order)], velocity
+v = [v_base (3, base frame), omega (3, base frame), dq (pin order)].
+Foot frames are the centres of the foot spheres (radius ``a1.FOOT_RADIUS_M``).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pinocchio as pin
+
+from cabletow.models import a1
+from cabletow.types import BaseState
+
+GRAVITY_M_S2 = 9.81
+"""Standard gravity [m/s^2] (pinocchio's model uses its own 9.81 default)."""
+
+
+@functools.cache
+def a1_model() -> pin.Model:
+    """The A1 free-flyer model from the shared URDF (built once per process)."""
+    return pin.buildModelFromUrdf(str(a1.urdf_path()), pin.JointModelFreeFlyer())
+
+
+def quat_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Rotation matrix body->world of a (w, x, y, z) quaternion (normalised here)."""
+    w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (..., 3) arrays (faster than np.cross for tiny arrays)."""
+    a0, a1_, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1_ * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1_ * b0
+    return out
+
+
+def euler_zyx_to_rot(theta: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) for theta = (roll, pitch, yaw) [rad] (body->world)."""
+    r, p, y = theta
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def configuration(base: BaseState) -> tuple[np.ndarray, np.ndarray]:
+    """Pinocchio (q, v) of a :class:`BaseState` (see the module docstring)."""
+    quat = np.asarray(base.quat_wxyz, dtype=float)
+    quat = quat / np.linalg.norm(quat)
+    rot = quat_to_rot(quat)
+    q = np.empty(19)
+    q[0:3] = base.p_world
+    q[3:6] = quat[1:4]
+    q[6] = quat[0]
+    q[7:] = a1.unitree_to_pin(base.q)
+    v = np.empty(18)
+    v[0:3] = rot.T @ np.asarray(base.v_world, dtype=float)
+    v[3:6] = base.omega_body
+    v[6:] = a1.unitree_to_pin(base.dq)
+    return q, v
+
+
+def leg_velocity_columns() -> np.ndarray:
+    """(4, 3) indices into pinocchio's v of each leg's (hip, thigh, calf), Unitree leg order."""
+    return 6 + a1.UNITREE_TO_PIN.reshape(4, 3)
+
+
+class A1Kinematics:
+    """Foot positions/Jacobians in world, CoM and the dynamics terms for one configuration.
+
+    Call :meth:`update` with a BaseState (or pinocchio q, v), then read the results. Owns
+    one pinocchio ``Data``; not thread-safe.
+    """
+
+    def __init__(self, model: pin.Model | None = None) -> None:
+        self.model = a1_model() if model is None else model
+        self.data = self.model.createData()
+        self._body_data = self.model.createData()
+        self.foot_ids = [self.model.getFrameId(f) for f in a1.FOOT_FRAMES]
+        self.mass_kg = float(pin.computeTotalMass(self.model))
+        self.leg_cols = leg_velocity_columns()
+        self.q = pin.neutral(self.model)
+        self.v = np.zeros(self.model.nv)
+        self._q_body = pin.neutral(self.model)
+
+    # ------------------------------------------------------------------ world quantities
+    def update(self, q: np.ndarray, v: np.ndarray, drift: bool = False) -> None:
+        """Kinematics at (q, v): placements, joint Jacobians; with ``drift`` also the
+        second-order kinematics at zero acceleration (for :meth:`foot_drift_world`)."""
+        self.q, self.v = q, v
+        m, d = self.model, self.data
+        if drift:
+            pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+
+    def update_base(self, base: BaseState, drift: bool = False) -> None:
+        q, v = configuration(base)
+        self.update(q, v, drift)
+
+    def foot_positions_world(self) -> np.ndarray:
+        """(4, 3) foot-sphere centres, world [m]."""
+        return np.array([self.data.oMf[i].translation for i in self.foot_ids])
+
+    def foot_jacobians_world(self) -> np.ndarray:
+        """(4, 3, 18) linear foot Jacobians, LOCAL_WORLD_ALIGNED (world axes) [m/rad, -]."""
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        return np.array([pin.getFrameJacobian(self.model, self.data, i, rf)[:3]
+                         for i in self.foot_ids])
+
+    def foot_drift_world(self) -> np.ndarray:
+        """(4, 3) classical foot acceleration at zero q_ddot (J_dot q_dot), world [m/s^2].
+        Requires :meth:`update` with ``drift=True``."""
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        return np.array([pin.getFrameClassicalAcceleration(self.model, self.data, i, rf).linear
+                         for i in self.foot_ids])
+
+    def foot_velocities_world(self) -> np.ndarray:
+        """(4, 3) foot velocities, world [m/s] (J v)."""
+        return self.foot_jacobians_world() @ self.v
+
+    def com(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """CoM position and velocity, world [m], [m/s] (uses its own pass of pinocchio)."""
+        pin.centerOfMass(self.model, self.data, q, v)
+        return self.data.com[0].copy(), self.data.vcom[0].copy()
+
+    def centroidal_inertia_body(self, q: np.ndarray) -> np.ndarray:
+        """Composite rigid-body inertia about the CoM, in body axes [kg m^2] (3, 3)."""
+        v0 = np.zeros(self.model.nv)
+        pin.ccrba(self.model, self.data, q, v0)
+        i_world = self.data.Ig.inertia  # world-aligned axes at the CoM
+        rot = self.data.oMi[1].rotation
+        return rot.T @ i_world @ rot
+
+    # ------------------------------------------------------------------ body-frame legs
+    def feet_in_body(self, q_joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Leg kinematics relative to the trunk: foot positions in body axes (4, 3) [m] and,
+        per leg, the 3x3 Jacobian of that foot w.r.t. its (hip, thigh, calf) [m/rad]
+        (4, 3, 3), Unitree order. Depends on the joint angles only."""
+        m, d = self.model, self._body_data
+        qb = self._q_body
+        qb[7:] = a1.unitree_to_pin(q_joints)
+        pin.computeJointJacobians(m, d, qb)
+        pin.updateFramePlacements(m, d)
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pos = np.empty((4, 3))
+        jac = np.empty((4, 3, 3))
+        for leg, fid in enumerate(self.foot_ids):
+            pos[leg] = d.oMf[fid].translation
+            jac[leg] = pin.getFrameJacobian(m, d, fid, rf)[:3, self.leg_cols[leg]]
+        return pos, jac

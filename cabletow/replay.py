@@ -1,0 +1,151 @@
+"""Log replay: re-run nodes on the inputs recorded in an MCAP log and compare their outputs.
+
+Each node is rebuilt from the parameters the run stored in the log's ``cabletow.params``
+metadata, stepped at the times of its recorded outputs with the recorded inputs (through the
+same :class:`~cabletow.runtime.driver.NodeDriver` selection rule the live runner uses), and
+every output payload is compared with the recorded one. The first mismatch is reported with
+the fields that differ.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+from dataclasses import dataclass, field
+from typing import Any, Iterator
+
+from mcap.reader import make_reader
+
+from cabletow import channels, nodes
+from cabletow.runtime import wire
+from cabletow.runtime.driver import NodeDriver
+
+PARAMS_METADATA = "cabletow.params"
+"""MCAP metadata record: node name -> JSON of its params dataclass."""
+
+
+@dataclass
+class Mismatch:
+    node: str
+    channel: str
+    utime: int
+    index: int
+    detail: str
+
+    def __str__(self) -> str:
+        return (f"{self.node}: output #{self.index} on {self.channel} at t={self.utime / 1e6:.6f}s "
+                f"differs from the log:\n{self.detail}")
+
+
+@dataclass
+class NodeReplay:
+    node: str
+    steps: int = 0
+    compared: int = 0
+    mismatches: list[Mismatch] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.compared > 0 and not self.mismatches
+
+
+def read_log(path: str) -> tuple[list[tuple[str, bytes]], dict[str, dict[str, str]]]:
+    """All messages (channel, payload) in log order, and the metadata records."""
+    out: list[tuple[str, bytes]] = []
+    meta: dict[str, dict[str, str]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            out.append((channel.topic, bytes(message.data)))
+        try:
+            for rec in reader.iter_metadata():
+                meta[rec.name] = dict(rec.metadata)
+        except Exception:  # noqa: BLE001 - a log without a summary has no metadata index
+            pass
+    return out, meta
+
+
+def field_diff(a: bytes, b: bytes, channel: str) -> str:
+    """Human-readable difference between two payloads of ``channel``."""
+    cls = channels.type_of(channel)
+    try:
+        ma, mb = wire.decode(a, cls, check_finite=False), wire.decode(b, cls, check_finite=False)
+    except wire.DecodeError as exc:
+        return f"  (undecodable: {exc})"
+    lines = []
+    for name in cls.__slots__:
+        va, vb = getattr(ma, name), getattr(mb, name)
+        if _norm(va) != _norm(vb):
+            lines.append(f"  {name}: replayed {_short(va)} != recorded {_short(vb)}")
+    return "\n".join(lines) or "  (same fields, different encoding)"
+
+
+def _norm(v: Any) -> Any:
+    if hasattr(v, "__slots__"):
+        return tuple(_norm(getattr(v, s)) for s in v.__slots__)
+    if isinstance(v, (list, tuple)):
+        return tuple(_norm(x) for x in v)
+    return v
+
+
+def _short(v: Any) -> str:
+    s = repr(_norm(v))
+    return s if len(s) < 160 else s[:157] + "..."
+
+
+def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None) -> NodeReplay:
+    params = json.loads(params_json) if params_json else None
+    node = nodes.build(name, params)
+    driver = NodeDriver(node)
+    result = NodeReplay(name)
+    inputs = set(driver.inputs)
+    outputs = set(node.outputs)
+    recorded: dict[int, list[tuple[str, bytes]]] = collections.defaultdict(list)
+    feed: list[tuple[int, str, bytes]] = []
+    for channel, data in log:
+        if channel in outputs:
+            try:
+                msg = wire.decode(data, channels.type_of(channel), check_finite=False)
+            except wire.DecodeError:
+                continue
+            recorded[int(msg.utime)].append((channel, data))
+        if channel in inputs:
+            try:
+                utime = int(wire.decode(data, channels.type_of(channel), check_finite=False).utime)
+            except wire.DecodeError:
+                utime = -1  # still fed, so the node's reject counters match the live run
+            feed.append((utime, channel, data))
+    feed.sort(key=lambda x: x[0])
+    it = iter(feed)
+    nxt = next(it, None)
+    counters: dict[str, int] = collections.defaultdict(int)
+    for utime in sorted(recorded):
+        while nxt is not None and nxt[0] <= utime:
+            driver.on_message(nxt[1], nxt[2])
+            nxt = next(it, None)
+        produced = driver.step(utime)
+        result.steps += 1
+        for (ch_a, data_a), (ch_b, data_b) in zip(produced, recorded[utime]):
+            result.compared += 1
+            idx = counters[ch_b]
+            counters[ch_b] += 1
+            if ch_a != ch_b or data_a != data_b:
+                detail = field_diff(data_a, data_b, ch_b) if ch_a == ch_b else f"  channel {ch_a} != {ch_b}"
+                result.mismatches.append(Mismatch(name, ch_b, utime, idx, detail))
+        if len(produced) != len(recorded[utime]):
+            result.mismatches.append(Mismatch(name, "*", utime, result.steps,
+                                              f"  replay produced {len(produced)} messages, log has {len(recorded[utime])}"))
+        if result.mismatches:
+            break
+    return result
+
+
+def nodes_in_log(meta: dict[str, dict[str, str]]) -> list[str]:
+    return sorted(n for n in meta.get(PARAMS_METADATA, {}) if n in nodes.REGISTRY)
+
+
+def replay(path: str, only: list[str] | None = None) -> Iterator[NodeReplay]:
+    log, meta = read_log(path)
+    params = meta.get(PARAMS_METADATA, {})
+    for name in only or nodes_in_log(meta):
+        yield replay_node(name, log, params.get(name))

@@ -1,0 +1,73 @@
+"""Run one registered node as an OS process: what ``processes/<name>.py`` and
+``cabletow run NAME`` call, and what the systemd units start."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+from cabletow import nodes
+from cabletow.runtime.node import replace_dotted
+from cabletow.runtime.runner import LcmRunner, lcm_url
+
+
+def parse_set(pairs: list[str]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set expects KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _coerce(current, text: str):
+    if isinstance(current, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"not a boolean: {text!r}")
+    if isinstance(current, int):
+        return int(text)
+    if isinstance(current, float):
+        return float(text)
+    if isinstance(current, tuple):
+        return tuple(float(x) for x in text.split(","))
+    return text
+
+
+def apply_sets(params, sets: dict[str, str]):
+    for key, text in sets.items():
+        obj = params
+        for part in key.split("."):
+            if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
+                raise SystemExit(f"unknown parameter {key!r} for {type(params).__name__}")
+            obj = getattr(obj, part)
+        params = replace_dotted(params, key, _coerce(obj, text))
+    return params
+
+
+def main(name: str, argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=f"cabletow run {name}", description=f"Run the {name} node over LCM.")
+    ap.add_argument("--lcm-url", default=lcm_url(), help="LCM provider URL")
+    ap.add_argument("--clock", choices=["sim", "host"], default=os.environ.get("CABLETOW_CLOCK", "sim"),
+                    help="step on SIM_CLOCK ticks (simulation) or the host monotonic clock (robot)")
+    ap.add_argument("--no-lockstep", action="store_true", help="do not wait for inputs each tick")
+    ap.add_argument("--params-json", default=None, help="node parameters as JSON (from a log)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args(argv)
+    node = nodes.build(name, json.loads(args.params_json) if args.params_json else None)
+    if args.sets:
+        node = nodes.REGISTRY[name].build(dataclasses.asdict(apply_sets(node.params, parse_set(args.sets))))
+    runner = LcmRunner(node, args.lcm_url, clock=args.clock, lockstep=not args.no_lockstep)
+    runner.install_signal_handlers()
+    runner.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1], sys.argv[2:]))

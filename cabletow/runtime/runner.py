@@ -1,0 +1,207 @@
+"""The LCM shell around a node: subscriptions, clock, lockstep, publishing, status, signals.
+
+``LcmRunner(node, url).run()`` is what every ``processes/<name>.py`` calls. In simulation the
+node steps on ``SIM_CLOCK`` ticks (lockstep: it first waits, up to ``lockstep_timeout_s`` of
+wall time, for the producer ticks its inputs declare); on a robot it steps on the host's
+monotonic clock. Bad input is handled by :class:`~cabletow.runtime.driver.NodeDriver`.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import signal
+import sys
+import threading
+import time
+from typing import Callable
+
+import lcm
+
+from cabletow import channels, msgs
+from cabletow.runtime import wire
+from cabletow.runtime.driver import NodeDriver
+from cabletow.runtime.node import Node, to_utime
+from cabletow.runtime.sdnotify import SdNotify
+
+DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+QUEUE_CAPACITY = 2000
+"""Per-subscription queue [messages] (LCM's default of 30 silently drops bursts)."""
+
+
+def lcm_url() -> str:
+    return os.environ.get("LCM_DEFAULT_URL", DEFAULT_LCM_URL)
+
+
+class LcmRunner:
+    """Run one node over LCM.
+
+    clock: ``"sim"`` (step on SIM_CLOCK ticks) or ``"host"`` (monotonic clock).
+    lockstep: wait for each step's producer ticks (sim clock only).
+    pre_step / post_step: hooks for a shell that owns another link (px4_link's MAVLink).
+    """
+
+    def __init__(self, node: Node, url: str | None = None, clock: str = "sim",
+                 lockstep: bool = True, status_period_s: float = 0.5,
+                 lockstep_timeout_s: float = 2.0,
+                 pre_step: Callable[[int], None] | None = None,
+                 post_step: Callable[[int], None] | None = None,
+                 lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None):
+        self.node = node
+        self.lc = lc or lcm.LCM(url or lcm_url())
+        self.clock = clock
+        self.lockstep = lockstep and clock == "sim"
+        self.status_period_us = to_utime(status_period_s)
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self.pre_step, self.post_step = pre_step, post_step
+        self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+        self.driver = NodeDriver(node, self.log)
+        self.notify = SdNotify()
+        self.stop_event = threading.Event()
+        self.ticks: collections.deque[int] = collections.deque()
+        self.dead: set[str] = set()
+        self._timings_ms: list[float] = []
+        self._last_status_utime = -1
+        self._steps_at_status = 0
+        self._wall_at_status = time.monotonic()
+        self._status_seq = 0
+        self.clock_errors = 0
+        for spec in node.inputs:
+            sub = self.lc.subscribe(spec.channel, self._on_input)
+            sub.set_queue_capacity(QUEUE_CAPACITY)
+        if self.clock == "sim":
+            self.lc.subscribe("SIM_CLOCK", self._on_clock).set_queue_capacity(QUEUE_CAPACITY)
+        self.lc.subscribe("PARAM_REQUEST", self._on_param).set_queue_capacity(100)
+
+    # -- handlers --------------------------------------------------------------------------------
+    def _on_input(self, channel: str, data: bytes) -> None:
+        if self.driver.on_message(channel, data) is not None:
+            self.dead.discard(channel)
+
+    def _on_clock(self, channel: str, data: bytes) -> None:
+        try:
+            tick = wire.decode(data, msgs.sim_clock_t)
+        except wire.DecodeError:
+            self.clock_errors += 1
+            return
+        if self.ticks and tick.utime <= self.ticks[-1]:
+            return
+        self.ticks.append(int(tick.utime))
+
+    def _on_param(self, channel: str, data: bytes) -> None:
+        try:
+            req = wire.decode(data, msgs.param_request_t)
+        except wire.DecodeError:
+            return
+        if req.process not in (self.node.name, "*"):
+            return
+        resp = msgs.param_response_t()
+        resp.seq = req.seq
+        resp.process = self.node.name
+        try:
+            if req.action == 2:
+                lo, hi = self.node.param_bounds(req.name)
+                if not (lo <= req.value <= hi):
+                    raise ValueError(f"{req.name}={req.value} outside [{lo}, {hi}]")
+                self.node.set_param(req.name, req.value)
+            names = list(self.node.tunable) if req.action == 0 else [req.name]
+            values = [self.node.get_param(n) for n in names]
+            bounds = [self.node.param_bounds(n) for n in names]
+            resp.ok = True
+            resp.n = len(names)
+            resp.names = names
+            resp.values = values
+            resp.min_values = [b[0] for b in bounds]
+            resp.max_values = [b[1] for b in bounds]
+        except (KeyError, ValueError, TypeError) as exc:
+            resp.ok = False
+            resp.error = str(exc)
+        resp.utime = self.ticks[-1] if self.ticks else 0
+        self.lc.publish("PARAM_RESPONSE", resp.encode())
+
+    # -- loop ------------------------------------------------------------------------------------
+    def install_signal_handlers(self) -> None:
+        def stop(signum, frame):  # noqa: ARG001
+            self.stop_event.set()
+        signal.signal(signal.SIGINT, stop)
+        signal.signal(signal.SIGTERM, stop)
+
+    def run(self) -> None:
+        self.notify.ready(f"{self.node.name} running")
+        try:
+            if self.clock == "sim":
+                self._run_sim()
+            else:
+                self._run_host()
+        finally:
+            self.notify.stopping()
+
+    def _run_sim(self) -> None:
+        while not self.stop_event.is_set():
+            if not self.ticks:
+                self.lc.handle_timeout(50)
+                continue
+            utime = self.ticks.popleft()
+            if not self.driver.due(utime):
+                continue
+            if self.lockstep:
+                self._wait_inputs(utime)
+            self._step(utime)
+
+    def _wait_inputs(self, utime: int) -> None:
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        while not self.stop_event.is_set():
+            missing = self.driver.missing(utime, self.dead)
+            if not missing:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.driver.counters.lockstep_timeouts += 1
+                self.dead.update(missing)
+                self.log(f"{self.node.name}: lockstep wait timed out at t={utime / 1e6:.3f}s "
+                         f"for {', '.join(missing)}; stepping without them")
+                return
+            self.lc.handle_timeout(max(1, int(remaining * 1000)))
+
+    def _run_host(self) -> None:
+        period_us = to_utime(self.node.period_s)
+        next_tick = (time.monotonic_ns() // 1000 // period_us + 1) * period_us
+        while not self.stop_event.is_set():
+            now = time.monotonic_ns() // 1000
+            if now < next_tick:
+                self.lc.handle_timeout(max(1, (next_tick - now) // 1000))
+                continue
+            self._step(next_tick)
+            next_tick += period_us
+            if next_tick < now:  # fell behind: skip missed ticks, count them
+                missed = (now - next_tick) // period_us + 1
+                self.driver.counters.deadline_misses += int(missed)
+                next_tick += missed * period_us
+
+    def _step(self, utime: int) -> None:
+        start = time.perf_counter()
+        if self.pre_step:
+            self.pre_step(utime)
+        for channel, data in self.driver.step(utime):
+            self.lc.publish(channel, data)
+        if self.post_step:
+            self.post_step(utime)
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        self._timings_ms.append(elapsed_ms)
+        if elapsed_ms > self.node.period_s * 1e3:
+            self.driver.counters.deadline_misses += 1
+        if utime - self._last_status_utime >= self.status_period_us:
+            self._publish_status(utime)
+
+    def _publish_status(self, utime: int) -> None:
+        wall = time.monotonic()
+        steps = self.driver.counters.steps
+        rate = (steps - self._steps_at_status) / max(wall - self._wall_at_status, 1e-6)
+        status = self.driver.status_message(utime, os.getpid(), self._timings_ms, rate)
+        status.seq = self._status_seq
+        self._status_seq += 1
+        self.lc.publish(channels.status_channel(self.node.name), status.encode())
+        self._timings_ms = []
+        self._last_status_utime = utime
+        self._steps_at_status, self._wall_at_status = steps, wall
+        self.notify.watchdog()

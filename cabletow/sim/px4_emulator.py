@@ -1,0 +1,652 @@
+"""A PX4 stand-in for the sim plant: MAVLink like PX4 SITL on the onboard link, plus the inner loops.
+
+Two parts:
+
+* :class:`Px4Logic` — pure: the commander state machine (arming, modes, offboard-loss failsafe,
+  land detector, auto-disarm), the MAVLink command/setpoint handling, the telemetry streams and
+  the controllers (body-rate PID at every physics call; a cascaded position controller for
+  HOLD/POSCTL and AUTO.LAND). Time is the simulation time ``t`` [s] passed in; PX4's
+  ``time_boot_ms``/``time_usec`` are derived from it (boot at t = 0).
+* :class:`Px4Emulator` — the I/O shell: a non-blocking UDP socket bound to 127.0.0.1:14580 that
+  sends to 127.0.0.1:14540 (PX4 SITL's onboard ports, ``mavlink start -u 14580 -o 14540 -m
+  onboard``), using the pymavlink codec.
+
+Sim-plant use per physics step (1 kHz) at time t, true state x, specific force f_body::
+
+    emu.observe(t, x, f_body)        # telemetry is sampled from this
+    emu.poll(t)                      # read MAVLink, answer commands, send due streams
+    if lockstep and control tick:    # wait for the setpoint computed from this tick's state
+        while emu.last_setpoint_time_boot_ms < tick_ms and emu.wait_for_input(timeout):
+            emu.poll(t)
+    thrust_n, torque_body_nm = emu.update(t)     # apply along body +z / about body FLU axes
+
+Thrust curve (the physical truth the emulator applies; PX4's THR_MDL_FAC family):
+``thrust_n = 4 rotor_max_thrust_n (k u^2 + (1 - k) u)`` for throttle u in [0, 1], with k chosen
+so that ``u = hover_throttle`` (MPC_THR_HOVER) exactly hovers ``model.mass_kg``:
+k = (h - r) / (h - h^2), r = m g / (4 rotor_max). Defaults: h = 0.5, r = 0.401, k = 0.395.
+
+Default stream rates are PX4's for an onboard-mode link (``mavlink_main.cpp``,
+MAVLINK_MODE_ONBOARD): HIGHRES_IMU 50 Hz, ATTITUDE_QUATERNION 50 Hz, ATTITUDE 100 Hz,
+LOCAL_POSITION_NED 30 Hz, EXTENDED_SYS_STATE 5 Hz, HEARTBEAT 1 Hz. MAV_CMD_SET_MESSAGE_INTERVAL
+(param1 message id, param2 interval [us], -1 disables, 0 restores the default) changes them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from cabletow import frames
+from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
+from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
+from cabletow.quadrotor.px4_link import (
+    ATTITUDE_TARGET_TYPEMASK_RATES_THRUST,
+    FORCE_DISARM_MAGIC,
+    MODE_LAND,
+    MODE_LOITER,
+    MODE_OFFBOARD,
+    MODE_POSCTL,
+    MavlinkConnection,
+    PX4_MAIN_MODE_AUTO,
+    encode_custom_mode,
+    mode_name,
+    normalized_thrust,
+    normalized_thrust_inverse,
+    thrust_model_factor_for_hover,
+)
+from cabletow.types import QuadrotorState
+
+_DEFAULT_STREAMS_HZ = (
+    ("HEARTBEAT", 1.0),
+    ("HIGHRES_IMU", 50.0),
+    ("ATTITUDE_QUATERNION", 50.0),
+    ("ATTITUDE", 100.0),
+    ("LOCAL_POSITION_NED", 30.0),
+    ("EXTENDED_SYS_STATE", 5.0),
+)
+_STREAM_IDS = {
+    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+    "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+}
+_SUPPORTED_MODES = (MODE_POSCTL, MODE_OFFBOARD, MODE_LOITER, MODE_LAND)
+_RATE_FIELDS_IGNORE = (
+    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+    | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+)
+
+
+@dataclass(frozen=True)
+class Px4EmulatorParams:
+    """Parameters of the emulated autopilot (PX4 parameter names in the docs)."""
+
+    system_id: int = 1
+    """MAVLink system id of the vehicle."""
+    component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
+    """MAVLink component id of the autopilot (1)."""
+    hover_throttle: float = 0.5
+    """MPC_THR_HOVER: throttle [0..1] that hovers ``model.mass_kg``; fixes the thrust curve."""
+    idle_throttle: float = 0.05
+    """Throttle while armed on the ground in HOLD/LAND (MPC_THR_MIN-like) [0..1]."""
+    # body-rate controller: torque = J (P e + I ∫e - D d(omega)/dt), per FLU axis
+    rate_p_1_s: tuple[float, float, float] = (20.0, 20.0, 10.0)
+    """Rate P gain [1/s] (angular acceleration per rate error)."""
+    rate_i_1_s2: tuple[float, float, float] = (10.0, 10.0, 5.0)
+    """Rate I gain [1/s^2]."""
+    rate_d: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Rate D gain on the measured angular acceleration [-]."""
+    rate_integrator_limit_rad_s2: tuple[float, float, float] = (20.0, 20.0, 10.0)
+    """|I term| limit [rad/s^2]."""
+    max_torque_nm: tuple[float, float, float] = (2.0, 2.0, 0.4)
+    """Body torque limits [N·m]."""
+    rate_control_period_s: float = 0.0
+    """Run the rate loop when this long has passed since its last run [s]; 0 = every update."""
+    # attitude and position control (HOLD / POSCTL / AUTO.LAND)
+    att_p_1_s: tuple[float, float, float] = (6.5, 6.5, 2.8)
+    """MC_ROLL_P, MC_PITCH_P, MC_YAW_P: rate setpoint per attitude error [1/s]."""
+    pos_p_xy_1_s: float = 0.95
+    """MPC_XY_P [1/s]."""
+    pos_p_z_1_s: float = 1.0
+    """MPC_Z_P [1/s]."""
+    vel_p_xy_1_s: float = 1.8
+    """MPC_XY_VEL_P_ACC [1/s]."""
+    vel_p_z_1_s: float = 4.0
+    """MPC_Z_VEL_P_ACC [1/s]."""
+    vel_i_xy_1_s2: float = 0.4
+    """MPC_XY_VEL_I_ACC [1/s^2]."""
+    vel_i_z_1_s2: float = 2.0
+    """MPC_Z_VEL_I_ACC [1/s^2]."""
+    vel_integrator_limit_m_s2: float = 4.0
+    """|velocity I term| limit [m/s^2]."""
+    vel_max_xy_m_s: float = 2.0
+    """MPC_XY_VEL_MAX [m/s]."""
+    vel_max_up_m_s: float = 1.0
+    """MPC_Z_VEL_MAX_UP [m/s]."""
+    vel_max_down_m_s: float = 1.0
+    """MPC_Z_VEL_MAX_DN [m/s]."""
+    max_tilt_rad: float = 0.6
+    """MPC_TILTMAX_AIR [rad]."""
+    land_speed_m_s: float = 0.7
+    """MPC_LAND_SPEED: AUTO.LAND descent rate [m/s]."""
+    # commander
+    offboard_loss_timeout_s: float = 1.0
+    """COM_OF_LOSS_T: no setpoint for longer than this in OFFBOARD => failsafe [s]."""
+    offboard_loss_action: str = "hold"
+    """COM_OBL_RC_ACT: "hold" (AUTO.LOITER, position hold) or "land" (AUTO.LAND)."""
+    offboard_signal_window_s: float = 0.5
+    """Window over which the setpoint rate is measured for entering OFFBOARD [s]."""
+    offboard_min_rate_hz: float = 2.0
+    """OFFBOARD is entered/armed-into only with a setpoint rate above this [Hz]."""
+    arm_max_tilt_rad: float = 0.5
+    """Arming is denied above this tilt [rad]."""
+    disarm_land_s: float = 2.0
+    """COM_DISARM_LAND: auto-disarm this long after landing [s]."""
+    disarm_preflight_s: float = 10.0
+    """COM_DISARM_PRFLT: auto-disarm if not taken off this long after arming [s]."""
+    takeoff_thrust_ratio: float = 1.0
+    """Land detector: thrust above this fraction of the weight => in air [-]."""
+    landed_max_thrust_ratio: float = 0.7
+    """Land detector: thrust below this fraction of the weight ... [-]"""
+    landed_max_vz_m_s: float = 0.25
+    """... and |vertical speed| below this ... [m/s]"""
+    landed_time_s: float = 0.3
+    """... for this long => landed [s]."""
+    max_dt_s: float = 0.02
+    """Controller time steps are clamped to [0, max_dt_s] [s]."""
+    stream_rates_hz: tuple[tuple[str, float], ...] = _DEFAULT_STREAMS_HZ
+    """Default telemetry streams (name, rate [Hz])."""
+
+
+@dataclass
+class _Setpoint:
+    rates_flu: np.ndarray
+    throttle: float
+    time_boot_ms: int
+    received_s: float
+
+
+class Px4Logic:
+    """The emulated PX4 (pure). See the module doc for the call sequence.
+
+    ``observe(t, state, specific_force_body)`` stores the true state (world ENU, body FLU) and
+    the specific force [m/s^2] (body FLU, +9.81 on z at rest); ``handle_message(t, msg)`` digests
+    one MAVLink message and returns the replies; ``due_messages(t)`` returns the telemetry due at
+    ``t``; ``update(t)`` runs commander and controllers and returns
+    ``(thrust_n, torque_body_nm)``: collective thrust along body +z [N] and body torque FLU [N·m].
+    """
+
+    def __init__(self, params: Px4EmulatorParams | None = None,
+                 model: QuadrotorModel = DEFAULT_QUADROTOR) -> None:
+        self.params = p = params or Px4EmulatorParams()
+        self.model = model
+        self.weight_n = model.mass_kg * GRAVITY_M_S2
+        self.max_thrust_n = 4.0 * model.rotor_max_thrust_n
+        self.thrust_model_factor = thrust_model_factor_for_hover(
+            p.hover_throttle, self.weight_n / self.max_thrust_n)
+        if p.offboard_loss_action not in ("hold", "land"):
+            raise ValueError("offboard_loss_action must be 'hold' or 'land'")
+        self._inertia = np.asarray(model.inertia_kg_m2, dtype=float)
+        # commander
+        self.armed = False
+        self.mode: tuple[int, int] = MODE_POSCTL
+        self.landed = True
+        self.failsafe = False
+        self._takeoff_seen = False
+        self._arm_time_s = 0.0
+        self._landed_since_s = 0.0
+        self._low_thrust_time_s = 0.0
+        self._hold_target: np.ndarray | None = None
+        self._hold_yaw = 0.0
+        # setpoints
+        self._setpoint: _Setpoint | None = None
+        self._sp_rx_times: deque[float] = deque()
+        # vehicle
+        self._state: QuadrotorState | None = None
+        self._specific_force = np.array([0.0, 0.0, GRAVITY_M_S2])
+        # controllers
+        self._t_prev: float | None = None
+        self._rate_int = np.zeros(3)
+        self._vel_int = np.zeros(3)
+        self._omega_prev: np.ndarray | None = None
+        self._last_rate_run_s = -math.inf
+        self._torque = np.zeros(3)
+        self._thrust_n = 0.0
+        # streams
+        self._default_interval = {n: 1.0 / hz for n, hz in p.stream_rates_hz if hz > 0}
+        self._interval = dict(self._default_interval)
+        self._next_due = {n: 0.0 for n in _STREAM_IDS}
+        self._outbox: list = []
+        self.counters = {"setpoints": 0, "rejected": 0, "commands": 0, "failsafes": 0}
+
+    # ----------------------------------------------------------------- thrust curve
+    def throttle_to_thrust_n(self, throttle: float) -> float:
+        """Collective thrust [N] at throttle u [0..1]: 4 rotor_max (k u^2 + (1 - k) u)."""
+        return self.max_thrust_n * normalized_thrust(throttle, self.thrust_model_factor)
+
+    def thrust_n_to_throttle(self, thrust_n: float) -> float:
+        """Throttle [0..1] giving ``thrust_n`` [N] (clipped to the achievable range)."""
+        return normalized_thrust_inverse(thrust_n / self.max_thrust_n, self.thrust_model_factor)
+
+    # ----------------------------------------------------------------- public state
+    @property
+    def mode_name(self) -> str:
+        return mode_name(*self.mode)
+
+    @property
+    def last_setpoint_time_boot_ms(self) -> int:
+        """``time_boot_ms`` of the latest accepted SET_ATTITUDE_TARGET (-1 if none yet)."""
+        return self._setpoint.time_boot_ms if self._setpoint is not None else -1
+
+    def setpoint_rate_hz(self, t: float) -> float:
+        """Accepted setpoints per second over the last ``offboard_signal_window_s``."""
+        w = self.params.offboard_signal_window_s
+        while self._sp_rx_times and self._sp_rx_times[0] < t - w:
+            self._sp_rx_times.popleft()
+        return len(self._sp_rx_times) / w
+
+    def stream_interval_s(self, name: str) -> float | None:
+        """Current interval of stream ``name`` [s], None when disabled."""
+        return self._interval.get(name)
+
+    # ----------------------------------------------------------------- plant side
+    def observe(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None) -> None:
+        """Store the true state and body specific force [m/s^2] sampled at ``t`` [s]."""
+        self._state = state
+        if specific_force_body is not None:
+            self._specific_force = np.asarray(specific_force_body, dtype=float)
+
+    def update(self, t: float, state: QuadrotorState | None = None,
+               specific_force_body: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+        """Commander + controllers at ``t`` [s] -> (thrust_n [N], torque_body_nm FLU [N·m])."""
+        if state is not None:
+            self.observe(t, state, specific_force_body)
+        p = self.params
+        dt = 0.0 if self._t_prev is None else min(max(t - self._t_prev, 0.0), p.max_dt_s)
+        self._t_prev = t
+        x = self._state
+        if x is None:
+            return 0.0, np.zeros(3)
+        self._check_offboard_loss(t)
+        if not self.armed:
+            self._rate_int[:] = 0.0
+            self._vel_int[:] = 0.0
+            self._thrust_n, self._torque = 0.0, np.zeros(3)
+            return 0.0, np.zeros(3)
+
+        if self.mode == MODE_OFFBOARD and self._setpoint is not None:
+            throttle, rate_sp = self._setpoint.throttle, self._setpoint.rates_flu
+        elif self.landed:
+            throttle, rate_sp = p.idle_throttle, np.zeros(3)
+        else:
+            throttle, rate_sp = self._position_control(x, dt, descend=self.mode == MODE_LAND)
+        thrust_n = self.throttle_to_thrust_n(throttle)
+        self._land_detector(t, x, thrust_n, dt)
+        self._auto_disarm(t)
+        if not self.armed:
+            self._thrust_n, self._torque = 0.0, np.zeros(3)
+            return 0.0, np.zeros(3)
+        if t - self._last_rate_run_s >= p.rate_control_period_s - 1e-9:
+            self._torque = self._rate_control(x.omega_body, rate_sp, t - self._last_rate_run_s
+                                              if math.isfinite(self._last_rate_run_s) else dt)
+            self._last_rate_run_s = t
+        self._thrust_n = thrust_n
+        return thrust_n, self._torque.copy()
+
+    # ----------------------------------------------------------------- controllers
+    def _rate_control(self, omega: np.ndarray, rate_sp: np.ndarray, dt: float) -> np.ndarray:
+        """Body-rate PID (FLU): torque = J (P e + I ∫e - D d(omega)/dt), clamped."""
+        p = self.params
+        dt = min(max(dt, 0.0), p.max_dt_s)
+        omega = np.asarray(omega, dtype=float)
+        err = np.asarray(rate_sp, dtype=float) - omega
+        if not self.landed and dt > 0.0:
+            lim = np.asarray(p.rate_integrator_limit_rad_s2)
+            self._rate_int = np.clip(self._rate_int + np.asarray(p.rate_i_1_s2) * err * dt, -lim, lim)
+        elif self.landed:
+            self._rate_int[:] = 0.0
+        domega = np.zeros(3) if (self._omega_prev is None or dt <= 0.0) else (omega - self._omega_prev) / dt
+        self._omega_prev = omega.copy()
+        acc = np.asarray(p.rate_p_1_s) * err + self._rate_int - np.asarray(p.rate_d) * domega
+        lim_t = np.asarray(p.max_torque_nm)
+        return np.clip(self._inertia * acc, -lim_t, lim_t)
+
+    def _position_control(self, x: QuadrotorState, dt: float, descend: bool) -> tuple[float, np.ndarray]:
+        """Cascaded position -> velocity -> thrust vector -> attitude controller (ENU).
+
+        Returns (throttle [0..1], body-rate setpoint FLU [rad/s]).
+        """
+        p = self.params
+        if self._hold_target is None:
+            self._capture_hold(x)
+        pos = np.asarray(x.p_world, dtype=float)
+        vel = np.asarray(x.v_world, dtype=float)
+        e_p = self._hold_target - pos
+        v_sp = np.array([p.pos_p_xy_1_s * e_p[0], p.pos_p_xy_1_s * e_p[1], p.pos_p_z_1_s * e_p[2]])
+        n_xy = float(np.hypot(v_sp[0], v_sp[1]))
+        if n_xy > p.vel_max_xy_m_s:
+            v_sp[:2] *= p.vel_max_xy_m_s / n_xy
+        v_sp[2] = -p.land_speed_m_s if descend else float(np.clip(v_sp[2], -p.vel_max_down_m_s, p.vel_max_up_m_s))
+        e_v = v_sp - vel
+        gains_i = np.array([p.vel_i_xy_1_s2, p.vel_i_xy_1_s2, p.vel_i_z_1_s2])
+        lim = p.vel_integrator_limit_m_s2
+        self._vel_int = np.clip(self._vel_int + gains_i * e_v * dt, -lim, lim)
+        acc = np.array([p.vel_p_xy_1_s, p.vel_p_xy_1_s, p.vel_p_z_1_s]) * e_v + self._vel_int
+        f = self.model.mass_kg * (acc + np.array([0.0, 0.0, GRAVITY_M_S2]))
+        f[2] = max(f[2], 0.1 * self.weight_n)
+        f_xy_max = f[2] * math.tan(p.max_tilt_rad)
+        n_fxy = float(np.hypot(f[0], f[1]))
+        if n_fxy > f_xy_max:
+            f[:2] *= f_xy_max / n_fxy
+        z_des = f / np.linalg.norm(f)
+        x_c = np.array([math.cos(self._hold_yaw), math.sin(self._hold_yaw), 0.0])
+        y_b = np.cross(z_des, x_c)
+        y_b /= np.linalg.norm(y_b)
+        r_des = np.column_stack([np.cross(y_b, z_des), y_b, z_des])
+        q = frames.quat_normalize(x.quat_wxyz)
+        r = frames.quat_to_rotmat(q)
+        thrust_n = max(float(f @ r[:, 2]), 0.0)
+        # attitude error (body): rate_sp = P * vee(R^T R_des - R_des^T R) / 2 (small-angle axis)
+        e_r = r.T @ r_des
+        err = 0.5 * np.array([e_r[2, 1] - e_r[1, 2], e_r[0, 2] - e_r[2, 0], e_r[1, 0] - e_r[0, 1]])
+        rmax = np.asarray(self.model.max_body_rate_rad_s)
+        rate_sp = np.clip(np.asarray(p.att_p_1_s) * err, -rmax, rmax)
+        return self.thrust_n_to_throttle(thrust_n), rate_sp
+
+    def _capture_hold(self, x: QuadrotorState) -> None:
+        self._hold_target = np.asarray(x.p_world, dtype=float).copy()
+        self._hold_yaw = frames.quat_to_euler_zyx(frames.quat_normalize(x.quat_wxyz))[2]
+        self._vel_int[:] = 0.0
+
+    # ----------------------------------------------------------------- commander
+    def _set_mode(self, mode: tuple[int, int]) -> None:
+        if mode != self.mode and mode != MODE_OFFBOARD and self._state is not None:
+            self._capture_hold(self._state)
+        self.mode = mode
+
+    def _check_offboard_loss(self, t: float) -> None:
+        if self.mode != MODE_OFFBOARD or not self.armed:
+            return
+        last = self._setpoint.received_s if self._setpoint is not None else -math.inf
+        if t - last > self.params.offboard_loss_timeout_s:
+            self.failsafe = True
+            self.counters["failsafes"] += 1
+            action = self.params.offboard_loss_action
+            self._set_mode(MODE_LAND if action == "land" else MODE_LOITER)
+            self._say(mavlink.MAV_SEVERITY_WARNING, f"Failsafe: offboard lost, {action}")
+
+    def _land_detector(self, t: float, x: QuadrotorState, thrust_n: float, dt: float) -> None:
+        p = self.params
+        vz = float(x.v_world[2])
+        if self.landed:
+            if thrust_n > p.takeoff_thrust_ratio * self.weight_n:
+                self.landed = False
+                self._takeoff_seen = True
+                self._low_thrust_time_s = 0.0
+            return
+        if thrust_n < p.landed_max_thrust_ratio * self.weight_n and abs(vz) < p.landed_max_vz_m_s:
+            self._low_thrust_time_s += dt
+            if self._low_thrust_time_s >= p.landed_time_s:
+                self.landed = True
+                self._landed_since_s = t
+                self._rate_int[:] = 0.0
+                self._vel_int[:] = 0.0
+        else:
+            self._low_thrust_time_s = 0.0
+
+    def _auto_disarm(self, t: float) -> None:
+        p = self.params
+        if not (self.armed and self.landed):
+            return
+        if (self._takeoff_seen and t - self._landed_since_s >= p.disarm_land_s) or (
+            not self._takeoff_seen and t - self._arm_time_s >= p.disarm_preflight_s
+        ):
+            self._disarm()
+            self._say(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto disarm on land")
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self.failsafe = False
+        self._rate_int[:] = 0.0
+        self._vel_int[:] = 0.0
+
+    def _say(self, severity: int, text: str) -> None:
+        self._outbox.append(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    # ----------------------------------------------------------------- MAVLink in
+    def handle_message(self, t: float, msg) -> list:
+        """Digest one received message at ``t`` [s]; returns the replies (COMMAND_ACK, ...)."""
+        try:
+            mtype = msg.get_type()
+            if mtype == "SET_ATTITUDE_TARGET":
+                self._on_setpoint(t, msg)
+                return []
+            if mtype == "COMMAND_LONG":
+                if msg.target_system not in (0, self.params.system_id):
+                    return []
+                return self._on_command(t, msg)
+        except (AttributeError, TypeError, ValueError):
+            self.counters["rejected"] += 1
+        return []
+
+    def _on_setpoint(self, t: float, msg) -> None:
+        if msg.target_system not in (0, self.params.system_id):
+            return
+        vals = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
+        if (not all(math.isfinite(v) for v in vals)
+                or not msg.type_mask & ATTITUDE_TARGET_TYPEMASK_RATES_THRUST
+                or msg.type_mask & _RATE_FIELDS_IGNORE):
+            self.counters["rejected"] += 1  # only rates + thrust setpoints are supported
+            return
+        rates_flu = frames.frd_to_flu(np.array(vals[:3], dtype=float))
+        self._setpoint = _Setpoint(rates_flu, min(max(float(msg.thrust), 0.0), 1.0),
+                                   int(msg.time_boot_ms), t)
+        self._sp_rx_times.append(t)
+        self.counters["setpoints"] += 1
+
+    def _ack(self, msg, result: int, reason: str = "") -> list:
+        out = [mavlink.MAVLink_command_ack_message(
+            msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())]
+        if reason:
+            out.append(mavlink.MAVLink_statustext_message(
+                mavlink.MAV_SEVERITY_CRITICAL, reason.encode()[:50]))
+        return out
+
+    def _on_command(self, t: float, msg) -> list:
+        self.counters["commands"] += 1
+        params = (msg.param1, msg.param2, msg.param3)
+        if not all(math.isfinite(v) for v in params):
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Command rejected: non-finite params")
+        if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._on_arm(t, msg)
+        if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            return self._on_set_mode(t, msg)
+        if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self._on_message_interval(t, msg)
+        return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _on_arm(self, t: float, msg) -> list:
+        force = abs(msg.param2 - FORCE_DISARM_MAGIC) < 0.5
+        if msg.param1 > 0.5:
+            if self.armed:
+                return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+            x = self._state
+            if x is None:
+                return self._ack(msg, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no state")
+            if not force:
+                tilt = math.acos(min(1.0, frames.quat_to_rotmat(frames.quat_normalize(x.quat_wxyz))[2, 2]))
+                if tilt > self.params.arm_max_tilt_rad:
+                    return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Arming denied: vehicle tilted")
+                if not self.landed:
+                    return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Arming denied: not landed")
+                if self.mode == MODE_OFFBOARD and self.setpoint_rate_hz(t) <= self.params.offboard_min_rate_hz:
+                    return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Arming denied: no offboard signal")
+            self.armed = True
+            self.failsafe = False
+            self._takeoff_seen = False
+            self._arm_time_s = t
+            self._rate_int[:] = 0.0
+            self._vel_int[:] = 0.0
+            self._capture_hold(x)
+            return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        if not self.armed:
+            return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        if not self.landed and not force:
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Disarming denied: not landed")
+        self._disarm()
+        return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+
+    def _on_set_mode(self, t: float, msg) -> list:
+        if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, "Only custom modes supported")
+        main, sub = int(msg.param2), int(msg.param3)
+        mode = (main, sub if main == PX4_MAIN_MODE_AUTO else 0)
+        if mode not in _SUPPORTED_MODES:
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, f"Mode {mode_name(*mode)} unsupported")
+        if mode == MODE_OFFBOARD and self.setpoint_rate_hz(t) <= self.params.offboard_min_rate_hz:
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Switching to Offboard denied: no signal")
+        if mode != self.mode:
+            self.failsafe = False
+        self._set_mode(mode)
+        return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+
+    def _on_message_interval(self, t: float, msg) -> list:
+        names = {v: k for k, v in _STREAM_IDS.items()}
+        name = names.get(int(msg.param1))
+        if name is None:
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED)
+        us = float(msg.param2)
+        if us < 0:
+            self._interval.pop(name, None)
+        elif us == 0:
+            if name in self._default_interval:
+                self._interval[name] = self._default_interval[name]
+            else:
+                self._interval.pop(name, None)
+        else:
+            self._interval[name] = max(us * 1e-6, 1e-3)
+        self._next_due[name] = t
+        return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+
+    # ----------------------------------------------------------------- MAVLink out
+    def due_messages(self, t: float) -> list:
+        """Status texts and the telemetry streams due at ``t`` [s], ready to send."""
+        out, self._outbox = self._outbox, []
+        for name, interval in self._interval.items():
+            if self._next_due[name] > t + 1e-9:
+                continue
+            nxt = self._next_due[name] + interval
+            self._next_due[name] = nxt if nxt > t else t + interval
+            m = self._build(name, t)
+            if m is not None:
+                out.append(m)
+        return out
+
+    def heartbeat(self) -> mavlink.MAVLink_heartbeat_message:
+        """HEARTBEAT as PX4 sends it (PX4 autopilot, quadrotor, custom mode main/sub)."""
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode == MODE_POSCTL:
+            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        else:
+            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        status = (mavlink.MAV_STATE_CRITICAL if self.failsafe
+                  else mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
+            encode_custom_mode(*self.mode), status, 3)
+
+    def _build(self, name: str, t: float):
+        if name == "HEARTBEAT":
+            return self.heartbeat()
+        x = self._state
+        if x is None:
+            return None
+        ms = int(round(t * 1e3)) & 0xFFFFFFFF
+        if name == "EXTENDED_SYS_STATE":
+            landed_state = (mavlink.MAV_LANDED_STATE_ON_GROUND if self.landed
+                            else mavlink.MAV_LANDED_STATE_LANDING if self.mode == MODE_LAND and self.armed
+                            else mavlink.MAV_LANDED_STATE_IN_AIR)
+            return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed_state)
+        q_ned = frames.quat_enu_flu_to_ned_frd(frames.quat_normalize(x.quat_wxyz))
+        w_frd = frames.flu_to_frd(x.omega_body)
+        if name == "ATTITUDE_QUATERNION":
+            return mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q_ned), *map(float, w_frd))
+        if name == "ATTITUDE":
+            roll, pitch, yaw = frames.quat_to_euler_zyx(q_ned)
+            return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, *map(float, w_frd))
+        if name == "LOCAL_POSITION_NED":
+            pn, vn = frames.enu_to_ned(x.p_world), frames.enu_to_ned(x.v_world)
+            return mavlink.MAVLink_local_position_ned_message(ms, *map(float, pn), *map(float, vn))
+        if name == "HIGHRES_IMU":
+            a = frames.flu_to_frd(self._specific_force)
+            return mavlink.MAVLink_highres_imu_message(
+                int(round(t * 1e6)), *map(float, a), *map(float, w_frd),
+                0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b111111)
+        return None
+
+
+class Px4Emulator:
+    """I/O shell around :class:`Px4Logic`: one non-blocking UDP socket, pymavlink codec.
+
+    Binds ``bind`` (default 127.0.0.1:14580) and sends everything to ``remote`` (default
+    127.0.0.1:14540), as PX4 SITL's onboard link does. Never blocks except in
+    :meth:`wait_for_input`.
+    """
+
+    def __init__(self, params: Px4EmulatorParams | None = None, model: QuadrotorModel = DEFAULT_QUADROTOR,
+                 *, bind: tuple[str, int] = ("127.0.0.1", 14580),
+                 remote: tuple[str, int] = ("127.0.0.1", 14540)) -> None:
+        self.logic = Px4Logic(params, model)
+        p = self.logic.params
+        self.conn = MavlinkConnection(bind[0], bind[1], remote=remote, follow_sender=False,
+                                      system_id=p.system_id, component_id=p.component_id)
+
+    @property
+    def last_setpoint_time_boot_ms(self) -> int:
+        """``time_boot_ms`` of the latest accepted SET_ATTITUDE_TARGET (-1 if none yet)."""
+        return self.logic.last_setpoint_time_boot_ms
+
+    def wait_for_input(self, timeout_s: float) -> bool:
+        """Sleep in select() until a datagram is readable or ``timeout_s`` [s] passes."""
+        return self.conn.wait(timeout_s)
+
+    def observe(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None) -> None:
+        self.logic.observe(t, state, specific_force_body)
+
+    def poll(self, t: float) -> int:
+        """Read all pending MAVLink, send the replies and the streams due at ``t``; returns #sent."""
+        out: list = []
+        for m in self.conn.receive():
+            out += self.logic.handle_message(t, m)
+        out += self.logic.due_messages(t)
+        return self.conn.send(out)
+
+    def update(self, t: float, state: QuadrotorState | None = None,
+               specific_force_body: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+        return self.logic.update(t, state, specific_force_body)
+
+    def step(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None
+             ) -> tuple[float, np.ndarray]:
+        """observe + poll + update (no lockstep waiting)."""
+        self.observe(t, state, specific_force_body)
+        self.poll(t)
+        return self.update(t)
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def __enter__(self) -> Px4Emulator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
