@@ -1,12 +1,20 @@
 """Queue overflow and memq composition."""
 
+import pathlib
+import subprocess
+import sys
+
 import lcm
+import pytest
 
 from cabletow import msgs
 from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, SourceParams, ToyFilter, ToySource
 from cabletow.runtime.compose import Composition
 from cabletow.runtime.driver import NodeDriver
+from cabletow.runtime import netns
 from cabletow.runtime.runner import QUEUE_CAPACITY, LcmRunner
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
 def burst(lc: lcm.LCM, n: int) -> None:
@@ -30,15 +38,38 @@ def test_runner_queue_holds_a_burst_far_above_lcm_default() -> None:
     assert dut.driver.counters.seq_gaps == 0
 
 
-def test_overflow_beyond_queue_is_counted_not_silent() -> None:
-    lc = lcm.LCM("memq://")
-    driver = NodeDriver(ToyFilter())
-    lc.subscribe(SIGNAL, driver.on_message)  # LCM's default queue of 30
-    burst(lc, 500)
-    drain(lc)
-    lost = 500 - driver.counters.received
-    assert lost > 0
-    assert driver.counters.seq_gaps == lost - (499 - driver.last_seq[SIGNAL])
+OVERFLOW_SCRIPT = """
+import sys, time, lcm
+from cabletow.nodes.toy import ToyFilter, SIGNAL
+from cabletow.runtime.driver import NodeDriver
+from tests.runtime.test_transport import burst, drain
+capacity = int(sys.argv[1])
+url = "udpm://239.255.76.67:7667?ttl=0"
+rx, tx = lcm.LCM(url), lcm.LCM(url)
+driver = NodeDriver(ToyFilter())
+sub = rx.subscribe(SIGNAL, driver.on_message)
+if capacity:
+    sub.set_queue_capacity(capacity)
+burst(tx, 500)
+time.sleep(0.5)   # the receive thread queues everything while nobody handles
+drain(rx)
+print(driver.counters.received, driver.counters.seq_gaps, driver.last_seq.get(SIGNAL, -1))
+"""
+
+
+@pytest.mark.netns
+@pytest.mark.parametrize("capacity", [0, QUEUE_CAPACITY])
+def test_queue_overflow_is_counted_not_silent(capacity: int) -> None:
+    cmd = netns.in_private_netns([sys.executable, "-c", OVERFLOW_SCRIPT, str(capacity)])
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    received, gaps, last = map(int, out.stdout.split())
+    if capacity == 0:  # LCM's default queue of 30 drops most of the burst ...
+        assert received < 500
+        # ... and every message lost before the last one received shows up as a sequence gap
+        assert gaps == last + 1 - received
+    else:
+        assert (received, gaps) == (500, 0)
 
 
 def test_memq_composition_runs_pipeline_deterministically() -> None:
