@@ -139,7 +139,8 @@ class MpcResult:
     """Value of (10a) at the solution, constants included [-] (nan on failure)."""
     iterations: int
     inputs: np.ndarray | None = None
-    """(N, 4) absolute inputs [a, wx, wy, wz] along the horizon."""
+    """(N, 4) absolute inputs [a, wx, wy, wz] of the QP solution along the horizon (not clipped;
+    within the bounds up to the solver tolerance)."""
     states: np.ndarray | None = None
     """(N+1, 9) error-state solution col{p, dv, dR}."""
     max_slack_m: float = 0.0
@@ -454,10 +455,11 @@ class QuadrotorMpc:
         X = z[: self.nx].reshape(N + 1, NX)
         dU = z[self.nx:self.nx + self.nu].reshape(N, NU)
         ud = np.column_stack([ref.thrust_accel[:N], ref.omega[:N]])
-        U = np.clip(ud + dU, self.u_min, self.u_max)                       # (3b), (3c)
+        U = ud + dU                                                          # (3b), (3c)
+        u0 = np.clip(U[0], self.u_min, self.u_max)
         predicted = PredictedTrajectory(ref.t0, ref.dt, X[:, 0:3].copy(), X[:, 3:6] + ref.v)
         cost = float(0.5 * np.sum(self._P_diag * z * z) + q @ z + const)
-        result = MpcResult(True, str(res.info.status), QuadrotorCommand(t, float(U[0, 0]), U[0, 1:].copy()),
+        result = MpcResult(True, str(res.info.status), QuadrotorCommand(t, float(u0[0]), u0[1:].copy()),
                            predicted, cost, int(res.info.iter), U, X,
                            float(max(0.0, z[self.nx + self.nu:].max())) if self.ns else 0.0)
         self._last_good = result
@@ -481,7 +483,7 @@ class QuadrotorMpc:
         k = int(age // self.params.dt_s)
         if k >= self.N:
             return None
-        u = prev.inputs[k]
+        u = np.clip(prev.inputs[k], self.u_min, self.u_max)
         return QuadrotorCommand(t, float(u[0]), u[1:].copy())
 
     def hover_command(self, t: float, state: QuadrotorState | None = None) -> QuadrotorCommand:

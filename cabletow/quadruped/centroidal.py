@@ -442,3 +442,23 @@ def linearise_horizon(
     gx[..., Q] = np.einsum("kab,kbc,kicq->kiaq", rot, sk_w, dr)
     gu[..., VJ] = np.einsum("kab,kibq->kiaq", rot, dr)
     return HorizonLinearisation(f, a, b, foot_vel, gx, gu, foot_pos)
+
+
+def base_from_state(
+    model: CentroidalModel, x: np.ndarray, dq: np.ndarray, t: float, contact: np.ndarray | None = None
+) -> BaseState:
+    """Inverse of :meth:`CentroidalModel.state_from_base` (joint velocities ``dq`` [rad/s])."""
+    kin = model.kinematics(x[Q])
+    rot = rot_zyx(x[TH])
+    w = x[W]
+    v_base_world = rot @ x[V] - rot @ (np.cross(w, kin.com_b) + kin.dcom_dq @ dq)
+    return BaseState(
+        t=float(t),
+        quat_wxyz=euler_zyx_to_quat(x[TH]),
+        p_world=x[P] - rot @ kin.com_b,
+        v_world=v_base_world,
+        omega_body=w.copy(),
+        q=x[Q].copy(),
+        dq=np.asarray(dq, dtype=float).copy(),
+        contact=np.ones(4, dtype=bool) if contact is None else np.asarray(contact, dtype=bool),
+    )

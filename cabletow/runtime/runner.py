@@ -9,6 +9,7 @@ monotonic clock. Bad input is handled by :class:`~cabletow.runtime.driver.NodeDr
 from __future__ import annotations
 
 import collections
+import heapq
 import os
 import signal
 import sys
@@ -21,6 +22,7 @@ import lcm
 from cabletow import channels, msgs
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
+from cabletow.runtime.faults import TransportFaults
 from cabletow.runtime.node import Node, to_utime
 from cabletow.runtime.sdnotify import SdNotify
 
@@ -66,6 +68,9 @@ class LcmRunner:
         self._wall_at_status = time.monotonic()
         self._status_seq = 0
         self.clock_errors = 0
+        self.faults = TransportFaults.from_env()
+        self._delayed: list[tuple[float, int, str, bytes]] = []
+        self._now_utime = 0
         for spec in node.inputs:
             sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
@@ -75,8 +80,24 @@ class LcmRunner:
 
     # -- handlers --------------------------------------------------------------------------------
     def _on_input(self, channel: str, data: bytes) -> None:
+        if self.faults:
+            t = self._now_utime / 1e6
+            for deliver_at, payload in self.faults.apply(channel, data, t):
+                if deliver_at <= t:
+                    self._deliver(channel, payload)
+                else:
+                    heapq.heappush(self._delayed, (deliver_at, len(self._delayed), channel, payload))
+            return
+        self._deliver(channel, data)
+
+    def _deliver(self, channel: str, data: bytes) -> None:
         if self.driver.on_message(channel, data) is not None:
             self.dead.discard(channel)
+
+    def _release_delayed(self, utime: int) -> None:
+        while self._delayed and self._delayed[0][0] <= utime / 1e6:
+            _, _, channel, payload = heapq.heappop(self._delayed)
+            self._deliver(channel, payload)
 
     def _on_clock(self, channel: str, data: bytes) -> None:
         try:
@@ -127,6 +148,8 @@ class LcmRunner:
         signal.signal(signal.SIGTERM, stop)
 
     def run(self) -> None:
+        # Announce ourselves (state starting) once subscribed: launchers wait for this.
+        self._publish_status(0, starting=True)
         self.notify.ready(f"{self.node.name} running")
         try:
             if self.clock == "sim":
@@ -142,6 +165,8 @@ class LcmRunner:
                 self.lc.handle_timeout(50)
                 continue
             utime = self.ticks.popleft()
+            self._now_utime = utime
+            self._release_delayed(utime)
             if not self.driver.due(utime):
                 continue
             if self.lockstep:
@@ -151,7 +176,8 @@ class LcmRunner:
     def _wait_inputs(self, utime: int) -> None:
         deadline = time.monotonic() + self.lockstep_timeout_s
         while not self.stop_event.is_set():
-            missing = self.driver.missing(utime, self.dead)
+            excused = self.dead | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
+            missing = self.driver.missing(utime, excused)
             if not missing:
                 return
             remaining = deadline - time.monotonic()
@@ -171,6 +197,8 @@ class LcmRunner:
             if now < next_tick:
                 self.lc.handle_timeout(max(1, (next_tick - now) // 1000))
                 continue
+            self._now_utime = next_tick
+            self._release_delayed(next_tick)
             self._step(next_tick)
             next_tick += period_us
             if next_tick < now:  # fell behind: skip missed ticks, count them
@@ -193,11 +221,13 @@ class LcmRunner:
         if utime - self._last_status_utime >= self.status_period_us:
             self._publish_status(utime)
 
-    def _publish_status(self, utime: int) -> None:
+    def _publish_status(self, utime: int, starting: bool = False) -> None:
         wall = time.monotonic()
         steps = self.driver.counters.steps
         rate = (steps - self._steps_at_status) / max(wall - self._wall_at_status, 1e-6)
         status = self.driver.status_message(utime, os.getpid(), self._timings_ms, rate)
+        if starting:
+            status.state = 0
         status.seq = self._status_seq
         self._status_seq += 1
         self.lc.publish(channels.status_channel(self.node.name), status.encode())

@@ -298,6 +298,31 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(3, 3)
 
 
+def cable_truth(m: mujoco.MjModel, d: mujoco.MjData, idx: W.WorldIndex, name: str,
+                kin: mujoco.MjData | None = None) -> CableTruth:
+    """True state of cable ``name``: tension magnitude from the tendon's limit-constraint
+    force in ``d.efc_force`` (last step; pull only), direction and length from the end sites
+    in ``kin`` (default ``d``)."""
+    kin = d if kin is None else kin
+    tid = idx.cable_tendons[name]
+    s_robot, s_payload = idx.cable_sites[name]
+    a, b = kin.site_xpos[s_robot].copy(), kin.site_xpos[s_payload].copy()
+    diff = b - a
+    length = float(np.linalg.norm(diff))
+    u = diff / length if length > 1e-9 else np.zeros(3)
+    n = d.nefc
+    rows = (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id[:n] == tid)
+    tension = float(np.sum(np.maximum(d.efc_force[:n][rows], 0.0)))
+    if not math.isfinite(tension):
+        tension = 0.0
+    f = tension * u
+    return CableTruth(
+        length_m=length, rest_length_m=float(m.tendon_range[tid, 1]), taut=tension > 0.0,
+        tension_n=tension, force_on_robot_world_n=f, force_on_payload_world_n=-f,
+        robot_end_world_m=a, payload_end_world_m=b,
+    )
+
+
 # ------------------------------------------------------------------------------- plant
 class Plant:
     """The MuJoCo world stepping at ``params.world.timestep_s``.
@@ -501,6 +526,28 @@ class Plant:
         half_height = 0.5 * self.params.world.quadrotor.body_size_m[2]
         return bool(0.0 <= dist < half_height + W.LANDED_DISTANCE_M)
 
+    def set_quadrotor_pose(self, p_world: np.ndarray, quat_wxyz: np.ndarray = (1, 0, 0, 0),
+                           v_world: np.ndarray = (0, 0, 0)) -> None:
+        """Teleport the quadrotor (scenario setup, tests): position [m], attitude, velocity
+        [m/s], world; body rates zeroed."""
+        self._set_free_body(self.idx.qpos_quadrotor, self.idx.dof_quadrotor, p_world,
+                            quat_wxyz, v_world)
+
+    def set_payload_pose(self, p_world: np.ndarray, quat_wxyz: np.ndarray = (1, 0, 0, 0),
+                         v_world: np.ndarray = (0, 0, 0)) -> None:
+        """Teleport the payload (scenario setup, tests)."""
+        self._set_free_body(self.idx.qpos_payload, self.idx.dof_payload, p_world, quat_wxyz,
+                            v_world)
+
+    def _set_free_body(self, qadr: int, dadr: int, p, quat, v) -> None:
+        q = np.asarray(quat, dtype=float)
+        self.data.qpos[qadr:qadr + 3] = p
+        self.data.qpos[qadr + 3:qadr + 7] = q / np.linalg.norm(q)
+        self.data.qvel[dadr:dadr + 3] = v
+        self.data.qvel[dadr + 3:dadr + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self._kin_time = -1.0
+
     # ----------------------------------------------------------------------- sensors
     def _current_kinematics(self) -> mujoco.MjData:
         """Scratch data holding kinematics (poses, CoM, tendons) of the current state."""
@@ -636,26 +683,6 @@ class Plant:
             omega_body=d.qvel[dadr + 3:dadr + 6].copy(),
         )
 
-    def _cable_truth(self, name: str, k: mujoco.MjData) -> CableTruth:
-        m, d = self.model, self.data
-        tid = self.idx.cable_tendons[name]
-        s_robot, s_payload = self.idx.cable_sites[name]
-        a, b = k.site_xpos[s_robot].copy(), k.site_xpos[s_payload].copy()
-        diff = b - a
-        length = float(np.linalg.norm(diff))
-        u = diff / length if length > 1e-9 else np.zeros(3)
-        rows = (d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & \
-            (d.efc_id[:d.nefc] == tid)
-        tension = float(np.sum(np.maximum(d.efc_force[:d.nefc][rows], 0.0)))
-        if not math.isfinite(tension):
-            tension = 0.0
-        f = tension * u
-        return CableTruth(
-            length_m=length, rest_length_m=float(m.tendon_range[tid, 1]), taut=tension > 0.0,
-            tension_n=tension, force_on_robot_world_n=f, force_on_payload_world_n=-f,
-            robot_end_world_m=a, payload_end_world_m=b,
-        )
-
     def ground_truth(self) -> GroundTruth:
         """Everything the metrics and the observers' checks need, at :attr:`time`."""
         m, idx = self.model, self.idx
@@ -670,8 +697,8 @@ class Plant:
             quadruped_com_vel_world_m_s=jac @ self.data.qvel,
             quadrotor=self._body_truth(idx.qpos_quadrotor, idx.dof_quadrotor),
             payload=self._body_truth(idx.qpos_payload, idx.dof_payload),
-            cable_quadruped=self._cable_truth(W.CABLE_QUADRUPED, k),
-            cable_quadrotor=self._cable_truth(W.CABLE_QUADROTOR, k),
+            cable_quadruped=cable_truth(m, self.data, idx, W.CABLE_QUADRUPED, k),
+            cable_quadrotor=cable_truth(m, self.data, idx, W.CABLE_QUADROTOR, k),
             foot_contact=f_feet[:, 2] > 0.0,
             foot_force_world_n=f_feet,
             quadrotor_landed=self._quadrotor_landed(),

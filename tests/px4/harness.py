@@ -10,7 +10,6 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")
 
-import numpy as np  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from cabletow.quadrotor.px4_link import MavlinkConnection, Px4LinkLogic, Px4LinkParams  # noqa: E402
@@ -102,8 +101,8 @@ class LinkRig:
         Stops early (returning True) when ``until(rig)`` holds after a link tick."""
         for _ in range(int(round(duration_s / DT_S))):
             t = self.t
-            if self.autopilot_alive:
-                self.emu.observe(t, self.body.state(t), self.body.specific_force)
+            self.emu.observe(t, self.body.state(t), self.body.specific_force)
+            if self.autopilot_alive:  # False: the autopilot keeps flying but sends nothing
                 self.emu.poll(t)
             if self.k % self.period == 0:
                 inbound = self.conn.receive()
@@ -116,7 +115,7 @@ class LinkRig:
                 if until is not None and until(self):
                     self.k += 1
                     return True
-            thrust, torque = self.emu.update(t) if self.autopilot_alive else (0.0, np.zeros(3))
+            thrust, torque = self.emu.update(t)
             self.body.step(DT_S, thrust, torque)
             self.k += 1
         return False

@@ -1,0 +1,91 @@
+"""``cabletow log ...`` and ``cabletow play``: the log tools on the command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from cabletow.mcaplog import tools
+
+DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
+
+
+@click.group("log", help="Inspect, repair, compare and convert MCAP logs.")
+def log_group() -> None:
+    pass
+
+
+@log_group.command("info", help="Channels, types, counts, rates, duration and the run's parameters.")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def info_command(log: str, as_json: bool) -> None:
+    try:
+        d = tools.info(log)
+    except Exception as exc:  # noqa: BLE001 - report, don't trace back
+        raise click.ClickException(f"{log}: {exc}") from None
+    click.echo(json.dumps(d, indent=2) if as_json else tools.format_info(d))
+
+
+@log_group.command("export", help="Convert to JSON-encoded MCAP (Foxglove) or an LCM event log (lcm-logplayer).")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False))
+@click.argument("out", type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["json", "lcmlog"]), required=True,
+              help="json: MCAP with JSON messages and JSON schemas; lcmlog: LCM event log.")
+def export_command(log: str, out: str, fmt: str) -> None:
+    fn = tools.export_json if fmt == "json" else tools.export_lcmlog
+    try:
+        rep = fn(log, out)
+    except Exception as exc:  # noqa: BLE001
+        raise click.ClickException(f"export failed: {type(exc).__name__}: {exc}") from None
+    click.echo(rep.text())
+
+
+@log_group.command("recover", help="Make a readable, indexed MCAP out of a truncated or unfinished (*.part) one.")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False))
+@click.argument("out", type=click.Path(dir_okay=False))
+def recover_command(log: str, out: str) -> None:
+    try:
+        rep = tools.recover(log, out)
+    except Exception as exc:  # noqa: BLE001
+        raise click.ClickException(f"recover failed: {type(exc).__name__}: {exc}") from None
+    click.echo(rep.text())
+
+
+@log_group.command("diff", help="Exit 0 only if A and B hold the same channels and payloads in the same order.")
+@click.argument("a", type=click.Path(exists=True, dir_okay=False))
+@click.argument("b", type=click.Path(exists=True, dir_okay=False))
+@click.option("--per-channel", is_flag=True,
+              help="Compare each channel's order only, not how channels interleave.")
+def diff_command(a: str, b: str, per_channel: bool) -> None:
+    try:
+        res = tools.diff(a, b, per_channel=per_channel)
+    except Exception as exc:  # noqa: BLE001
+        click.echo(f"diff failed: {type(exc).__name__}: {exc}", err=True)
+        sys.exit(2)
+    if res.equal:
+        click.echo(res.message)
+        return
+    click.echo(f"logs differ ({res.a_count} vs {res.b_count} messages): {res.message}")
+    sys.exit(1)
+
+
+@click.command("play", help="Republish a log onto LCM with its original timing (for lcm-spy and live tools).")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False))
+@click.option("--speed", type=float, default=1.0, show_default=True,
+              help="Time scale; 2 = twice as fast, 0 = as fast as possible.")
+@click.option("--lcm-url", default=DEFAULT_URL, show_default=True, help="LCM URL to publish on.")
+@click.option("--channel", "channels", multiple=True, help="Only these channels (repeatable).")
+def play_command(log: str, speed: float, lcm_url: str, channels: tuple[str, ...]) -> None:
+    if speed < 0:
+        raise click.BadParameter("must be >= 0", param_hint="--speed")
+    try:
+        rep = tools.play(log, lcm_url, speed=speed, channels=list(channels) or None)
+    except KeyboardInterrupt:
+        click.echo("interrupted")
+        sys.exit(130)
+    except Exception as exc:  # noqa: BLE001
+        raise click.ClickException(f"play failed: {type(exc).__name__}: {exc}") from None
+    click.echo(f"published {rep.messages} messages, log span {rep.log_span_s:.3f} s "
+               f"in {rep.wall_s:.3f} s (max late {rep.max_late_s * 1e3:.1f} ms)")

@@ -1,0 +1,65 @@
+"""Cables: slack carries nothing, taut pulls, a hanging payload's tension is its weight."""
+
+import mujoco
+import numpy as np
+
+from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.sim import plant as P
+from cabletow.sim import world as W
+
+
+def test_slack_cable_carries_zero_force():
+    dut = P.Plant(P.PlantParams(), seed=0)
+    dut.step(200)
+    gt = dut.ground_truth()
+    for c in (gt.cable_quadruped, gt.cable_quadrotor):
+        assert c.length_m < c.rest_length_m
+        assert not c.taut
+        assert c.tension_n == 0.0
+        assert np.all(c.force_on_robot_world_n == 0.0)
+
+
+def test_taut_cable_pulls_robot_and_payload_towards_each_other():
+    dut = P.Plant(P.PlantParams(), seed=0)
+    # put the payload 0.12 m further back: the quadruped's cable becomes (just) taut
+    p0 = dut.ground_truth().payload.p_world
+    dut.set_payload_pose(p0 + np.array([-0.12, 0.0, 0.0]))
+    dut.step(5)
+    c = dut.ground_truth().cable_quadruped
+    assert c.taut and c.tension_n > 1.0
+    u = (c.payload_end_world_m - c.robot_end_world_m) / c.length_m
+    np.testing.assert_allclose(c.force_on_robot_world_n, c.tension_n * u, atol=1e-9)
+    np.testing.assert_allclose(c.force_on_payload_world_n, -c.force_on_robot_world_n)
+    assert c.force_on_robot_world_n[0] < 0.0  # pulls the quadruped backwards (-x)
+    assert dut.ground_truth().payload.v_world[0] > 0.0  # and the payload forwards
+
+
+def _hanging_world(payload_mass_kg: float):
+    wp = W.WorldParams(payload=W.PayloadParams(mass_kg=payload_mass_kg),
+                       cable=W.CableParams(quadruped_length_m=20.0))
+    spec = W.build_spec(wp)
+    zq = 2.5
+    spec.body(W.QUADROTOR_BODY).pos = [-2.0, 0.0, zq]
+    hz = 0.5 * wp.payload.size_m[2]
+    bz = 0.5 * wp.quadrotor.body_size_m[2]
+    spec.body(W.PAYLOAD_BODY).pos = [-2.0, 0.0, zq - bz - wp.cable.quadrotor_length_m - hz]
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1=W.QUADROTOR_BODY,
+                      objtype=mujoco.mjtObj.mjOBJ_BODY)
+    m = spec.compile()
+    return m, W.index(m), mujoco.MjData(m)
+
+
+def test_hanging_payload_tension_equals_weight():
+    for mass in (1.5, 3.0):
+        m, idx, d = _hanging_world(mass)
+        d.qpos[:] = W.initial_qpos(m, idx)
+        for _ in range(2000):
+            d.ctrl[idx.motor_actuators] = 60.0 * (
+                W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]) - 2.0 * d.qvel[idx.joint_dof]
+            mujoco.mj_step(m, d)
+        c = P.cable_truth(m, d, idx, W.CABLE_QUADROTOR)
+        weight = mass * GRAVITY_M_S2
+        assert c.taut
+        assert abs(c.tension_n - weight) < 0.02 * weight, (c.tension_n, weight)
+        np.testing.assert_allclose(c.force_on_payload_world_n, [0, 0, weight], atol=0.02 * weight)
+        assert not P.cable_truth(m, d, idx, W.CABLE_QUADRUPED).taut
