@@ -9,7 +9,8 @@ mapping to the paper's NED-like notation):
     a^qd   = |f|,   z_b = f / |f|
     R^qd   = [x_b, y_b, z_b],  y_b = z_b x x_c / |.|, x_b = y_b x z_b,  x_c = (cos yaw, sin yaw, 0)
     omega^qd: with h = (j - (z_b . j) z_b) / a^qd,  omega_x = -h . y_b,  omega_y = h . x_b,
-              omega_z = yaw_rate (z_b . e3); without jerk: omega_k = Log(R_k^T R_{k+1}) / dt.
+              omega_z = (omega_x z_b.x_c + yaw_rate y_b.y_c) / (x_b.x_c)  (from y_b . x_c = 0);
+              without jerk: omega_k = Log(R_k^T R_{k+1}) / dt.
 
 ``formation_reference`` builds the position reference of the soft formation (10a):
 p^q_ref(t) = p(t) - p^d with p(.) the quadruped's predicted CoM trajectory (the paper's p^d is
@@ -133,7 +134,13 @@ def flat_reference(
         for k in range(n1):
             x_b, y_b, z_b = R[k, :, 0], R[k, :, 1], R[k, :, 2]
             h = (j[k] - (z_b @ j[k]) * z_b) / max(thrust[k], prm.min_thrust_dir_m_s2)
-            omega[k] = [-(h @ y_b), h @ x_b, yaw_rate[k] * z_b[2]]
+            wx, wy = -(h @ y_b), h @ x_b
+            # y_b . x_c = 0 for all t  =>  exact yaw-axis rate of this attitude construction
+            x_c = np.array([np.cos(yaw[k]), np.sin(yaw[k]), 0.0])
+            y_c = np.array([-np.sin(yaw[k]), np.cos(yaw[k]), 0.0])
+            den = x_b @ x_c
+            den = den if abs(den) > 1e-3 else np.copysign(1e-3, den)
+            omega[k] = [wx, wy, (wx * (z_b @ x_c) + yaw_rate[k] * (y_b @ y_c)) / den]
     elif n1 > 1:
         for k in range(n1 - 1):
             omega[k] = Log(R[k].T @ R[k + 1]) / dt

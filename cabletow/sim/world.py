@@ -316,6 +316,7 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
     payload.add_freejoint(name="payload_root")
     mass, ipos, inertia = payload_inertial(pp)
     payload.explicitinertial = True
+    payload.simple = 0  # its CoM moves when mass is added mid-run (mj_setConst must accept it)
     payload.mass, payload.ipos, payload.inertia = mass, list(ipos), list(inertia)
     pfric = [pp.friction, 0.005, 0.0001]
     payload.add_geom(name="payload_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, hz],

@@ -31,8 +31,13 @@ def _simulate(params, tau1_fn, tau2_fn, t_end=2.0, dt=0.002, sub=10):
     rot = np.eye(3)
     omega = np.zeros(3)
     v = np.zeros(3)          # CoM velocity, body axes
-    forces = np.tile([0.0, 0.0, mass * 9.81 / 4], (4, 1))
-    forces[:, 0] = [1.0, -1.0, 2.0, 0.5]
+    # GRFs carrying the weight with zero moment about the CoM (so the body does not spin up)
+    a = np.zeros((6, 12))
+    for i in range(4):
+        a[0:3, 3 * i:3 * i + 3] = np.eye(3)
+        a[3:6, 3 * i:3 * i + 3] = pin.skew(r[i])
+    forces = np.linalg.lstsq(a, np.array([0.5, -0.3, mass * 9.81, 0, 0, 0]), rcond=None)[0]
+    forces = forces.reshape(4, 3)
     t = 0.0
     out = []
     h = dt / sub

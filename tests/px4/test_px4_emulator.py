@@ -153,8 +153,10 @@ def test_thrust_above_hover_climbs_level_and_hover_thrust_does_not(rig):
 def test_body_rate_setpoint_is_tracked_in_frd(rig):
     enter_offboard_armed(rig, 0.55)
     rig.run(1.0, stream_setpoints(0.55))
-    rig.run(0.3, stream_setpoints(0.55, every_ms=10) and (lambda r: r.setpoint(0.55, (0.0, 0.0, 0.5))
-                                                          if r.k % 10 == 0 else None))
+    def yaw_right(r):
+        if r.k % 10 == 0:
+            r.setpoint(0.55, (0.0, 0.0, 0.5))
+    rig.run(0.3, yaw_right)
     assert rig.body.w[2] == pytest.approx(-0.5, abs=0.05)  # yaw right in FRD = -z in FLU
     imu = rig.of_type("HIGHRES_IMU")[-1]
     assert imu.zgyro == pytest.approx(0.5, abs=0.05)

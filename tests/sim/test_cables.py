@@ -43,8 +43,9 @@ def _hanging_world(payload_mass_kg: float):
     hz = 0.5 * wp.payload.size_m[2]
     bz = 0.5 * wp.quadrotor.body_size_m[2]
     spec.body(W.PAYLOAD_BODY).pos = [-2.0, 0.0, zq - bz - wp.cable.quadrotor_length_m - hz]
-    spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1=W.QUADROTOR_BODY,
-                      objtype=mujoco.mjtObj.mjOBJ_BODY)
+    # hold the quadrotor still: enormous, gravity-compensated (cable pull moves it < 1 mm)
+    q = spec.body(W.QUADROTOR_BODY)
+    q.mass, q.inertia, q.gravcomp = 1e6, [1e4, 1e4, 1e4], 1.0
     m = spec.compile()
     return m, W.index(m), mujoco.MjData(m)
 
