@@ -48,7 +48,8 @@ def Log(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=float)
     c = 0.5 * (np.trace(R) - 1.0)
     c = min(1.0, max(-1.0, c))
-    th = float(np.arccos(c))
+    # atan2 of (sin, cos) is well conditioned at both ends, unlike arccos(c) near +-1
+    th = float(np.arctan2(np.linalg.norm(vee(R)), c))
     if th < _SMALL_ANGLE_RAD:
         # R ~ I + [w]x: first-order with the second-order correction of sin(th)/th.
         return vee(R) * (1.0 + th * th / 6.0)

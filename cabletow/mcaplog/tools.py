@@ -28,7 +28,6 @@ from cabletow.mcaplog.writer import (
     FINGERPRINT_KEY,
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
-    UNKNOWN_SCHEMA,
 )
 from cabletow.runtime import wire
 
@@ -125,9 +124,11 @@ class _Scan:
             sid = 0
             if mt is not None:
                 sid = -1 - len(self.schemas)
-                self.schemas[sid] = Schema(sid, mt.name, SCHEMA_ENCODING, mt.source.encode())
-            ch = Channel(msg.channel_id, f"_recovered_{msg.channel_id}", MESSAGE_ENCODING,
-                         {FINGERPRINT_KEY: bytes(msg.data[:8]).hex()}, sid)
+                self.schemas[sid] = Schema(id=sid, data=mt.source.encode(),
+                                           encoding=SCHEMA_ENCODING, name=mt.name)
+            ch = Channel(id=msg.channel_id, topic=f"_recovered_{msg.channel_id}",
+                         message_encoding=MESSAGE_ENCODING,
+                         metadata={FINGERPRINT_KEY: bytes(msg.data[:8]).hex()}, schema_id=sid)
             self.channels[msg.channel_id] = ch
         return self.schemas.get(ch.schema_id), ch, msg
 
@@ -139,9 +140,22 @@ class _Scan:
         elif isinstance(rec, Message):
             yield self._message(rec)
 
+    def _seed_from_summary(self) -> None:
+        """A finished file repeats its schemas and channels in the summary: read them first,
+        so messages whose channel record sat in a corrupt chunk keep their channel."""
+        try:
+            with open(self.path, "rb") as f:
+                s = make_reader(f).get_summary()
+        except Exception:  # noqa: BLE001 - no usable summary (truncated): scan alone
+            return
+        if s is not None:
+            self.schemas.update(s.schemas)
+            self.channels.update(s.channels)
+
     def __iter__(self) -> Iterator[tuple[Schema | None, Channel, Message]]:
         rep = self.report
         rep.source_bytes = self.path.stat().st_size
+        self._seed_from_summary()
         with open(self.path, "rb") as f:
             if f.read(len(MAGIC)) != MAGIC:
                 rep.errors.append("not an MCAP file (bad magic)")

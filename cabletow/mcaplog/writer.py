@@ -114,8 +114,8 @@ class McapLcmWriter:
         self._flush_period_s = flush_period_s
         self._last_flush_s: float | None = None
         self._fsyncer = _Fsyncer(self._file.fileno()) if background_fsync else None
-        # channel name -> [mcap channel id, next sequence]
-        self._channels: dict[str, list[int]] = {}
+        # channel name -> [mcap channel id, next sequence, fingerprint of its first message]
+        self._channels: dict[str, list] = {}
         self._schemas: dict[str, int] = {}
         self._known = wire.by_fingerprint()
         self.messages = 0
@@ -144,7 +144,7 @@ class McapLcmWriter:
             self._schemas[name] = sid
         return sid
 
-    def _new_channel(self, channel: str, data: bytes) -> list[int]:
+    def _new_channel(self, channel: str, data: bytes) -> list:
         fp = bytes(data[:8])
         if fp not in self._known:
             self.unknown_type += 1
@@ -154,7 +154,7 @@ class McapLcmWriter:
             schema_id=self._schema_id(fp),
             metadata={FINGERPRINT_KEY: fp.hex()},
         )
-        entry = [cid, 0, fp]  # type: ignore[list-item]
+        entry = [cid, 0, fp]
         self._channels[channel] = entry
         return entry
 

@@ -31,7 +31,7 @@ Constraints: (10b) the model above, (10e)/(10f) u_min - u^qd_k <= du_k <= u_max 
 (thrust acceleration and body-rate limits of QuadrotorModel), and for k = 1..N the separation
 from the quadruped (10c) and the obstacles (10d), each linearised as a half-space
 n . (p^q_k - p_other) >= r - s, n the unit direction from the other body to the linearisation
-point (previous solution, else reference); obstacles use horizontal normals (vertical
+point (previous solution, else the current position); obstacles use horizontal normals (vertical
 cylinders). The slacks s >= 0 are penalised linearly (exact penalty) and quadratically, so the
 QP is always feasible; ``MpcResult.max_slack_m`` reports the violation the solver accepted.
 
@@ -342,8 +342,9 @@ class QuadrotorMpc:
         du_lo = self.u_min - ud                                     # (10e)
         du_hi = self.u_max - ud                                     # (10f)
         ts = ref.t0 + dt * np.arange(N + 1)
-        # linearisation points for (10c), (10d): previous prediction, else reference
-        lin_p = ref.p.copy()
+        # linearisation points for (10c), (10d): previous prediction, else the current position
+        # (the reference may lie inside a keep-out zone, where its normal would be arbitrary)
+        lin_p = np.tile(x_init[0:3], (N + 1, 1))
         prev = self._last_good
         if prev is not None and prev.predicted is not None and ref.t0 - prev.predicted.t0 <= prm.max_shift_age_s:
             lin_p = sample_positions(prev.predicted, ts)
@@ -440,7 +441,7 @@ class QuadrotorMpc:
             self._solver.update(q=q, l=lo, u=hi, Ax=Ax)
             if self._z_prev is not None:
                 self._solver.warm_start(x=self._z_prev, y=self._y_prev)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         sv = int(res.info.status_val)
         good = sv == osqp.SolverStatus.OSQP_SOLVED or (
             prm.accept_inaccurate and sv == osqp.SolverStatus.OSQP_SOLVED_INACCURATE)

@@ -182,6 +182,13 @@ class Px4LinkParams:
     """The hover-throttle estimate is kept inside these bounds [0..1]."""
     max_quat_norm_error: float = 0.1
     """Reject ATTITUDE_QUATERNION whose | |q| - 1 | exceeds this [-]."""
+    stream_requests_hz: tuple[tuple[int, float], ...] = (
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100.0),
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100.0),
+        (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100.0),
+    )
+    """(message id, rate [Hz]) asked for with MAV_CMD_SET_MESSAGE_INTERVAL whenever the link
+    comes up (PX4's onboard defaults, 50/30/50 Hz, are slower than a 100 Hz MPC)."""
     use_autopilot_time: bool = True
     """Stamp the published state with the autopilot's sample time (else with ``t``)."""
     gravity_m_s2: float = GRAVITY_M_S2
@@ -221,6 +228,7 @@ class _Telemetry:
     sample_time_s: float = 0.0
 
 
+_MODE_OF_ACTION = {"offboard": MODE_OFFBOARD, "land": MODE_LAND, "hold": MODE_LOITER}
 ACTIONS = ("arm", "disarm", "offboard", "land", "hold", "calibrate_start", "calibrate_stop")
 
 
@@ -257,6 +265,7 @@ class Px4LinkLogic:
         self._landed = True
         self._tel = _Telemetry()
         self._last_own_heartbeat_s = -math.inf
+        self._streams_requested = False
         self._last_setpoint_s = -math.inf
         self._stream_start_s: float | None = None
         self._last_command_t: float | None = None
@@ -286,20 +295,19 @@ class Px4LinkLogic:
         """Ask for ``action`` in :data:`ACTIONS`; pursued (with retries) by later steps.
 
         "arm"/"disarm" replace each other; "offboard"/"land"/"hold" replace each other.
+        Idempotent: repeating a pending request (a shell asserting a level every cycle) keeps
+        its retry schedule; a request already met by the autopilot is dropped at the next step.
         "calibrate_start"/"calibrate_stop" switch the hover-throttle estimator (use it only
         while hovering free, before a cable is taut: it attributes all thrust error to the
         hover throttle).
         """
-        if action == "arm":
-            self._arm_request = _Request("arm")
-        elif action == "disarm":
-            self._arm_request = _Request("disarm")
-        elif action == "offboard":
-            self._mode_request = _Request("mode", MODE_OFFBOARD)
-        elif action == "land":
-            self._mode_request = _Request("mode", MODE_LAND)
-        elif action == "hold":
-            self._mode_request = _Request("mode", MODE_LOITER)
+        if action in ("arm", "disarm"):
+            if self._arm_request is None or self._arm_request.kind != action:
+                self._arm_request = _Request(action)
+        elif action in _MODE_OF_ACTION:
+            mode = _MODE_OF_ACTION[action]
+            if self._mode_request is None or self._mode_request.mode != mode:
+                self._mode_request = _Request("mode", mode)
         elif action == "calibrate_start":
             self.calibrating = True
             self._last_calib_s = None
@@ -337,6 +345,9 @@ class Px4LinkLogic:
         out: list = []
         if self._target_system:
             self._own_heartbeat(t, out)
+            if self._link_ok and not self._streams_requested:
+                self._streams_requested = True
+                out += [self._interval_request(mid, hz) for mid, hz in self.params.stream_requests_hz]
             self._setpoint(t, command, out)
             self._pursue_requests(t, out)
         self.counters["sent"] += len(out)
@@ -485,7 +496,14 @@ class Px4LinkLogic:
         ok = self._last_heartbeat_s is not None and t - self._last_heartbeat_s <= self.params.link_timeout_s
         if self._link_ok and not ok:
             self.counters["link_lost_events"] += 1
+            self._streams_requested = False  # ask again when the autopilot is back (it may have rebooted)
         self._link_ok = ok
+
+    def _interval_request(self, message_id: int, rate_hz: float):
+        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+        return mavlink.MAVLink_command_long_message(
+            self._target_system, self._target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            float(message_id), float(interval_us), 0, 0, 0, 0, 0)
 
     def _own_heartbeat(self, t: float, out: list) -> None:
         if t - self._last_own_heartbeat_s >= self.params.heartbeat_period_s:
@@ -675,7 +693,7 @@ class MavlinkConnection:
             try:
                 self.sock.sendto(m.pack(self._encoder), self.remote)
                 n += 1
-            except (OSError, ValueError, TypeError, Exception):  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - a failed send is counted, never raised
                 self.send_errors += 1
         self.tx_packets += n
         return n
@@ -688,3 +706,43 @@ class MavlinkConnection:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# --------------------------------------------------------------------------- benchmark
+def bench_px4_link_step(n: int = 5000) -> dict:
+    """p50/p99 of :meth:`Px4LinkLogic.step` [µs] on a 100 Hz tick with typical inbound traffic
+    (per tick: ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU; a HEARTBEAT each 100) and
+    a new command each tick, airborne in OFFBOARD. No sockets; encode/decode not included."""
+    import time
+
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def stamped(m):
+        m.pack(enc)
+        return m
+
+    hb = stamped(mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+        encode_custom_mode(*MODE_OFFBOARD), mavlink.MAV_STATE_ACTIVE, 3))
+    ext = stamped(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_IN_AIR))
+    logic = Px4LinkLogic()
+    logic.request("calibrate_start")
+    samples = np.empty(n)
+    for k in range(n):
+        t = k * 0.01
+        ms = int(t * 1000)
+        inbound = [
+            stamped(mavlink.MAVLink_attitude_quaternion_message(ms, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0)),
+            stamped(mavlink.MAVLink_local_position_ned_message(ms, 0.0, 0.0, -1.5, 0.0, 0.0, 0.0)),
+            stamped(mavlink.MAVLink_highres_imu_message(ms * 1000, 0.0, 0.0, -9.81, 0.01, 0.0, 0.0,
+                                                        0, 0, 0, 0, 0, 0, 0, 63)),
+        ]
+        if k % 100 == 0:
+            inbound += [hb, ext]
+        cmd = QuadrotorCommand(t=t, thrust_accel=GRAVITY_M_S2, body_rates=np.array([0.0, 0.01, 0.0]))
+        t0 = time.perf_counter_ns()
+        logic.step(t, inbound, cmd)
+        samples[k] = (time.perf_counter_ns() - t0) * 1e-3
+    return {"p50": float(np.percentile(samples, 50)), "p99": float(np.percentile(samples, 99)),
+            "unit": "us", "n": n, "inbound_per_step": 3, "tick_hz": 100}

@@ -95,7 +95,8 @@ class GaitScheduler:
             return np.full(4, np.nan)
         assert self.trot_start_s is not None
         base = (t - self.trot_start_s) / self.params.period_s
-        return np.mod(base + np.asarray(self.params.phase_offsets), 1.0)
+        phase = np.mod(base + np.asarray(self.params.phase_offsets), 1.0)
+        return np.where(phase > 1.0 - 1e-9, 0.0, phase)  # round-off at the cycle boundary
 
     def contact(self, t: float) -> np.ndarray:
         """(4,) bool: leg in stance at t [s]."""

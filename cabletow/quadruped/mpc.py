@@ -149,6 +149,8 @@ class QuadrupedMpcParams:
     """OSQP absolute tolerance [-]."""
     osqp_eps_rel: float = 1e-4
     """OSQP relative tolerance [-]."""
+    force_scale_n: float = 30.0
+    """OSQP sees forces in units of this (and friction/force-box rows divided by it) [N]."""
     osqp_check_termination: int = 5
     """OSQP checks convergence every this many iterations [-]."""
     residual_tol: float = 1e-2
@@ -285,6 +287,8 @@ class QuadrupedMpc:
         self.last_plan: QuadrupedPlan | None = None
         self.consecutive_failures = 0
         self.last_qp: QpData | None = None
+        self.last_osqp_time_s = 0.0
+        """OSQP's own update + solve time of the last iteration [s] (diagnostics)."""
         self._build_structure()
 
     # ------------------------------------------------------------------ structure
@@ -405,10 +409,20 @@ class QuadrupedMpc:
         wx[-1] *= prm.terminal_weight_scale
         self._wdiag = np.concatenate([wx.ravel(), np.tile(lu, n), np.full(self.ns, prm.slack_quadratic_weight)])
         self._p = sp.diags(2.0 * self._wdiag, format="csc")
+        # scaling seen by OSQP: z = D z~, rows R A D; forces in units of force_scale_n
+        col = np.ones(self.nz)
+        force_cols = self.nxv + (np.arange(n)[:, None] * NU + np.arange(12)).ravel()
+        col[force_cols] = prm.force_scale_n
+        rsc = np.ones(self.m)
+        rsc[self._row_fric] = 1.0 / prm.force_scale_n
+        ubox_force = self._row_ubox.start + (np.arange(n)[:, None] * NU + np.arange(12)).ravel()
+        rsc[ubox_force] = 1.0 / prm.force_scale_n
+        self._col_scale, self._row_scale = col, rsc
+        self._slot_scale = rsc[rows_a] * col[cols_a]
         self._solver = osqp.OSQP()
         a_pat = sp.csc_matrix((np.ones(self.nnz), self._a_indices, self._a_indptr), shape=(self.m, self.nz))
         self._solver.setup(
-            self._p, np.zeros(self.nz), a_pat, -np.ones(self.m), np.ones(self.m),
+            sp.diags(2.0 * self._wdiag * col * col, format="csc"), np.zeros(self.nz), a_pat, -np.ones(self.m), np.ones(self.m),
             verbose=False, warm_starting=True, polishing=False, adaptive_rho=True,
             max_iter=prm.osqp_max_iter, eps_abs=prm.osqp_eps_abs, eps_rel=prm.osqp_eps_rel,
             eps_prim_inf=1e-5, eps_dual_inf=1e-5, check_termination=prm.osqp_check_termination,
@@ -614,18 +628,21 @@ class QuadrupedMpc:
         hi = np.clip(hi, -_INF, _INF)
         self.last_qp = QpData(self._p, qv, sp.csc_matrix((ax.copy(), self._a_indices, self._a_indptr),
                                                           shape=(self.m, self.nz)), lo.copy(), hi.copy(), const)
-        self._solver.update(q=qv, l=lo, u=hi, Ax=ax)
+        rs, cs = self._row_scale, self._col_scale
+        self._solver.update(q=qv * cs, l=np.clip(lo * rs, -_INF, _INF), u=np.clip(hi * rs, -_INF, _INF),
+                            Ax=(vals * self._slot_scale)[self._perm])
         if self.prev_z is not None:
             zw = np.concatenate([xs.ravel(), us.ravel(), np.zeros(self.ns)])
-            self._solver.warm_start(x=zw)
+            self._solver.warm_start(x=zw / cs)
         res = self._solver.solve()
+        self.last_osqp_time_s = float(res.info.solve_time + res.info.update_time)
         status = str(res.info.status)
         iters = int(res.info.iter)
-        z = res.x
         if res.info.status_val != osqp.constant("OSQP_SOLVED"):
             return self._fail(status, iters)
-        if z is None or not np.all(np.isfinite(z)):
+        if res.x is None or not np.all(np.isfinite(res.x)):
             return self._fail("solution_not_finite", iters)
+        z = res.x * cs
         az = self.last_qp.a @ z
         residual = float(max(np.max(lo - az), np.max(az - hi), 0.0))
         if residual > prm.residual_tol:

@@ -358,7 +358,7 @@ class WholeBodyController:
                                max_iter=p.osqp_max_iter, rho=p.osqp_rho, adaptive_rho=True)
         else:
             self._solver.update(q=grad, l=lo, u=hi, Px=px, Ax=ax)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         self.n_solves += 1
         status = str(res.info.status)
         x = res.x
@@ -366,7 +366,9 @@ class WholeBodyController:
                 or not _finite(x):
             return self._fallback(t, base, ps, status)
         qdd = np.asarray(x[0:N_QDD])
-        lam = np.asarray(x[N_QDD:])
+        lam = np.asarray(x[N_QDD:]).reshape(4, 3).copy()
+        lam[~ps.contact] = 0.0   # bounded to zero; remove the solver's tolerance residue
+        lam = lam.ravel()
         tau_pin = mass_matrix[6:] @ qdd + h[6:] - jc[:, 6:].T @ lam
         if not _finite(tau_pin):
             return self._fallback(t, base, ps, "non_finite_torque")

@@ -604,7 +604,8 @@ class Plant:
         az = np.linspace(0.0, 2 * math.pi, p.n_azimuth, endpoint=False)
         el = np.asarray(elev, dtype=float)
         A, E = np.meshgrid(az, el)
-        dirs_s = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
+        dirs_s = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1)
+        dirs_s = dirs_s.reshape(-1, 3)
         dirs = dirs_s @ R.T
         n = dirs.shape[0]
         geomgroup = np.zeros(6, dtype=np.uint8)
@@ -722,23 +723,28 @@ def stand_hold_command(t: float, kp: float = 60.0, kd: float = 2.0) -> LowComman
 
 def bench_sim_step(n_steps: int = 2000, seed: int = 0) -> dict:
     """Wall time of one 1 ms physics step of the full world (A1 PD-holding its stance, the
-    quadrotor hovering at m·g, payload on the floor, wall + blocks terrain) [µs], and the
-    real-time factor (sim time / wall time) of that loop."""
+    quadrotor at m·g thrust, payload on the floor, wall + blocks terrain) [µs] (p50/p99; also
+    the thread's CPU time cpu_p50/cpu_p99, which ignores preemption by other processes), and
+    the real-time factor (sim time / wall time) of that loop."""
     wp = W.WorldParams(terrain="blocks", walls=(W.Wall(),))
     plant = Plant(wp, seed)
     qm = wp.quadrotor
     plant.apply_quadrotor_wrench(qm.mass_kg * 9.81, np.zeros(3))
     times = np.zeros(n_steps)
+    cpu = np.zeros(n_steps)
     for i in range(n_steps):
         if i % 2 == 0:
             plant.apply_low_command(stand_hold_command(plant.time))
+        c0 = _wallclock.thread_time_ns()
         t0 = _wallclock.perf_counter_ns()
         plant.step(1)
         times[i] = (_wallclock.perf_counter_ns() - t0) * 1e-3
+        cpu[i] = (_wallclock.thread_time_ns() - c0) * 1e-3
     total_s = times.sum() * 1e-6
     return {
         "p50": float(np.percentile(times, 50)), "p99": float(np.percentile(times, 99)),
         "unit": "us", "timestep_s": plant.timestep_s, "n_steps": n_steps,
+        "cpu_p50": float(np.percentile(cpu, 50)), "cpu_p99": float(np.percentile(cpu, 99)),
         "realtime_factor": float(n_steps * plant.timestep_s / total_s),
         "world": "A1 + quadrotor + payload + 2 cables + wall + blocks",
         "nv": int(plant.model.nv), "ngeom": int(plant.model.ngeom),

@@ -533,7 +533,9 @@ class Px4Logic:
                 self._interval.pop(name, None)
         else:
             self._interval[name] = max(us * 1e-6, 1e-3)
-        self._next_due[name] = t
+        iv = self._interval.get(name)
+        # next sample on the interval's grid (multiples of it in sim time): lockstep-friendly
+        self._next_due[name] = t if iv is None else math.ceil(t / iv - 1e-9) * iv
         return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
 
     # ----------------------------------------------------------------- MAVLink out

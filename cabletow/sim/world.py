@@ -26,6 +26,7 @@ Geom groups (what a lidar can be told to see): 0 static world (floor, blocks, wa
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass, field
@@ -217,24 +218,21 @@ def payload_start_position(params: WorldParams) -> np.ndarray:
     return np.array([tow[0] - dx - hx, 0.0, hz])
 
 
-_STAND_HEIGHT_CACHE: list[float] = []
-
-
+@functools.cache
 def stand_trunk_height_m() -> float:
-    """Trunk height [m] with the stand posture and the foot spheres touching flat ground."""
-    if not _STAND_HEIGHT_CACHE:
-        spec = _a1_spec()
-        spec.body(ROOT_BODY).add_freejoint(name="root")
-        m = spec.compile()
-        d = mujoco.MjData(m)
-        d.qpos[:3] = 0.0
-        d.qpos[3:7] = (1, 0, 0, 0)
-        for name, q in zip(a1.JOINT_NAMES, a1.STAND_JOINT_POSITIONS_RAD):
-            d.qpos[m.jnt_qposadr[m.joint(name).id]] = q
-        mujoco.mj_kinematics(m, d)
-        z = min(d.xpos[m.body(f).id][2] for f in a1.FOOT_FRAMES)
-        _STAND_HEIGHT_CACHE.append(-(z - a1.FOOT_RADIUS_M))
-    return _STAND_HEIGHT_CACHE[0]
+    """Trunk height [m] with the stand posture and the foot spheres touching flat ground
+    (≈ 0.299 m for the example-robot-data A1)."""
+    spec = _a1_spec()
+    spec.body(ROOT_BODY).add_freejoint(name="root")
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    d.qpos[:3] = 0.0
+    d.qpos[3:7] = (1, 0, 0, 0)
+    for name, q in zip(a1.JOINT_NAMES, a1.STAND_JOINT_POSITIONS_RAD):
+        d.qpos[m.jnt_qposadr[m.joint(name).id]] = q
+    mujoco.mj_kinematics(m, d)
+    z = min(d.xpos[m.body(f).id][2] for f in a1.FOOT_FRAMES)
+    return float(-(z - a1.FOOT_RADIUS_M))
 
 
 # ------------------------------------------------------------------------------- builder
@@ -414,13 +412,9 @@ def mix(thrust_n: float, torque_body_nm: np.ndarray, qm: QuadrotorModel | None =
     return np.clip(f, 0.0, fmax)
 
 
-_ALLOC_INV: dict[QuadrotorModel, np.ndarray] = {}
-
-
+@functools.cache
 def _alloc_inv(qm: QuadrotorModel) -> np.ndarray:
-    if qm not in _ALLOC_INV:
-        _ALLOC_INV[qm] = np.linalg.inv(allocation_matrix(qm))
-    return _ALLOC_INV[qm]
+    return np.linalg.inv(allocation_matrix(qm))
 
 
 def terrain_blocks(b: BlocksTerrain) -> list[tuple[float, float, float]]:
@@ -505,7 +499,7 @@ def index(m: mujoco.MjModel) -> WorldIndex:
         robot_bodies={"quadruped": a1_bodies,
                       "quadrotor": np.array([m.body(QUADROTOR_BODY).id])},
         quadrotor_geom=m.geom("quadrotor_box").id,
-        trunk_geoms=np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(TRUNK_BODY).id]),
+        trunk_geoms=np.flatnonzero(m.geom_bodyid == m.body(TRUNK_BODY).id),
         added_mass_geom=m.geom("added_mass_visual").id,
         accel_sensor_adr=int(m.sensor_adr[m.sensor(ACCEL_SENSOR).id]),
     )

@@ -136,3 +136,11 @@ def test_kill_9_leaves_recoverable_part_losing_at_most_1s(tmp_path):
     last_utime = max(wire.decode(m.data).utime for m in got
                      if m.channel != helpers.UNKNOWN_PAYLOAD_CHANNEL)
     assert last_utime >= r["kill_us"] - 1_000_000, (r["kill_us"] - last_utime) / 1e6
+
+
+def test_bench_recorder_throughput_runs_and_reports():
+    from cabletow.mcaplog.recorder import bench_recorder_throughput
+
+    r = bench_recorder_throughput(rate_hz=2000.0, duration_s=0.5)
+    assert r["unit"] == "msg/s" and r["messages"] + r["lost"] == 1000
+    assert r["lost"] == 0 and r["p50"] > 0

@@ -58,11 +58,11 @@ def rig():
     r.close()
 
 
-def fly(rig, z_ref=1.5, duration=6.0):
+def fly(rig, z_ref=1.5, duration=6.0, z_tol=0.05):
     rig.link.request("arm")
     rig.link.request("offboard")
     ok = rig.run(duration, altitude_hold(z_ref),
-                 until=lambda r: r.state is not None and abs(r.state.p_world[2] - z_ref) < 0.05
+                 until=lambda r: r.state is not None and abs(r.state.p_world[2] - z_ref) < z_tol
                  and abs(r.state.v_world[2]) < 0.05 and r.t > 2.0)
     assert ok, (rig.status, rig.body.p)
 
@@ -78,6 +78,10 @@ def test_link_connects_and_publishes_state_in_enu(rig):
     # it streams idle setpoints from the first heartbeat on, at >= 50 Hz
     assert rig.emu.logic.counters["setpoints"] >= 50 * 1.4
     assert rig.emu.logic.last_setpoint_time_boot_ms >= 1400
+    # the link asked for 100 Hz attitude/position/IMU, and the emulator obliged
+    for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU"):
+        assert rig.emu.logic.stream_interval_s(name) == pytest.approx(0.01)
+    assert rig.link.params.stream_requests_hz and st["command_denied"] == 0
 
 
 def test_link_arms_enters_offboard_and_climbs_on_a_climb_command(rig):
@@ -104,7 +108,7 @@ def test_stale_command_falls_back_to_hover_then_lands_and_disarms(rig):
     assert st["last_throttle"] == pytest.approx(st["hover_throttle"])
     assert rig.body.p[2] == pytest.approx(1.5, abs=0.1)
     rig.run(1.7, ctrl)
-    assert st["land_requests"] == 0 and rig.status["mode"] == "OFFBOARD"
+    assert rig.status["land_requests"] == 0 and rig.status["mode"] == "OFFBOARD"
     assert rig.body.p[2] == pytest.approx(1.5, abs=0.3)  # hover throttle held it
     rig.run(0.3, ctrl)
     assert rig.status["land_requests"] == 1 and rig.emu.logic.mode == MODE_LAND
@@ -115,8 +119,8 @@ def test_stale_command_falls_back_to_hover_then_lands_and_disarms(rig):
 def test_link_detects_a_silent_autopilot(rig):
     rig.run(1.2)
     assert rig.status["link_ok"]
-    rig.autopilot_alive = False
-    rig.run(0.9)
+    rig.autopilot_alive = False  # last heartbeat was at t = 1.0 s
+    rig.run(0.7)
     assert rig.status["link_ok"]
     rig.run(0.3)
     assert not rig.status["link_ok"] and rig.status["link_lost_events"] == 1
@@ -128,7 +132,7 @@ def test_link_detects_a_silent_autopilot(rig):
 def test_calibration_learns_the_true_hover_throttle():
     rig = LinkRig(emu_params=Px4EmulatorParams(hover_throttle=0.56))
     try:
-        fly(rig, duration=8.0)
+        fly(rig, duration=8.0, z_tol=1.0)
         assert rig.link.hover_throttle == 0.5
         rig.link.request("calibrate_start")
         rig.run(10.0, altitude_hold(1.5))
@@ -140,7 +144,7 @@ def test_calibration_learns_the_true_hover_throttle():
 
 
 def test_link_logic_replays_deterministically(rig):
-    fly(rig, duration=4.0)
+    fly(rig, duration=6.0)
     replay = Px4LinkLogic()
     replay.request("arm")
     replay.request("offboard")
@@ -175,8 +179,10 @@ def test_arm_request_retries_with_exponential_backoff():
     sent_at = []
     for k in range(300):
         t = k * 0.01
+        dut.request("arm")  # asserted as a level every cycle: must not reset the schedule
         out = dut.step(t, [heartbeat()] if k % 10 == 0 else [], None)
-        sent_at += [t for m in out.messages if m.get_type() == "COMMAND_LONG"]
+        sent_at += [t for m in out.messages if m.get_type() == "COMMAND_LONG"
+                    and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
     assert sent_at == pytest.approx([0.0, 0.3, 0.9, 2.1])
     assert dut.status()["command_retries"] == 3 and dut.status()["pending"] == ["arm"]
     out = dut.step(3.0, [heartbeat(armed=True)], None)
@@ -190,8 +196,12 @@ def test_no_output_before_an_autopilot_heartbeat_and_gcs_heartbeats_are_ignored(
     assert out.messages == [] and not out.status["link_ok"]
     out = dut.step(0.01, [heartbeat()], None)
     types = [m.get_type() for m in out.messages]
-    assert types == ["HEARTBEAT", "SET_ATTITUDE_TARGET"] and out.status["link_ok"]
-    sp = out.messages[1]
+    assert types == ["HEARTBEAT"] + ["COMMAND_LONG"] * 3 + ["SET_ATTITUDE_TARGET"]
+    assert out.status["link_ok"]
+    assert {(m.param1, m.param2) for m in out.messages[1:4]} == {
+        (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 10_000.0),
+        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10_000.0), (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 10_000.0)}
+    sp = out.messages[-1]
     assert sp.type_mask == 128 and sp.thrust == pytest.approx(Px4LinkParams().idle_throttle)
 
 

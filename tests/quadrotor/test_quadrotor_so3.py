@@ -12,7 +12,7 @@ def _is_rot(R):
 vec = st.lists(st.floats(-1, 1), min_size=3, max_size=3).map(np.array)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(vec, st.floats(0.0, np.pi - 1e-9))
 def test_exp_log_roundtrip_random(axis, angle):
     if np.linalg.norm(axis) < 1e-3:

@@ -55,8 +55,8 @@ def test_hanging_payload_tension_equals_weight():
         m, idx, d = _hanging_world(mass)
         d.qpos[:] = W.initial_qpos(m, idx)
         for _ in range(2000):
-            d.ctrl[idx.motor_actuators] = 60.0 * (
-                W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]) - 2.0 * d.qvel[idx.joint_dof]
+            err = W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]
+            d.ctrl[idx.motor_actuators] = 60.0 * err - 2.0 * d.qvel[idx.joint_dof]
             mujoco.mj_step(m, d)
         c = P.cable_truth(m, d, idx, W.CABLE_QUADROTOR)
         weight = mass * GRAVITY_M_S2

@@ -1,5 +1,6 @@
 """Reproducibility bit for bit; pushes, added mass and wind happen when the scenario says."""
 
+import mujoco
 import numpy as np
 
 from cabletow.sim import plant as P
@@ -71,7 +72,6 @@ def test_added_mass_arrives_at_its_time():
     for k in range(d.ncon):
         c = d.contact[k]
         if {c.geom1, c.geom2} & pay and c.efc_address >= 0:
-            import mujoco
             mujoco.mj_contactForce(m, d, k, f6)
             fz += (c.frame.reshape(3, 3).T @ f6[:3])[2]
     assert abs(fz - 3.5 * 9.81) < 0.03 * 3.5 * 9.81

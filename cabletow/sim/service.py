@@ -1,0 +1,286 @@
+"""The sim plant's I/O shell: the MuJoCo :class:`~cabletow.sim.plant.Plant` and the PX4
+emulator on LCM and MAVLink, as the time master of a simulated run.
+
+Every control tick (``tick_s``, 2 ms) it publishes the sensors that are due (lidar odometry
+with latency, point cloud, ground truth, the operator's mission goal), the low-level state,
+and last the ``SIM_CLOCK`` tick — so a node that receives the tick already has every message
+the plant produced for it. In lockstep it then waits (bounded) for the tick's ``LOW_CMD`` and,
+on px4_link's ticks, for the SET_ATTITUDE_TARGET stamped with the tick, before stepping the
+physics; in real-time mode it paces itself to the wall clock like hardware.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import lcm
+import numpy as np
+
+from cabletow import codec, msgs
+from cabletow.runtime import wire
+from cabletow.runtime.node import to_utime
+from cabletow.sim import scenarios as S
+from cabletow.sim.plant import GroundTruth, Plant
+from cabletow.sim.px4_emulator import Px4Emulator
+
+
+@dataclass(frozen=True)
+class ServiceParams:
+    tick_s: float = 0.002
+    """Control tick = LOW_STATE period [s] (500 Hz)."""
+    px4_link_period_s: float = 0.01
+    """px4_link's period: lockstep waits for its setpoint on these ticks [s]."""
+    quadruped_odom_period_s: float = 0.1
+    """Lidar odometry rate of the quadruped, ~10 Hz [s]."""
+    quadruped_odom_latency_s: float = 0.03
+    """Lidar odometry latency of the quadruped [s]."""
+    quadrotor_odom_period_s: float = 0.02
+    """Lidar odometry rate of the quadrotor, ~50 Hz [s]."""
+    quadrotor_odom_latency_s: float = 0.01
+    cloud_period_s: float = 0.1
+    """Point cloud rate [s]."""
+    ground_truth_period_s: float = 0.01
+    """Ground truth rate [s]."""
+    goal_period_s: float = 1.0
+    """Mission goal republish period [s]."""
+    lockstep_timeout_s: float = 2.0
+    """Longest wall-clock wait for a tick's commands before stepping without them [s]."""
+    transport_speed_m_s: float = 0.3
+    """Commanded transport speed in the mission goal [m/s]."""
+    quadrotor_height_m: float = 1.4
+    """Formation flight height in the mission goal [m]."""
+
+
+class SimPlantService:
+    def __init__(self, scenario: S.Scenario, lc: lcm.LCM, lockstep: bool = True,
+                 params: ServiceParams = ServiceParams(), duration_s: float | None = None,
+                 px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
+                 px4_remote: tuple[str, int] = ("127.0.0.1", 14540)):
+        self.scenario = scenario
+        self.params = params
+        self.lc = lc
+        self.lockstep = lockstep
+        self.duration_s = scenario.duration_s if duration_s is None else duration_s
+        self.plant = Plant(S.plant_params(scenario), seed=scenario.seed)
+        self.px4 = Px4Emulator(bind=px4_bind, remote=px4_remote)
+        self.substeps = max(1, int(round(params.tick_s / self.plant.timestep_s)))
+        self.stop_event = threading.Event()
+        self.seq: dict[str, int] = collections.defaultdict(int)
+        self.pending: list[tuple[float, str, object]] = []  # (publish_at, channel, message)
+        self.last_cmd: msgs.low_cmd_t | None = None
+        self.cmd_utime = -1
+        self.dead: set[str] = set()
+        self.counters = collections.Counter()
+        self.mavlink_blocked_until = -1.0
+        sub = lc.subscribe("LOW_CMD", self._on_low_cmd)
+        sub.set_queue_capacity(2000)
+
+    # -- LCM -------------------------------------------------------------------------------------
+    def _on_low_cmd(self, channel: str, data: bytes) -> None:
+        try:
+            m = wire.decode(data, msgs.low_cmd_t)
+        except wire.DecodeError:
+            self.counters["low_cmd_rejected"] += 1
+            return
+        if m.utime >= self.cmd_utime:
+            self.last_cmd, self.cmd_utime = m, int(m.utime)
+            self.dead.discard("LOW_CMD")
+
+    def publish(self, channel: str, msg) -> None:
+        msg.seq = self.seq[channel]
+        self.seq[channel] += 1
+        self.lc.publish(channel, msg.encode())
+
+    # -- sensors ---------------------------------------------------------------------------------
+    def _due(self, t: float, period: float) -> bool:
+        k = t / period
+        return abs(k - round(k)) < 1e-9
+
+    def _odometry(self, robot: str, idx: int) -> msgs.odometry_pose_t:
+        pose = self.plant.lidar_pose(robot)
+        m = msgs.odometry_pose_t()
+        m.utime, m.robot = to_utime(pose.t), idx
+        m.p, m.quat = [float(x) for x in pose.p_world], [float(x) for x in pose.quat_wxyz]
+        m.position_std = float(self.plant.params.lidar.position_noise_m)
+        return m
+
+    def _cloud(self) -> msgs.point_cloud_t:
+        cloud = self.plant.point_cloud("quadruped")
+        m = msgs.point_cloud_t()
+        m.utime, m.robot = to_utime(cloud.t), 0
+        m.origin = [float(x) for x in cloud.origin_world]
+        m.n = int(cloud.points_world.shape[0])
+        m.points = [[float(v) for v in p] for p in cloud.points_world]
+        return m
+
+    def _goal(self, t: float) -> msgs.mission_goal_t:
+        s = self.scenario
+        m = msgs.mission_goal_t()
+        m.utime = to_utime(t)
+        m.payload_goal = [float(s.goal.x), float(s.goal.y), 0.0]
+        m.speed = self.params.transport_speed_m_s
+        m.formation_offset = [float(x) for x in s.formation.offset]
+        m.quadrotor_height = self.params.quadrotor_height_m
+        m.phase = 1
+        return m
+
+    def _publish_sensors(self, t: float) -> None:
+        p = self.params
+        if self._due(t, p.quadruped_odom_period_s):
+            self.pending.append((t + p.quadruped_odom_latency_s, "QUADRUPED_ODOM", self._odometry("quadruped", 0)))
+        if self._due(t, p.quadrotor_odom_period_s):
+            self.pending.append((t + p.quadrotor_odom_latency_s, "QUADROTOR_ODOM", self._odometry("quadrotor", 1)))
+        if self._due(t, p.cloud_period_s):
+            self.publish("QUADRUPED_CLOUD", self._cloud())
+        if self._due(t, p.ground_truth_period_s):
+            self.publish("GROUND_TRUTH", ground_truth_to_msg(self.plant.ground_truth()))
+        if self._due(t, p.goal_period_s):
+            self.publish("MISSION_GOAL", self._goal(t))
+        due = [x for x in self.pending if x[0] <= t + 1e-9]
+        self.pending = [x for x in self.pending if x[0] > t + 1e-9]
+        for _, channel, msg in due:
+            self.publish(channel, msg)
+
+    # -- loop ------------------------------------------------------------------------------------
+    def tick(self) -> None:
+        plant, p = self.plant, self.params
+        t = plant.time
+        utime = to_utime(t)
+        truth = plant.quadrotor_truth()
+        self.px4.observe(t, truth)
+        if t >= self.mavlink_blocked_until:
+            self.px4.poll(t)
+        self._publish_sensors(t)
+        self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
+        clock = msgs.sim_clock_t()
+        clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(p.tick_s), self.lockstep
+        self.publish("SIM_CLOCK", clock)
+        if self.lockstep:
+            self._wait_commands(t, utime)
+        else:
+            while self.lc.handle_timeout(0) > 0:
+                pass
+        if self.last_cmd is not None:
+            plant.apply_low_command(codec.low_cmd_from_msg(self.last_cmd), t)
+        for k in range(self.substeps):
+            ts = plant.time
+            thrust, torque = self.px4.update(ts, plant.quadrotor_truth())
+            plant.apply_quadrotor_wrench(thrust, torque)
+            plant.step(1)
+
+    def _wait_commands(self, t: float, utime: int) -> None:
+        deadline = time.monotonic() + self.params.lockstep_timeout_s
+        want_px4 = self._due(t, self.params.px4_link_period_s) and t >= self.mavlink_blocked_until
+        while True:
+            need_cmd = "LOW_CMD" not in self.dead and self.cmd_utime < utime
+            need_px4 = want_px4 and "MAVLINK" not in self.dead and self.px4.last_setpoint_time_boot_ms < int(round(t * 1000))
+            if not (need_cmd or need_px4):
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                if need_cmd:
+                    self.dead.add("LOW_CMD")
+                if need_px4:
+                    self.dead.add("MAVLINK")
+                self.counters["lockstep_timeouts"] += 1
+                return
+            if need_cmd:
+                self.lc.handle_timeout(max(1, min(20, int(remaining * 1000))))
+            if need_px4:
+                before = self.px4.last_setpoint_time_boot_ms
+                self.px4.wait_for_input(min(0.02, remaining))
+                self.px4.poll(t)
+                if self.px4.last_setpoint_time_boot_ms > before:
+                    self.dead.discard("MAVLINK")
+
+    def run(self, realtime: bool = False) -> None:
+        start_wall = time.monotonic()
+        start_sim = self.plant.time
+        while not self.stop_event.is_set() and self.plant.time < self.duration_s - 1e-9:
+            self.tick()
+            if realtime:
+                ahead = (self.plant.time - start_sim) - (time.monotonic() - start_wall)
+                if ahead > 0:
+                    self.lc.handle_timeout(max(1, int(ahead * 1000)))
+
+    def close(self) -> None:
+        self.px4.close()
+
+
+def _body(name: str, b, t: float, idx: int) -> msgs.body_pose_t:
+    m = msgs.body_pose_t()
+    m.utime, m.seq, m.name = to_utime(t), idx, name
+    m.p, m.quat = [float(x) for x in b.p_world], [float(x) for x in b.quat_wxyz]
+    m.v, m.omega = [float(x) for x in b.v_world], [float(x) for x in b.omega_body]
+    return m
+
+
+def _cable(robot: str, c, t: float, idx: int) -> msgs.cable_state_t:
+    m = msgs.cable_state_t()
+    m.utime, m.seq, m.robot = to_utime(t), idx, robot
+    m.length, m.rest_length, m.taut, m.tension = float(c.length_m), float(c.rest_length_m), bool(c.taut), float(c.tension_n)
+    m.force_on_robot = [float(x) for x in c.force_on_robot_world_n]
+    m.force_on_payload = [float(x) for x in c.force_on_payload_world_n]
+    return m
+
+
+def ground_truth_to_msg(g: GroundTruth) -> msgs.ground_truth_t:
+    m = msgs.ground_truth_t()
+    m.utime = to_utime(g.t)
+    com = type(g.quadruped_trunk)(g.quadruped_com_world_m, np.array([1.0, 0, 0, 0]),
+                                  g.quadruped_com_vel_world_m_s, np.zeros(3))
+    bodies = [("quadruped", g.quadruped_trunk), ("quadruped_com", com), ("quadrotor", g.quadrotor),
+              ("payload", g.payload)]
+    m.n_bodies = len(bodies)
+    m.bodies = [_body(n, b, g.t, i) for i, (n, b) in enumerate(bodies)]
+    m.n_cables = 2
+    m.cables = [_cable("quadruped", g.cable_quadruped, g.t, 0), _cable("quadrotor", g.cable_quadrotor, g.t, 1)]
+    m.foot_contact = [bool(c) for c in g.foot_contact]
+    m.push_force = [float(x) for x in g.push_force_world_n]
+    m.wind_force = [float(x) for x in g.wind_force_world_n]
+    m.payload_mass = float(g.payload_mass_kg)
+    m.quadruped_fell, m.quadrotor_crashed = bool(g.quadruped_fell), bool(g.quadrotor_crashed)
+    return m
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import json
+
+    from cabletow.runtime.runner import lcm_url
+    ap = argparse.ArgumentParser(prog="cabletow run sim_plant",
+                                 description="MuJoCo sim plant: both robots' low-level interfaces (LCM, MAVLink) and the world.")
+    ap.add_argument("scenario", nargs="?", default="indoor", choices=S.SCENARIO_NAMES)
+    ap.add_argument("--lcm-url", default=lcm_url())
+    ap.add_argument("--lockstep", action="store_true", help="physics waits for each tick's commands")
+    ap.add_argument("--duration", type=float, default=None, help="sim seconds (default: scenario's; "
+                    "run alone without --lockstep: forever)")
+    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--scenario-json", default=None, help="full scenario as JSON (launcher)")
+    ap.add_argument("--viewer", action="store_true", help="open MuJoCo's passive viewer (needs a display)")
+    args = ap.parse_args(argv)
+    sc = S.scenario(args.scenario)
+    if args.sets:
+        sc = S.apply_overrides(sc, dict(s.split("=", 1) for s in args.sets))
+    if args.scenario_json:
+        sc = S.apply_overrides(sc, {k: str(v) for k, v in json.loads(args.scenario_json).items()})
+    duration = args.duration if args.duration is not None else (sc.duration_s if args.lockstep else math.inf)
+    svc = SimPlantService(sc, lcm.LCM(args.lcm_url), lockstep=args.lockstep, duration_s=duration)
+    signal.signal(signal.SIGINT, lambda *_: svc.stop_event.set())
+    signal.signal(signal.SIGTERM, lambda *_: svc.stop_event.set())
+    viewer = None
+    if args.viewer:
+        import mujoco.viewer
+        viewer = mujoco.viewer.launch_passive(svc.plant.model, svc.plant.data)
+    try:
+        svc.run(realtime=not args.lockstep)
+    finally:
+        if viewer is not None:
+            viewer.close()
+        svc.close()
+    return 0

@@ -1,0 +1,128 @@
+"""QuadrupedEstimator: static convergence, constant-velocity tracking, odometry, contacts."""
+
+import numpy as np
+
+from cabletow.models import a1
+from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
+from cabletow.quadruped.kinematics import A1Kinematics
+from cabletow.types import LowState
+
+G = 9.81
+DT = 0.002
+KIN = A1Kinematics()
+R_STAND, _ = KIN.feet_in_body(a1.STAND_JOINT_POSITIONS_RAD)
+Z_STAND = a1.FOOT_RADIUS_M - R_STAND[:, 2].mean()  # base height with feet on the ground
+
+
+def _ik(feet_body, q0):
+    """Joint angles putting the feet at ``feet_body`` (4, 3) (Newton per leg)."""
+    q = q0.copy()
+    for _ in range(20):
+        pos, jac = KIN.feet_in_body(q)
+        err = feet_body - pos
+        if np.abs(err).max() < 1e-10:
+            break
+        for leg in range(4):
+            q[3 * leg:3 * leg + 3] += np.linalg.solve(jac[leg], err[leg])
+    return q
+
+
+def _static(t, force=35.0, q=None, accel_noise=None):
+    acc = np.array([0, 0, G]) if accel_noise is None else np.array([0, 0, G]) + accel_noise
+    return LowState(t=t, imu_accel=acc, q=a1.STAND_JOINT_POSITIONS_RAD.copy() if q is None else q,
+                    foot_force=np.full(4, force) if np.isscalar(force) else force)
+
+
+def test_static_robot_converges():
+    dut = QuadrupedEstimator()
+    rng = np.random.default_rng(0)
+    for k in range(1000):
+        est = dut.update_low_state(_static(k * DT, accel_noise=rng.normal(0, 0.2, 3)))
+    assert est.contact.all()
+    assert np.linalg.norm(est.v_world) < 0.01
+    assert abs(est.p_world[2] - Z_STAND) < 0.005
+    assert np.linalg.norm(est.p_world[0:2]) < 0.01
+
+
+def test_constant_velocity_tracked():
+    rng = np.random.default_rng(1)
+    speed = np.array([0.25, -0.1, 0.0])
+    feet_world0 = R_STAND + np.array([0.06, -0.02, 0.0]) + np.array([0, 0, Z_STAND])
+    dut = QuadrupedEstimator(EstimatorParams(initial_xy_std_m=0.01))
+    q_prev = _ik(feet_world0 - np.array([0, 0, Z_STAND]), a1.STAND_JOINT_POSITIONS_RAD)
+    errs = []
+    for k in range(250):
+        t = k * DT
+        p = np.array([0.0, 0.0, Z_STAND]) + speed * t
+        q = _ik(feet_world0 - p, q_prev)
+        dq = (q - q_prev) / DT if k else -np.zeros(12)
+        q_prev = q
+        ls = LowState(t=t, imu_accel=np.array([0, 0, G]) + rng.normal(0, 0.3, 3),
+                      imu_gyro=rng.normal(0, 0.005, 3), q=q + rng.normal(0, 0.002, 12),
+                      dq=dq + rng.normal(0, 0.05, 12), foot_force=np.full(4, 35.0))
+        est = dut.update_low_state(ls)
+        errs.append(np.linalg.norm(est.v_world - speed))
+    assert k > 0 and est.contact.all()
+    assert np.mean(errs[100:]) < 0.03
+    assert np.linalg.norm(est.p_world - p) < 0.02
+
+
+def test_odometry_pulls_drifted_position_back():
+    # the estimate starts 0.3 m off (as after slipping feet) and is confident about it
+    dut = QuadrupedEstimator(EstimatorParams(initial_xy_m=(0.3, -0.2), initial_xy_std_m=0.01))
+    truth = np.array([0.0, 0.0, Z_STAND])
+    for k in range(200):
+        est = dut.update_low_state(_static(k * DT))
+    drift = np.linalg.norm(est.p_world[0:2] - truth[0:2])
+    assert drift > 0.3  # the test must be able to fail: there is drift to correct
+    # lidar odometry at 10 Hz, each pose 40 ms old (applied on arrival)
+    for k in range(200, 2200):
+        dut.update_low_state(_static(k * DT))
+        if k == 700:
+            half_way = np.linalg.norm(dut.estimate.p_world - truth)
+        if k % 50 == 0:
+            assert dut.update_odometry(k * DT - 0.04, truth, np.array([1.0, 0, 0, 0]))
+    est = dut.estimate
+    final = np.linalg.norm(est.p_world - truth)
+    assert final < half_way < 0.5 * drift
+    assert final < 0.1 * drift
+    assert np.linalg.norm(est.v_world) < 0.05
+    assert not dut.update_odometry(4.5, np.array([np.nan, 0, 0]))
+
+
+def test_false_contact_spike_rejected_and_touchdown_detected():
+    dut = QuadrupedEstimator()
+    t = 0.0
+    for _ in range(100):
+        est = dut.update_low_state(_static(t)); t += DT
+    assert est.contact.all()
+    # FR lifts off: force drops, the foot goes up 8 cm (three feet hold the robot)
+    forces = np.array([0.0, 45.0, 45.0, 45.0])
+    feet = R_STAND.copy()
+    feet[0, 2] += 0.10
+    q_swing = _ik(feet, a1.STAND_JOINT_POSITIONS_RAD)
+    for _ in range(10):
+        est = dut.update_low_state(_static(t, forces, q_swing)); t += DT
+    assert not est.contact[0] and est.contact[1:].all()
+    # a one-sample spike of the swinging foot's sensor
+    spike = forces.copy(); spike[0] = 150.0
+    est = dut.update_low_state(_static(t, spike, q_swing)); t += DT
+    assert not est.contact[0]
+    # a sustained spike while the foot is high (height guard)
+    for _ in range(10):
+        est = dut.update_low_state(_static(t, spike, q_swing)); t += DT
+        assert not est.contact[0]
+    # real touchdown: the foot back on the ground with force, detected within 2 samples
+    for n in range(3):
+        est = dut.update_low_state(_static(t, 35.0)); t += DT
+    assert est.contact.all()
+
+
+def test_non_finite_sample_rejected():
+    dut = QuadrupedEstimator()
+    good = dut.update_low_state(_static(0.0))
+    bad = LowState(t=DT, imu_accel=np.array([np.nan, 0, G]), q=a1.STAND_JOINT_POSITIONS_RAD,
+                   foot_force=np.full(4, 35.0))
+    est = dut.update_low_state(bad)
+    assert not dut.last_ok and dut.n_rejected == 1 and est is good
+    assert np.all(np.isfinite(dut.update_low_state(_static(2 * DT)).p_world)) and dut.last_ok
