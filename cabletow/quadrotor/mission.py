@@ -24,7 +24,6 @@ from cabletow.quadrotor.reference import (
     ReferenceParams,
     formation_reference,
     goto_reference,
-    hover_reference,
 )
 from cabletow.types import PredictedTrajectory, QuadrotorState
 
@@ -145,5 +144,4 @@ def build_reference(out: MissionOutput, t: float, state: QuadrotorState, dt: flo
     return None, False
 
 
-__all__ = ["Phase", "ReferenceMode", "MissionParams", "MissionOutput", "MissionStateMachine", "build_reference",
-           "hover_reference"]
+__all__ = ["Phase", "ReferenceMode", "MissionParams", "MissionOutput", "MissionStateMachine", "build_reference"]

@@ -103,8 +103,10 @@ class QuadrotorMpcParams:
     """1 = the paper's Euler form (4); 2..4 = series of exp(A dt) (see module doc)."""
     max_iter: int = 4000
     """OSQP iteration limit [-]."""
-    eps_abs: float = 1e-5
-    eps_rel: float = 1e-5
+    eps_abs: float = 1e-4
+    """OSQP absolute tolerance [-] (1e-4: cost within ~0.05 % of IPOPT's optimum)."""
+    eps_rel: float = 1e-4
+    """OSQP relative tolerance [-]."""
     accept_inaccurate: bool = True
     """Treat OSQP 'solved inaccurate' as success (solution is still checked for finiteness)."""
     max_shift_age_s: float = 0.5

@@ -20,8 +20,8 @@ from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor.mpc import NU, NX, LinearisedProblem, QuadrotorMpc, QuadrotorMpcParams
 from cabletow.quadrotor.observer import QuadrotorObserver
 from cabletow.quadrotor.reference import formation_reference
-from cabletow.types import Obstacle, PredictedTrajectory, QuadrotorState
 from cabletow.math.so3 import rot_to_quat
+from cabletow.types import Obstacle, PredictedTrajectory, QuadrotorState
 
 _INF = 1e19  # IPOPT's nlp_upper_bound_inf default is 1e19
 
@@ -112,12 +112,12 @@ class CasadiQuadrotorMpc:
 # ------------------------------------------------------------------ benchmark instances
 def _instances(mpc: QuadrotorMpc, n_steps: int, seed: int = 0):
     """Closed-loop instances: quadrotor following a quadruped walking along +x past an obstacle."""
-    from cabletow.math.so3 import project_to_so3, quat_to_rot  # local: bench only
+    from cabletow.math.so3 import project_to_so3  # local: bench only
 
     rng = np.random.default_rng(seed)
     prm = mpc.params
     N, dt = prm.horizon, prm.dt_s
-    p_d = np.array([-1.0, 0.0, -1.0])  # quadrotor 1 m behind... (quadruped minus quadrotor)
+    p_d = np.array([-1.0, 0.0, -1.0])  # quadruped minus quadrotor: quadrotor 1 m ahead, 1 m up
     p = np.array([-1.3, 0.2, 1.1]); v = np.zeros(3); R = np.eye(3)
     obstacles = [Obstacle(np.array([1.5, 1.0, 0.0]), 0.3)]
     for i in range(n_steps):
@@ -136,7 +136,6 @@ def _instances(mpc: QuadrotorMpc, n_steps: int, seed: int = 0):
         p = p + v * 0.01 + 0.5 * acc * 1e-4
         v = v + acc * 0.01
         R = project_to_so3(R @ Exp(u.body_rates * 0.01))
-        _ = quat_to_rot
 
 
 def _pct(x: list[float]) -> tuple[float, float]:
