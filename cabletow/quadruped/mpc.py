@@ -154,7 +154,8 @@ class QuadrupedMpcParams:
     osqp_check_termination: int = 5
     """OSQP checks convergence every this many iterations [-]."""
     residual_tol: float = 1e-2
-    """Accepted max constraint violation of the QP solution [SI units of the row]."""
+    """Accepted max constraint violation of the QP solution [SI units of the row; force rows
+    in units of force_scale_n]."""
     max_shift_failures: int = 5
     """Consecutive failures served by the shifted previous plan before standing [-]."""
     gait: GaitParams = field(default_factory=GaitParams)
@@ -644,7 +645,8 @@ class QuadrupedMpc:
             return self._fail("solution_not_finite", iters)
         z = res.x * cs
         az = self.last_qp.a @ z
-        residual = float(max(np.max(lo - az), np.max(az - hi), 0.0))
+        # violation per row, force rows (friction, force box) in units of force_scale_n
+        residual = float(max(np.max((lo - az) * rs), np.max((az - hi) * rs), 0.0))
         if residual > prm.residual_tol:
             return self._fail("residual_too_large", iters, residual)
         z[self.nxv + self.nuv:] = np.maximum(z[self.nxv + self.nuv:], 0.0)  # slacks >= 0 up to eps

@@ -140,6 +140,16 @@ class LcmRunner:
         resp.utime = self.ticks[-1] if self.ticks else 0
         self.lc.publish("PARAM_RESPONSE", resp.encode())
 
+    def _handle(self, timeout_ms: int) -> int:
+        """lc.handle_timeout that survives a signal interrupting the wait (EINTR)."""
+        try:
+            return self.lc.handle_timeout(int(timeout_ms))
+        except OSError:
+            if not self.stop_event.is_set():
+                self.log(f"{self.node.name}: lcm_handle_timeout failed; retrying")
+                time.sleep(0.001)
+            return 0
+
     # -- loop ------------------------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
         def stop(signum, frame):  # noqa: ARG001
@@ -162,7 +172,7 @@ class LcmRunner:
     def _run_sim(self) -> None:
         while not self.stop_event.is_set():
             if not self.ticks:
-                self.lc.handle_timeout(50)
+                self._handle(50)
                 continue
             utime = self.ticks.popleft()
             self._now_utime = utime
@@ -187,7 +197,7 @@ class LcmRunner:
                 self.log(f"{self.node.name}: lockstep wait timed out at t={utime / 1e6:.3f}s "
                          f"for {', '.join(missing)}; stepping without them")
                 return
-            self.lc.handle_timeout(max(1, int(remaining * 1000)))
+            self._handle(max(1, int(remaining * 1000)))
 
     def _run_host(self) -> None:
         period_us = to_utime(self.node.period_s)
@@ -195,7 +205,7 @@ class LcmRunner:
         while not self.stop_event.is_set():
             now = time.monotonic_ns() // 1000
             if now < next_tick:
-                self.lc.handle_timeout(max(1, (next_tick - now) // 1000))
+                self._handle(max(1, (next_tick - now) // 1000))
                 continue
             self._now_utime = next_tick
             self._release_delayed(next_tick)

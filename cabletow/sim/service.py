@@ -91,6 +91,13 @@ class SimPlantService:
             self.last_cmd, self.cmd_utime = m, int(m.utime)
             self.dead.discard("LOW_CMD")
 
+    def _handle(self, timeout_ms: int) -> int:
+        """lc.handle_timeout surviving a signal that interrupts the wait (EINTR)."""
+        try:
+            return self.lc.handle_timeout(int(timeout_ms))
+        except OSError:
+            return 0
+
     def publish(self, channel: str, msg) -> None:
         msg.seq = self.seq[channel]
         self.seq[channel] += 1
@@ -163,7 +170,7 @@ class SimPlantService:
         if self.lockstep:
             self._wait_commands(t, utime)
         else:
-            while self.lc.handle_timeout(0) > 0:
+            while self._handle(0) > 0:
                 pass
         if self.last_cmd is not None:
             plant.apply_low_command(codec.low_cmd_from_msg(self.last_cmd), t)
@@ -190,7 +197,7 @@ class SimPlantService:
                 self.counters["lockstep_timeouts"] += 1
                 return
             if need_cmd:
-                self.lc.handle_timeout(max(1, min(20, int(remaining * 1000))))
+                self._handle(max(1, min(20, int(remaining * 1000))))
             if need_px4:
                 before = self.px4.last_setpoint_time_boot_ms
                 self.px4.wait_for_input(min(0.02, remaining))
@@ -206,7 +213,7 @@ class SimPlantService:
             if realtime:
                 ahead = (self.plant.time - start_sim) - (time.monotonic() - start_wall)
                 if ahead > 0:
-                    self.lc.handle_timeout(max(1, int(ahead * 1000)))
+                    self._handle(max(1, int(ahead * 1000)))
 
     def close(self) -> None:
         self.px4.close()

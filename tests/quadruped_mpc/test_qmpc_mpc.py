@@ -16,6 +16,7 @@ from cabletow.quadruped.mpc import (
     shifted_plan,
     stand_plan,
 )
+from cabletow.quadruped.gait import GaitParams
 from cabletow.types import Obstacle, PredictedTrajectory
 
 ZERO = np.zeros(3)
@@ -75,14 +76,15 @@ def test_trot_swing_legs_carry_no_force(mpc_factory, stand_base):
 
 def _check_constraints(mpc, res, quad, obstacles, tol=2e-3):
     prm = mpc.params
+    ftol = prm.residual_tol * prm.force_scale_n  # force rows are checked in units of the scale
     plan = res.plan
     f = plan.u[:, :12].reshape(-1, 4, 3)
     st = plan.contact
     fx, fy, fz = f[..., 0], f[..., 1], f[..., 2]
     # (9e) pyramid and normal-force range, (9f)
-    assert np.all(np.abs(fx[st]) <= prm.friction_mu * fz[st] + tol)
-    assert np.all(np.abs(fy[st]) <= prm.friction_mu * fz[st] + tol)
-    assert np.all(fz[st] >= -tol) and np.all(fz[st] <= prm.f_max_n + tol)
+    assert np.all(np.abs(fx[st]) <= prm.friction_mu * fz[st] + ftol)
+    assert np.all(np.abs(fy[st]) <= prm.friction_mu * fz[st] + ftol)
+    assert np.all(fz[st] >= -ftol) and np.all(fz[st] <= prm.f_max_n + ftol)
     assert np.all(f[~st] == 0.0)
     # joint position and velocity limits
     q = plan.x[1:, 12:]
@@ -122,23 +124,22 @@ def test_declared_constraints_hold_on_random_instances(mpc_factory, stand_base, 
     assert res.max_slack_m < 1e-3  # feasible instance: the soft constraints are not violated
 
 
-def test_separation_keeps_the_quadruped_away_from_the_quadrotor(mpc_factory, stand_base):
-    """The quadrotor predicted right on the commanded path: the CoM stops short of r_1."""
-    mpc = mpc_factory()
-    n, dt = mpc.params.horizon_n, mpc.params.dt_s
-    quad = PredictedTrajectory(0.0, dt, np.tile([0.75, 0.0, 0.5], (n + 1, 1)), np.zeros((n + 1, 3)))
+def test_separation_keeps_the_quadruped_away_from_the_quadrotor(stand_base):
+    """The quadrotor predicted on the commanded path: the planned CoM stops short of r_1."""
+    prm = QuadrupedMpcParams(gait=GaitParams(in_place_cycles=0.0, ramp_cycles=1e-3))
+    n, dt = prm.horizon_n, prm.dt_s
+    quad = PredictedTrajectory(0.0, dt, np.tile([0.76, 0.0, 0.5], (n + 1, 1)), np.zeros((n + 1, 3)))
     cmd = MpcCommand((1.0, 0.0), gait="trot")
-    base = stand_base(0.0, v_world=np.array([0.9, 0.0, 0.0]))
-    res = None
-    for i in range(5):
-        res = mpc.solve(0.02 * i, base, ZERO, ZERO, cmd, quad, [])
-        assert res.ok
-    _check_constraints(mpc, res, quad, [])
-    no_quad = mpc_factory()
-    for i in range(5):
-        free = no_quad.solve(0.02 * i, base, ZERO, ZERO, cmd, None, [])
-    assert free.ok
-    assert free.plan.x[-1, 3] > res.plan.x[-1, 3] + 0.01  # the separation constraint acted
+    plans = {}
+    for name, q in (("with", quad), ("without", None)):
+        mpc = QuadrupedMpc(prm)
+        for i in range(5):
+            res = mpc.solve(0.02 * i, stand_base(0.02 * i), ZERO, ZERO, cmd, q, [])
+            assert res.ok, res.status
+        plans[name] = res
+    _check_constraints(mpc, plans["with"], quad, [])
+    assert plans["with"].plan.x[1:, 3].max() <= 0.76 - prm.separation_r1_m + 1e-3
+    assert plans["without"].plan.x[-1, 3] > 0.76 - prm.separation_r1_m + 0.02  # it would go further
 
 
 def test_nan_state_fails_without_reaching_osqp(mpc_factory, stand_base):
