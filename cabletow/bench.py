@@ -58,7 +58,7 @@ def run_all(only: list[str] | None = None, progress: Callable[[str], None] = pri
         except Exception as exc:  # noqa: BLE001 - one failing bench must not hide the rest
             results[name] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
-        if name in MULTI:
+        if name in MULTI or ("p50" not in out and out and all(isinstance(v, dict) for v in out.values())):
             results.update(out)
         else:
             results[name] = out

@@ -135,13 +135,15 @@ class QuadrupedMpcParams:
     """L_N = scale * Lx [-]."""
     swing_feedback_gain_1_s: float = 15.0
     """Position feedback of the swing-foot velocity constraint [1/s]."""
+    swing_feedback_max_m_s: float = 0.5
+    """Clip on the swing-foot position feedback velocity [m/s]."""
     joint_limit_margin_rad: float = 0.05
     """Margin inside the URDF joint limits [rad]."""
     joint_velocity_limit_rad_s: float = a1.MOTOR_VELOCITY_LIMIT_RAD_S
     """Joint velocity bound (also clipped to the URDF's) [rad/s]."""
     gait_speed_threshold_m_s: float = 0.02
     """'auto' gait: trot while |v_cmd| or |yaw_rate| exceeds this [m/s or rad/s]."""
-    max_speed_m_s: float = 1.0
+    max_speed_m_s: float = 0.6
     """Clip on the commanded speed [m/s]."""
     osqp_max_iter: int = 4000
     """OSQP iteration limit [-]."""
@@ -554,7 +556,6 @@ class QuadrupedMpc:
         f_tot = -self.model.mass_kg * (grav_body + tau_2)  # (N, 3)
         ud = np.zeros((n, NU))
         ud[:, :12] = (np.repeat(contact, 3, axis=1) * np.tile(f_tot, 4)) / np.repeat(n_stance, 12).reshape(n, 12)
-        ud[:, :12] = ud[:, :12]  # v^j reference stays 0
 
         # ---- linearisation point and linearisation
         xs, us = self._warm_trajectory(t, x0, ud)
@@ -576,7 +577,10 @@ class QuadrupedMpc:
         vals[self._slot_gu:self._slot_gu + n * self._gur.size] = gu[:, self._gur, self._guc].ravel()
         c_foot = lin.foot_vel.reshape(n, 12) - np.einsum("kab,kb->ka", gx, xs[:n]) - np.einsum("kab,kb->ka", gu, us)
         swing = ~contact
-        target = foot_ref_vel[:n] + prm.swing_feedback_gain_1_s * (foot_ref_pos[:n] - lin.foot_pos)
+        fb = prm.swing_feedback_gain_1_s * (foot_ref_pos[:n] - lin.foot_pos)
+        fb_norm = np.linalg.norm(fb, axis=2, keepdims=True)
+        fb *= np.minimum(1.0, prm.swing_feedback_max_m_s / np.maximum(fb_norm, 1e-9))
+        target = foot_ref_vel[:n] + fb
         target = np.where(swing[:, :, None], target, 0.0).reshape(n, 12)
 
         lo = np.empty(self.m)

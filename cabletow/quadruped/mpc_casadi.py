@@ -58,7 +58,8 @@ def _stand_base(t: float) -> BaseState:
 
 
 def bench_quadruped_mpc(
-    n_solves: int = 200, n_reference: int = 10, params: QuadrupedMpcParams = QuadrupedMpcParams()
+    n_solves: int = 200, n_reference: int = 10, params: QuadrupedMpcParams = QuadrupedMpcParams(),
+    warmup: int = 5,
 ) -> dict[str, dict]:
     """Closed loop on the model (1): trot while walking at 0.3 m/s with a quadrotor nearby and
     one obstacle; times every SQP iteration and, on ``n_reference`` of them, IPOPT on the same QP.
@@ -94,13 +95,14 @@ def bench_quadruped_mpc(
             x = x + ctrl_dt / sub * model.f(x, u, zero, zero)
         dq = u[12:]
         t += ctrl_dt
-    ms = np.array(ours) * 1e3
+    ms = np.array(ours[min(warmup, len(ours) - 1):]) * 1e3  # steady state (after the cold start)
     cond = {"N": n, "dt_s": dt, "nx": 24, "nu": 24, "n_variables": mpc.nz,
             "n_constraints": mpc.n_constraints}
     return {
         "quadruped_mpc.solve": {"p50": float(np.percentile(ms, 50)),
                                 "p99": float(np.percentile(ms, 99)), "unit": "ms", **cond,
-                                "what": "one SQP iteration incl. linearisation (RTI)"},
+                                "what": "one SQP iteration incl. linearisation (RTI)",
+                                "warmup_excluded": warmup},
         "ratio.quadruped_mpc_vs_casadi_ipopt": {
             "p50": float(np.percentile(ref_ratio, 50)) if ref_ratio else float("nan"),
             "p99": float(np.percentile(ref_ratio, 99)) if ref_ratio else float("nan"),

@@ -128,8 +128,8 @@ def test_separation_keeps_the_quadruped_away_from_the_quadrotor(stand_base):
     """The quadrotor predicted on the commanded path: the planned CoM stops short of r_1."""
     prm = QuadrupedMpcParams(gait=GaitParams(in_place_cycles=0.0, ramp_cycles=1e-3))
     n, dt = prm.horizon_n, prm.dt_s
-    quad = PredictedTrajectory(0.0, dt, np.tile([0.76, 0.0, 0.5], (n + 1, 1)), np.zeros((n + 1, 3)))
-    cmd = MpcCommand((1.0, 0.0), gait="trot")
+    quad = PredictedTrajectory(0.0, dt, np.tile([0.74, 0.0, 0.5], (n + 1, 1)), np.zeros((n + 1, 3)))
+    cmd = MpcCommand((0.5, 0.0), gait="trot")
     plans = {}
     for name, q in (("with", quad), ("without", None)):
         mpc = QuadrupedMpc(prm)
@@ -138,8 +138,8 @@ def test_separation_keeps_the_quadruped_away_from_the_quadrotor(stand_base):
             assert res.ok, res.status
         plans[name] = res
     _check_constraints(mpc, plans["with"], quad, [])
-    assert plans["with"].plan.x[1:, 3].max() <= 0.76 - prm.separation_r1_m + 1e-3
-    assert plans["without"].plan.x[-1, 3] > 0.76 - prm.separation_r1_m + 0.02  # it would go further
+    assert plans["with"].plan.x[1:, 3].max() <= 0.74 - prm.separation_r1_m + 1e-3
+    assert plans["without"].plan.x[-1, 3] > 0.74 - prm.separation_r1_m + 0.02  # it would go further
 
 
 def test_nan_state_fails_without_reaching_osqp(mpc_factory, stand_base):
@@ -199,7 +199,7 @@ def test_fallback_plans_are_finite(mpc_factory, stand_base):
     t = res.plan.t0 + 0.02
     assert not mpc.solve(t, bad, ZERO, ZERO).ok
     fb = mpc.fallback_plan(t, stand_base(t))
-    assert fb.t0 == t and not fb.contact.all() or fb.x[0, 3] == pytest.approx(res.plan.x[1, 3])
+    assert fb.t0 == t and fb.x[0, 3] == pytest.approx(res.plan.x[1, 3])  # shifted by one knot
     for i in range(mpc.params.max_shift_failures + 1):
         mpc.solve(t, bad, ZERO, ZERO)
     fb = mpc.fallback_plan(t, stand_base(t))
