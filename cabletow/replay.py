@@ -14,9 +14,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
-from mcap.reader import make_reader
-
 from cabletow import channels, nodes
+from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
 
@@ -51,17 +50,11 @@ class NodeReplay:
 
 def read_log(path: str) -> tuple[list[tuple[str, bytes]], dict[str, dict[str, str]]]:
     """All messages (channel, payload) in log order, and the metadata records."""
-    out: list[tuple[str, bytes]] = []
-    meta: dict[str, dict[str, str]] = {}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages(log_time_order=False):
-            out.append((channel.topic, bytes(message.data)))
-        try:
-            for rec in reader.iter_metadata():
-                meta[rec.name] = dict(rec.metadata)
-        except Exception:  # noqa: BLE001 - a log without a summary has no metadata index
-            pass
+    out = [(m.channel, m.data) for m in iter_lcm_messages(path)]
+    try:
+        meta = read_metadata(path)
+    except Exception:  # noqa: BLE001 - a log without a summary has no metadata index
+        meta = {}
     return out, meta
 
 

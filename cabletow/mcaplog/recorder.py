@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import lcm
 
+from cabletow.runtime.netns import in_private_netns
 from cabletow.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, McapLcmWriter
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -245,14 +246,6 @@ def _bench_driver(out: str, url: str, rate_hz: float, n: int) -> None:
     print(json.dumps({"sent": n, "publish_s": elapsed, "missing_first": missing[:10], **counts}))
 
 
-def netns_argv(argv: list[str]) -> list[str]:
-    """``argv`` run inside a fresh private network namespace with multicast routed on lo."""
-    import shlex
-
-    inner = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec " + shlex.join(argv)
-    return ["unshare", "-rn", "sh", "-c", inner]
-
-
 def bench_recorder_throughput(
     rate_hz: float = 20_000.0, duration_s: float = 3.0, url: str = DEFAULT_URL,
     in_netns: bool = True,
@@ -274,7 +267,7 @@ def bench_recorder_throughput(
         env["PYTHONPATH"] = os.pathsep.join(
             [str(pathlib.Path(__file__).resolve().parents[2]), env.get("PYTHONPATH", "")]
         )
-        res = subprocess.run(netns_argv(argv) if in_netns else argv, capture_output=True,
+        res = subprocess.run(in_private_netns(argv) if in_netns else argv, capture_output=True,
                              text=True, env=env, check=False)
         if res.returncode != 0:
             raise RuntimeError(f"bench failed: {res.stderr[-2000:]}")

@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from cabletow.runtime.netns import in_private_netns
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -35,10 +36,7 @@ def netns_available() -> bool:
 
 
 def netns_argv(argv: list[str]) -> list[str]:
-    import shlex
-
-    inner = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec " + shlex.join(argv)
-    return ["unshare", "-rn", "sh", "-c", inner]
+    return in_private_netns(argv)
 
 
 def payload(i: int, utime: int | None = None) -> tuple[str, bytes]:
