@@ -71,7 +71,7 @@ def bench(json_path: str | None, only: tuple[str, ...]) -> None:
 def _attach_optional() -> None:
     """Subcommands that live in their own modules."""
     for module, attr in (("cabletow.cli_log", "log_group"), ("cabletow.cli_log", "play_command"),
-                         ("cabletow.cli_sim", "sim_command"), ("cabletow.cli_sim", "report_command"),
+                         ("cabletow.cli_sim", "sim_command"), ("cabletow.cli_report", "report_command"),
                          ("cabletow.cli_spy", "spy_command")):
         try:
             mod = importlib.import_module(module)

@@ -17,11 +17,11 @@ class quadruped_plan_t(object):
     joint velocities [rad/s].
     """
 
-    __slots__ = ["utime", "seq", "t0_utime", "dt", "n", "x", "x_final", "u", "contact", "foot_pos", "foot_vel", "source"]
+    __slots__ = ["utime", "seq", "t0_utime", "dt", "n", "x", "x_final", "u", "contact", "foot_pos", "foot_vel", "p_ref", "source"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "int32_t", "double", "double", "double", "boolean", "double", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "int32_t", "double", "double", "double", "boolean", "double", "double", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, None, None, ["n", 24], [24], ["n", 24], ["n", 4], ["n", 12], ["n", 12], None]
+    __dimensions__ = [None, None, None, None, None, ["n", 24], [24], ["n", 24], ["n", 4], ["n", 12], ["n", 12], [3], None]
 
     def __init__(self):
         self.utime = 0
@@ -86,9 +86,15 @@ class quadruped_plan_t(object):
         LCM Type: double[n][12]
         """
 
-        self.source = 0
+        self.p_ref = [ 0.0 for dim0 in range(3) ]
         """
         desired foot velocities per knot, world ENU [m/s]
+        LCM Type: double[3]
+        """
+
+        self.source = 0
+        """
+        the mission's reference CoM position at t0 (what track error is measured to), world ENU [m]
         LCM Type: int8_t
         """
 
@@ -112,6 +118,7 @@ class quadruped_plan_t(object):
             buf.write(struct.pack('>12d', *self.foot_pos[i0][:12]))
         for i0 in range(self.n):
             buf.write(struct.pack('>12d', *self.foot_vel[i0][:12]))
+        buf.write(struct.pack('>3d', *self.p_ref[:3]))
         buf.write(struct.pack(">b", self.source))
 
     @staticmethod
@@ -144,13 +151,14 @@ class quadruped_plan_t(object):
         self.foot_vel = []
         for i0 in range(self.n):
             self.foot_vel.append(struct.unpack('>12d', buf.read(96)))
+        self.p_ref = struct.unpack('>3d', buf.read(24))
         self.source = struct.unpack(">b", buf.read(1))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadruped_plan_t in parents: return 0
-        tmphash = (0x87b90de9440f6ef2) & 0xffffffffffffffff
+        tmphash = (0x8b08c15ee15b6969) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -59,7 +59,24 @@ def params_to_dict(params: Any) -> dict[str, Any]:
 REGISTRY: dict[str, NodeEntry] = {
     "toy_source": NodeEntry("cabletow.nodes.toy", "ToySource", "SourceParams"),
     "toy_filter": NodeEntry("cabletow.nodes.toy", "ToyFilter", "FilterParams"),
+    # The seven control processes of the two robots (DESIGN.md, issues 4 and 5).
+    "quadruped_estimator": NodeEntry("cabletow.nodes.quadruped_estimator", "QuadrupedEstimatorNode",
+                                     "QuadrupedEstimatorNodeParams"),
+    "quadruped_observer": NodeEntry("cabletow.nodes.quadruped_observer", "QuadrupedObserverNode",
+                                    "QuadrupedObserverNodeParams"),
+    "quadruped_mpc": NodeEntry("cabletow.nodes.quadruped_mpc", "QuadrupedMpcNode", "QuadrupedMpcNodeParams"),
+    "quadruped_wbc": NodeEntry("cabletow.nodes.quadruped_wbc", "QuadrupedWbcNode", "QuadrupedWbcNodeParams"),
+    "quadrotor_observer": NodeEntry("cabletow.nodes.quadrotor_observer", "QuadrotorObserverNode",
+                                    "QuadrotorObserverNodeParams"),
+    "quadrotor_mpc": NodeEntry("cabletow.nodes.quadrotor_mpc", "QuadrotorMpcNode", "QuadrotorMpcNodeParams"),
+    "px4_link": NodeEntry("cabletow.nodes.px4_link", "Px4LinkNode", "Px4LinkNodeParams"),
 }
+
+QUADRUPED_PROCESSES = ("quadruped_estimator", "quadruped_observer", "quadruped_mpc", "quadruped_wbc")
+"""The quadruped computer's control processes (the recorder runs beside them)."""
+QUADROTOR_PROCESSES = ("quadrotor_observer", "quadrotor_mpc", "px4_link")
+"""The quadrotor computer's control processes (the recorder runs beside them)."""
+CONTROL_PROCESSES = QUADRUPED_PROCESSES + QUADROTOR_PROCESSES
 
 
 def build(name: str, params: dict[str, Any] | None = None) -> Node:
