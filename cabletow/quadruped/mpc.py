@@ -72,6 +72,9 @@ class MpcCommand:
     """Desired heading [rad]; None = keep the current heading (plus yaw_rate)."""
     gait: str = "auto"
     """'auto' (trot while a motion is commanded), 'trot' or 'stand'."""
+    p_ref_xy: tuple[float, float] | None = None
+    """Reference CoM position at t, world x-y [m] (the mission's path point); None = the
+    reference starts from the measured CoM (pure velocity command)."""
 
 
 def reference_from_goal(
@@ -541,7 +544,10 @@ class QuadrupedMpc:
             yaw_d = yaw0 + yaw_rate * tk
         xd = np.zeros((n + 1, NX))
         xd[:, 2] = yaw_d
-        xd[:, 3:5] = x0[P][:2] + tk[:, None] * v_eff[:2]
+        p_start = x0[P][:2]
+        if command.p_ref_xy is not None and np.all(np.isfinite(command.p_ref_xy)):
+            p_start = np.asarray(command.p_ref_xy, dtype=float)
+        xd[:, 3:5] = p_start + tk[:, None] * v_eff[:2]
         ground = np.array([self.footholds.ground_height(px, py) for px, py in xd[:, 3:5]])
         xd[:, 5] = ground + prm.com_height_m
         xd[:, 8] = yaw_rate

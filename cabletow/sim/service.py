@@ -17,6 +17,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import lcm
 import numpy as np
@@ -77,6 +78,9 @@ class SimPlantService:
         self.dead: set[str] = set()
         self.counters = collections.Counter()
         self.mavlink_blocked_until = -1.0
+        self.controllers: Callable[[int], None] | None = None
+        """In-process runs (:mod:`cabletow.sim.closed_loop`): called after each tick's publish
+        with its utime, in place of the lockstep wait, to step the controllers synchronously."""
         sub = lc.subscribe("LOW_CMD", self._on_low_cmd)
         sub.set_queue_capacity(2000)
 
@@ -167,7 +171,12 @@ class SimPlantService:
         clock = msgs.sim_clock_t()
         clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(p.tick_s), self.lockstep
         self.publish("SIM_CLOCK", clock)
-        if self.lockstep:
+        if self.controllers is not None:
+            self.controllers(utime)
+            while self._handle(0) > 0:
+                pass
+            self.px4.poll(t)
+        elif self.lockstep:
             self._wait_commands(t, utime)
         else:
             while self._handle(0) > 0:

@@ -1,0 +1,90 @@
+"""quadruped_estimator: base state (IMU + leg kinematics + lidar odometry) and the obstacle map.
+
+Steps with every LOW_STATE (500 Hz). Each lidar-odometry pose is fused once, on arrival, moved
+forward by the estimated velocity over its latency (the pose is stamped with the time it is
+valid for). Each point cloud updates the local obstacle map, published on OBSTACLES as the
+MPCs' p_o of (9d), (10d). Safe behaviour: with a stale or rejected LOW_STATE nothing is
+published (downstream nodes see BASE_STATE go stale and take their own fallbacks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletow import codec, frames
+from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
+from cabletow.quadruped.obstacle_map import ObstacleMap, ObstacleMapParams
+from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime
+
+LOW_STATE, ODOM, CLOUD = "LOW_STATE", "QUADRUPED_ODOM", "QUADRUPED_CLOUD"
+BASE_STATE, OBSTACLES = "BASE_STATE", "OBSTACLES"
+
+
+@dataclass(frozen=True)
+class QuadrupedEstimatorNodeParams:
+    period_s: float = 0.002
+    """Step period = LOW_STATE period [s]."""
+    low_state_max_age_s: float = 0.01
+    """Older LOW_STATE is stale: publish nothing [s]."""
+    odom_max_age_s: float = 0.5
+    """Odometry older than this is not fused [s]."""
+    cloud_max_age_s: float = 0.5
+    """Point clouds older than this are not mapped [s]."""
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    obstacle_map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
+
+
+class QuadrupedEstimatorNode(Node):
+    name = "quadruped_estimator"
+    outputs = (BASE_STATE, OBSTACLES)
+
+    def __init__(self, params: QuadrupedEstimatorNodeParams = QuadrupedEstimatorNodeParams()):
+        super().__init__()
+        self.params = params
+        self.period_s = params.period_s
+        self.inputs = (
+            Input(LOW_STATE, params.low_state_max_age_s, period_s=params.period_s),
+            Input(ODOM, params.odom_max_age_s, history=True),
+            Input(CLOUD, params.cloud_max_age_s, history=True),
+        )
+        self.estimator = QuadrupedEstimator(params.estimator)
+        self.map = ObstacleMap(params.obstacle_map)
+        self.n_odom_fused = 0
+        self.n_clouds = 0
+
+    def step(self, t: float, inbox: Inbox) -> Outputs:
+        ls_msg = inbox.get(LOW_STATE)
+        if ls_msg is None:
+            self.fallback = "no_low_state"
+            return {}
+        base = self.estimator.update_low_state(codec.low_state_from_msg(ls_msg))
+        if not self.estimator.last_ok:
+            self.fallback = "rejected_low_state"
+            return {}
+        self.fallback = ""
+        for odom in inbox.all(ODOM):
+            stamp = from_utime(odom.utime)
+            p = np.asarray(odom.p, float) + base.v_world * max(0.0, base.t - stamp)
+            if self.estimator.update_odometry(base.t, p):
+                self.n_odom_fused += 1
+        base = self.estimator.estimate
+        out: Outputs = {BASE_STATE: codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))}
+        clouds = inbox.all(CLOUD)
+        if clouds:
+            cloud = clouds[-1]
+            pts = np.asarray(cloud.points, float).reshape(-1, 3)
+            stamp = from_utime(cloud.utime)
+            obstacles = self.map.update(stamp, pts, np.asarray(cloud.origin, float))
+            self.n_clouds += 1
+            out[OBSTACLES] = codec.obstacles_to_msg(stamp, obstacles)
+        return out
+
+    def safe_output(self, t: float, reason: str) -> Outputs:
+        return {}
+
+    def status_values(self) -> dict[str, float]:
+        return {"odom_fused": float(self.n_odom_fused), "clouds": float(self.n_clouds),
+                "rejected_samples": float(self.estimator.n_rejected),
+                "ground_z_m": float(self.estimator.ground_z_m)}

@@ -1,0 +1,163 @@
+"""quadruped_mpc: problem (9) by real-time-iteration SQP, the mission reference, the exchange.
+
+Every ``period_s`` (one MPC knot) it reads the base estimate, the observer's tau_1-hat,
+tau_2-hat (held over the horizon), the local obstacles (9d), the quadrotor's latest predicted
+trajectory (9c) and the mission goal; advances the tow mission (:mod:`cabletow.quadruped.mission`)
+to get the reference CoM position and velocity; solves one SQP iteration; publishes the plan
+(for the WBC, with the mission's reference point ``p_ref``) and the predicted CoM trajectory
+(QUADRUPED_TRAJECTORY, for the quadrotor's (10a), (10c)).
+
+The quadrotor's trajectory arrives lagged by one of its ticks; older than
+``traj_max_age_s`` it is ignored (the separation term (9c) then uses nothing: the quadrotor
+keeps the distance from its side). Declared safe behaviours: a failed solve -> the previous
+plan shifted to now (``source`` 1), and after ``max_shift_failures`` consecutive failures, or
+with no base state, a stand plan (``source`` 2).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletow import codec
+from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.quadruped.mission import TowMission, TowMissionParams
+from cabletow.quadruped.mpc import MpcCommand, QuadrupedMpc, QuadrupedMpcParams, stand_plan
+from cabletow.quadruped.centroidal import P, TH, V, base_from_state, rot_zyx
+from cabletow.runtime.node import Inbox, Input, Node, Outputs
+from cabletow.types import PredictedTrajectory
+
+BASE_STATE, OBSERVER, OBSTACLES, GOAL = "BASE_STATE", "QUADRUPED_OBSERVER", "OBSTACLES", "MISSION_GOAL"
+QUADROTOR_TRAJECTORY, PLAN, TRAJECTORY = "QUADROTOR_TRAJECTORY", "QUADRUPED_PLAN", "QUADRUPED_TRAJECTORY"
+SOURCE_SOLVED, SOURCE_SHIFTED, SOURCE_STAND = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class QuadrupedMpcNodeParams:
+    period_s: float = 0.03
+    """Solve period = knot spacing [s]."""
+    state_max_age_s: float = 0.01
+    """Older base state: stand plan [s]."""
+    state_period_s: float = 0.002
+    """The estimator's period (lockstep waits for this tick's estimate) [s]."""
+    observer_max_age_s: float = 0.05
+    """Older observer estimate: tau-hat taken as zero [s]."""
+    traj_max_age_s: float = 0.3
+    """Older quadrotor trajectory: not used for (9c) [s]."""
+    quadrotor_period_s: float = 0.01
+    """The quadrotor MPC's period (its trajectory is used lagged by one of its ticks) [s]."""
+    obstacles_max_age_s: float = 1.0
+    """Older obstacle list: no obstacles [s]."""
+    position_gain_1_s: float = field(default=0.8, metadata={"bounds": (0.0, 5.0)})
+    """Velocity command = v_ref + this x (p_ref - p) [1/s] (keeps the CoM on the path)."""
+    stand_deadband_m: float = 0.04
+    """With the reference at rest, position errors below this do not start the trot [m]."""
+    mpc: QuadrupedMpcParams = field(default_factory=QuadrupedMpcParams)
+    mission: TowMissionParams = field(default_factory=TowMissionParams)
+
+
+class QuadrupedMpcNode(Node):
+    name = "quadruped_mpc"
+    outputs = (PLAN, TRAJECTORY, FAULT_EVENT)
+    tunable = ("position_gain_1_s", "mission.accel_m_s2", "mpc.slack_linear_weight")
+
+    def __init__(self, params: QuadrupedMpcNodeParams = QuadrupedMpcNodeParams()):
+        super().__init__()
+        self.params = params
+        self.period_s = params.period_s
+        self.inputs = (
+            Input(BASE_STATE, params.state_max_age_s, period_s=params.state_period_s),
+            Input(OBSERVER, params.observer_max_age_s, period_s=params.state_period_s),
+            Input(QUADROTOR_TRAJECTORY, params.traj_max_age_s, period_s=params.quadrotor_period_s, lag=True),
+            Input(OBSTACLES, params.obstacles_max_age_s),
+            Input(GOAL, 1e9),
+        )
+        self.mpc = QuadrupedMpc(params.mpc)
+        self.mission = TowMission(params.mission)
+        self.events = FallbackEvents(self.name)
+        self.last_status = ""
+        self.solve_ms = 0.0
+        self.iterations = 0
+        self.n_failures = 0
+        self.mission_state = "wait"
+        self.p_ref = np.zeros(3)
+
+    def on_params_changed(self) -> None:
+        self.mission.params = self.params.mission
+
+    def step(self, t: float, inbox: Inbox) -> Outputs:
+        base_msg = inbox.get(BASE_STATE)
+        if base_msg is None:
+            return self.safe_output(t, "no base state")
+        base = codec.base_state_from_msg(base_msg)
+        obs = inbox.get(OBSERVER)
+        tau_1 = np.zeros(3) if obs is None else np.asarray(obs.tau_1, float)
+        tau_2 = np.zeros(3) if obs is None else np.asarray(obs.tau_2, float)
+        traj_msg = inbox.get(QUADROTOR_TRAJECTORY)
+        traj = codec.trajectory_from_msg(traj_msg) if traj_msg is not None and traj_msg.n > 0 else None
+        obs_msg = inbox.get(OBSTACLES)
+        obstacles = codec.obstacles_from_msg(obs_msg) if obs_msg is not None else []
+        goal = inbox.get(GOAL)
+
+        x0 = self.mpc.model.state_from_base(base)
+        com = x0[3:6]
+        p_d = np.asarray(goal.formation_offset, float) if goal is not None else None
+        ref = self.mission.update(t, com[:2], goal, traj, p_d, float(com[2]), obstacles)
+        self.mission_state = ref.state
+        self.p_ref = np.array([ref.p_xy[0], ref.p_xy[1], com[2]])
+        err = ref.p_xy - com[:2]
+        v_cmd = ref.v_xy + self.params.position_gain_1_s * err
+        resting = float(np.linalg.norm(ref.v_xy)) < 1e-6
+        if resting and float(np.linalg.norm(err)) < self.params.stand_deadband_m:
+            command = MpcCommand((0.0, 0.0), 0.0, None, "stand", p_ref_xy=tuple(ref.p_xy))
+        else:
+            command = MpcCommand((float(v_cmd[0]), float(v_cmd[1])), 0.0, None, "auto", p_ref_xy=tuple(ref.p_xy))
+
+        start = time.perf_counter()
+        res = self.mpc.solve(t, base, tau_1, tau_2, command, traj, obstacles)
+        self.solve_ms = (time.perf_counter() - start) * 1e3
+        self.iterations, self.last_status = res.iterations, res.status
+        if res.ok:
+            plan, source, pred = res.plan, SOURCE_SOLVED, res.predicted_com
+            self.fallback = ""
+        else:
+            self.n_failures += 1
+            plan = self.mpc.fallback_plan(t, base)
+            shifted = plan is not None and self.mpc.last_plan is not None and \
+                self.mpc.consecutive_failures <= self.params.mpc.max_shift_failures
+            source = SOURCE_SHIFTED if shifted else SOURCE_STAND
+            self.fallback = "shifted_plan" if shifted else "stand_plan"
+            pred = _predicted_com(plan)
+        return self._outputs(t, plan, source, pred, res.status if not res.ok else "")
+
+    def _outputs(self, t: float, plan, source: int, pred, detail: str) -> Outputs:
+        msg = codec.plan_to_msg(plan, source)
+        msg.p_ref = [float(x) for x in self.p_ref]
+        out: Outputs = {PLAN: msg, TRAJECTORY: codec.trajectory_to_msg(pred, robot=0)}
+        events = self.events.update(t, self.fallback, detail)
+        if events:
+            out[FAULT_EVENT] = events
+        return out
+
+    def safe_output(self, t: float, reason: str) -> Outputs:
+        self.fallback = "stand_plan"
+        last = self.mpc.last_plan
+        if last is None:
+            return {}  # never had a state: nothing sensible to stand on
+        base = base_from_state(self.mpc.model, last.x[0], np.zeros(12), t)
+        plan = stand_plan(base, t, self.mpc.model, self.params.mpc.horizon_n, self.params.mpc.dt_s)
+        return self._outputs(t, plan, SOURCE_STAND, _predicted_com(plan), reason)
+
+    def status_values(self) -> dict[str, float]:
+        return {"solve_ms": self.solve_ms, "iterations": float(self.iterations),
+                "failures": float(self.n_failures),
+                "mission_state": float(("wait", "form_up", "tow", "arrived").index(self.mission_state)),
+                "p_ref_x_m": float(self.p_ref[0]), "p_ref_y_m": float(self.p_ref[1])}
+
+
+def _predicted_com(plan) -> PredictedTrajectory:
+    """The CoM trajectory of a (fallback) plan, in the exchange's form."""
+    v = np.stack([rot_zyx(x[TH]) @ x[V] for x in plan.x])
+    return PredictedTrajectory(t0=plan.t0, dt=plan.dt, p_world=plan.x[:, P].copy(), v_world=v)

@@ -1,0 +1,111 @@
+"""quadruped_observer: tau_1-hat, tau_2-hat of (1c), (1d) by (6b), (6c), (7b), (7c).
+
+Steps with every BASE_STATE (500 Hz) using the contact forces the WBC applied over the previous
+tick (QUADRUPED_GRF, world axes, rotated into the body frame here). ``enabled=false`` holds the
+estimates at zero (the ablation). Safe behaviour: with a stale state or force input the last
+estimate is held and flagged ``valid=false`` (fallback ``hold_estimate``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletow import codec, msgs
+from cabletow.math.so3 import quat_to_rot
+from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.quadruped.observer import QuadrupedObserver, QuadrupedObserverEstimate, QuadrupedObserverParams
+from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
+
+BASE_STATE, GRF, OBSERVER = "BASE_STATE", "QUADRUPED_GRF", "QUADRUPED_OBSERVER"
+
+
+@dataclass(frozen=True)
+class QuadrupedObserverNodeParams:
+    enabled: bool = True
+    """False: estimates held at zero (scenario key observer.enabled) [-]."""
+    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
+    """High-gain time scale epsilon of (6), (7) [s] (scenario key observer.epsilon)."""
+    beta_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
+    beta_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
+    gamma_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
+    gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
+    period_s: float = 0.002
+    """Step period = BASE_STATE period [s]."""
+    state_max_age_s: float = 0.01
+    """Older base state or forces are stale: hold the estimate [s]."""
+
+    def observer_params(self) -> QuadrupedObserverParams:
+        return QuadrupedObserverParams(beta_1=self.beta_1, beta_2=self.beta_2, gamma_1=self.gamma_1,
+                                       gamma_2=self.gamma_2, epsilon=self.epsilon, enabled=self.enabled)
+
+
+class QuadrupedObserverNode(Node):
+    name = "quadruped_observer"
+    outputs = (OBSERVER, FAULT_EVENT)
+    tunable = ("epsilon", "beta_1", "beta_2", "gamma_1", "gamma_2")
+
+    def __init__(self, params: QuadrupedObserverNodeParams = QuadrupedObserverNodeParams()):
+        super().__init__()
+        self.params = params
+        self.period_s = params.period_s
+        self.inputs = (
+            Input(BASE_STATE, params.state_max_age_s, period_s=params.period_s),
+            Input(GRF, params.state_max_age_s, period_s=params.period_s, lag=True),
+        )
+        self.observer = QuadrupedObserver(params.observer_params())
+        self.last: QuadrupedObserverEstimate | None = None
+        self.events = FallbackEvents(self.name)
+
+    def on_params_changed(self) -> None:
+        # Keep the observer states; only gains and epsilon change.
+        fresh = QuadrupedObserver(self.params.observer_params(), self.observer.kin)
+        for old, new in ((self.observer.obs_1, fresh.obs_1), (self.observer.obs_2, fresh.obs_2)):
+            new.__dict__.update({k: v for k, v in old.__dict__.items() if k not in ("params", "_cache")})
+        self.observer = fresh
+
+    def step(self, t: float, inbox: Inbox) -> Outputs:
+        base_msg, grf_msg = inbox.get(BASE_STATE), inbox.get(GRF)
+        if base_msg is None:
+            return self._hold(t, "hold_estimate", "no base state")
+        base = codec.base_state_from_msg(base_msg)
+        if grf_msg is None:
+            # Before the WBC's first tick (or with it gone) the forces are unknown.
+            return self._hold(t, "hold_estimate", "no contact forces")
+        force_world, _ = codec.contact_forces_from_msg(grf_msg)
+        rot = quat_to_rot(np.asarray(base.quat_wxyz, float) / np.linalg.norm(base.quat_wxyz))
+        est = self.observer.step(base, np.asarray(force_world).reshape(4, 3) @ rot)  # R^T f per foot
+        self.last = est
+        self.fallback = "" if est.ok else "estimate_out_of_bounds"
+        return self._outputs(t, est, est.ok)
+
+    def _hold(self, t: float, fallback: str, detail: str) -> Outputs:
+        self.fallback = fallback
+        return self._outputs(t, self.last, False, detail)
+
+    def _outputs(self, t: float, est: QuadrupedObserverEstimate | None, valid: bool, detail: str = "") -> Outputs:
+        m = msgs.quadruped_observer_t()
+        m.utime = to_utime(t)
+        if est is not None:
+            m.tau_1, m.tau_2 = [float(x) for x in est.tau_1], [float(x) for x in est.tau_2]
+            m.force_world = [float(x) for x in est.force_world_n]
+            m.omega_hat, m.v_hat = [float(x) for x in est.omega_hat], [float(x) for x in est.v_hat]
+        m.enabled, m.valid = bool(self.params.enabled), bool(valid)
+        out: Outputs = {OBSERVER: m}
+        events = self.events.update(t, self.fallback, detail)
+        if events:
+            out[FAULT_EVENT] = events
+        return out
+
+    def safe_output(self, t: float, reason: str) -> Outputs:
+        return self._hold(t, "hold_estimate", reason)
+
+    def status_values(self) -> dict[str, float]:
+        if self.last is None:
+            return {}
+        return {"force_world_x_n": float(self.last.force_world_n[0]),
+                "force_world_y_n": float(self.last.force_world_n[1]),
+                "force_world_z_n": float(self.last.force_world_n[2])}
+
+

@@ -1,0 +1,204 @@
+"""The quadruped's side of the mission: when to tow, and the reference CoM path x^d of (9a).
+
+The quadruped knows the payload's goal (MISSION_GOAL), its own position and its own tether
+(length, so how far behind it the payload trails when the cable is taut), but not the payload:
+it walks its CoM to ``payload_goal + standoff * direction``. The reference is a point (the
+"carrot") that moves along a path at the commanded speed, ramped by an acceleration limit, so
+the MPC tracks a time-parameterised position, which is what ``track_rms_m`` measures.
+
+States: ``wait`` (no goal, or phase 0) -> ``form_up`` (stand until the quadrotor reports,
+through its predicted trajectory, that it holds its formation spot p - p^d, or a time-out
+passes) -> ``tow`` -> ``arrived`` (stand). Phase 2 ("stop") ends a tow early.
+
+The path goes around obstacles in the local obstacle map: an obstacle whose inflated circle
+cuts the straight segment gets a waypoint beside it, on the side with more room.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from cabletow.types import Obstacle, PredictedTrajectory
+
+
+@dataclass(frozen=True)
+class TowMissionParams:
+    payload_standoff_m: float = 1.2
+    """Horizontal CoM-to-payload distance with the tether taut [m] (tether length 1.0 m plus
+    the attachment's offset behind the CoM)."""
+    formation_tolerance_m: float = 0.35
+    """The quadrotor counts as formed up within this distance of p - p^d [m]."""
+    formation_timeout_s: float = 20.0
+    """Tow anyway after waiting this long for the quadrotor [s]."""
+    accel_m_s2: float = 0.25
+    """Acceleration limit of the reference point [m/s^2]."""
+    arrive_tolerance_m: float = 0.05
+    """Reference at the end of the path and CoM within this of it: arrived [m]."""
+    obstacle_clearance_m: float = 0.75
+    """Distance kept from an obstacle's circle by the path's detour waypoint [m]
+    (the CoM's safe distance plus room for the trailing payload)."""
+
+
+@dataclass(frozen=True)
+class Reference:
+    p_xy: np.ndarray
+    """Reference CoM position, world [m] (2,)."""
+    v_xy: np.ndarray
+    """Reference CoM velocity, world [m/s] (2,)."""
+    state: str
+    """wait | form_up | tow | arrived."""
+
+
+STATES = ("wait", "form_up", "tow", "arrived")
+
+
+class TowMission:
+    def __init__(self, params: TowMissionParams = TowMissionParams()) -> None:
+        self.params = params
+        self.state = "wait"
+        self._form_up_since: float | None = None
+        self._path: np.ndarray | None = None
+        self._s = 0.0
+        self._speed = 0.0
+        self._t_prev: float | None = None
+        self._hold_xy: np.ndarray | None = None
+        self._goal_key: tuple | None = None
+
+    # ---------------------------------------------------------------- path
+    def target_xy(self, payload_goal_xy: np.ndarray, start_xy: np.ndarray) -> np.ndarray:
+        """Where the CoM must stop so the trailing payload ends at its goal [m]."""
+        d = payload_goal_xy - start_xy
+        dist = float(np.linalg.norm(d))
+        direction = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
+        return payload_goal_xy + self.params.payload_standoff_m * direction
+
+    def plan_path(self, start_xy: np.ndarray, target_xy: np.ndarray,
+                  obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> np.ndarray:
+        """Polyline start -> (detour waypoints) -> target, (K, 2) [m]."""
+        pts = [np.asarray(start_xy, float), np.asarray(target_xy, float)]
+        clearance = self.params.obstacle_clearance_m
+        for ob in sorted(obstacles, key=lambda o: float(np.linalg.norm(o.center_world[:2] - start_xy))):
+            c = np.asarray(ob.center_world[:2], float)
+            r = float(ob.radius_m) + clearance
+            for k in range(len(pts) - 1):
+                a, b = pts[k], pts[k + 1]
+                ab = b - a
+                length = float(np.linalg.norm(ab))
+                if length < 1e-9:
+                    continue
+                u = ab / length
+                s = float(np.clip(np.dot(c - a, u), 0.0, length))
+                closest = a + s * u
+                if float(np.linalg.norm(c - closest)) >= r or s <= 0.0 or s >= length:
+                    continue
+                normal = np.array([-u[1], u[0]])
+                side = -1.0 if float(np.dot(c - closest, normal)) > 0 else 1.0
+                if abs(float(np.dot(c - closest, normal))) < 1e-6:
+                    side = -1.0  # dead ahead: pass on the right
+                waypoint = c + side * normal * r
+                # Two waypoints, before and after the obstacle along the path, keep the CoM
+                # (and the payload behind it) clear of the whole obstacle.
+                along = u * r
+                pts[k + 1:k + 1] = [waypoint - along, waypoint + along]
+                break
+        return np.array(pts)
+
+    # ---------------------------------------------------------------- update
+    def update(self, t: float, p_com_xy: np.ndarray, goal, quadrotor_traj: PredictedTrajectory | None,
+               p_d: np.ndarray | None, p_com_z: float,
+               obstacles: list[Obstacle] | tuple[Obstacle, ...] = ()) -> Reference:
+        """Advance to time t [s]. ``goal``: the latest mission_goal_t (or None)."""
+        prm = self.params
+        p_com_xy = np.asarray(p_com_xy, float)
+        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
+        self._t_prev = t
+        if self._hold_xy is None:
+            self._hold_xy = p_com_xy.copy()
+        if goal is None or goal.phase == 0:
+            self.state = "wait"
+            return self._hold(p_com_xy)
+        key = (tuple(goal.payload_goal), goal.speed)
+        if key != self._goal_key and self.state in ("tow", "arrived"):
+            self.state = "form_up"  # a new goal: start again from here
+        self._goal_key = key
+        if goal.phase == 2 and self.state == "tow":
+            self.state = "arrived"
+            self._hold_xy = self._point()
+        if self.state == "wait":
+            self.state = "form_up"
+            self._form_up_since = t
+            self._hold_xy = p_com_xy.copy()
+        if self.state == "form_up":
+            if self._form_up_since is None:
+                self._form_up_since = t
+            formed = self._formed(t, p_com_xy, p_com_z, quadrotor_traj, p_d)
+            if formed or t - self._form_up_since >= prm.formation_timeout_s:
+                start = self._hold_xy.copy()
+                goal_xy = np.array(goal.payload_goal[:2], float)
+                self._path = self.plan_path(start, self.target_xy(goal_xy, start), obstacles)
+                self._s, self._speed = 0.0, 0.0
+                self.state = "tow"
+            else:
+                return self._hold(self._hold_xy)
+        if self.state == "tow":
+            return self._advance(dt, float(goal.speed), p_com_xy, obstacles)
+        return self._hold(self._hold_xy)
+
+    def _formed(self, t: float, p_com_xy: np.ndarray, p_com_z: float,
+                traj: PredictedTrajectory | None, p_d: np.ndarray | None) -> bool:
+        if traj is None or p_d is None:
+            return False
+        p_q, _ = traj.at(t)
+        spot = np.array([p_com_xy[0], p_com_xy[1], p_com_z]) - np.asarray(p_d, float)
+        return bool(np.all(np.isfinite(p_q)) and np.linalg.norm(p_q - spot) <= self.params.formation_tolerance_m)
+
+    def _hold(self, p_xy: np.ndarray) -> Reference:
+        return Reference(np.asarray(p_xy, float).copy(), np.zeros(2), self.state)
+
+    def _length(self) -> float:
+        seg = np.diff(self._path, axis=0)
+        return float(np.sum(np.linalg.norm(seg, axis=1)))
+
+    def _point(self, s: float | None = None) -> np.ndarray:
+        s = self._s if s is None else s
+        path = self._path
+        for k in range(len(path) - 1):
+            seg = path[k + 1] - path[k]
+            length = float(np.linalg.norm(seg))
+            if s <= length or k == len(path) - 2:
+                return path[k] + seg * (min(s, length) / max(length, 1e-9))
+            s -= length
+        return path[-1].copy()
+
+    def _tangent(self) -> np.ndarray:
+        eps = 1e-3
+        a, b = self._point(max(self._s - eps, 0.0)), self._point(self._s + eps)
+        d = b - a
+        n = float(np.linalg.norm(d))
+        return d / n if n > 1e-9 else np.zeros(2)
+
+    def _advance(self, dt: float, speed: float, p_com_xy: np.ndarray,
+                 obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> Reference:
+        prm = self.params
+        total = self._length()
+        remaining = total - self._s
+        # Speed profile: accelerate to the commanded speed, brake to stop at the end.
+        v_brake = math.sqrt(max(0.0, 2.0 * prm.accel_m_s2 * remaining))
+        v_target = min(max(speed, 0.0), v_brake)
+        dv = prm.accel_m_s2 * dt
+        self._speed = float(np.clip(v_target, self._speed - dv, self._speed + dv))
+        self._s = min(total, self._s + self._speed * dt)
+        point = self._point()
+        if self._s >= total - 1e-6:
+            self._speed = 0.0
+            if float(np.linalg.norm(p_com_xy - point)) <= prm.arrive_tolerance_m * 4:
+                self.state = "arrived"
+                self._hold_xy = point.copy()
+        return Reference(point, self._tangent() * self._speed, self.state)
+
+    @property
+    def path(self) -> np.ndarray | None:
+        return None if self._path is None else self._path.copy()
