@@ -87,35 +87,46 @@ def _short(v: Any) -> str:
 
 
 def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None) -> NodeReplay:
+    """Feed the node its recorded inputs in log (arrival) order and step it where the log shows
+    its outputs: at the first recorded output of each utime, with every input recorded before
+    it. Arrival order matters: a sensor stamped with the time it is valid for (odometry with
+    latency) reached the node later than its utime says."""
     params = json.loads(params_json) if params_json else None
     node = nodes.build(name, params)
     driver = NodeDriver(node)
     result = NodeReplay(name)
     inputs = set(driver.inputs)
     outputs = set(node.outputs)
-    recorded: dict[int, list[tuple[str, bytes]]] = collections.defaultdict(list)
-    feed: list[tuple[int, str, bytes]] = []
+    # (kind, utime, channel, data) in log order; kind "in" = an input, "out" = a recorded output.
+    events: list[tuple[str, int, str, bytes]] = []
     for channel, data in log:
         if channel in outputs:
             try:
                 msg = wire.decode(data, channels.type_of(channel), check_finite=False)
             except wire.DecodeError:
                 continue
-            recorded[int(msg.utime)].append((channel, data))
+            if getattr(msg, "process", name) != name:
+                continue  # a shared channel (FAULT_EVENT): another process's message
+            events.append(("out", int(msg.utime), channel, data))
         if channel in inputs:
-            try:
-                utime = int(wire.decode(data, channels.type_of(channel), check_finite=False).utime)
-            except wire.DecodeError:
-                utime = -1  # still fed, so the node's reject counters match the live run
-            feed.append((utime, channel, data))
-    feed.sort(key=lambda x: x[0])
-    it = iter(feed)
-    nxt = next(it, None)
+            events.append(("in", 0, channel, data))
+    recorded: dict[int, list[tuple[str, bytes]]] = collections.defaultdict(list)
+    order: list[int] = []
+    for kind, utime, channel, data in events:
+        if kind == "out":
+            if utime not in recorded:
+                order.append(utime)
+            recorded[utime].append((channel, data))
+    pending = iter(events)
     counters: dict[str, int] = collections.defaultdict(int)
-    for utime in sorted(recorded):
-        while nxt is not None and nxt[0] <= utime:
-            driver.on_message(nxt[1], nxt[2])
-            nxt = next(it, None)
+    for utime in order:
+        # deliver every input recorded before this step's first output
+        for kind, u, channel, data in pending:
+            if kind == "out":
+                if u == utime:
+                    break
+                continue
+            driver.on_message(channel, data)
         produced = driver.step(utime)
         result.steps += 1
         for (ch_a, data_a), (ch_b, data_b) in zip(produced, recorded[utime]):

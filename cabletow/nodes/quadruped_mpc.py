@@ -54,6 +54,8 @@ class QuadrupedMpcNodeParams:
     """Velocity command = v_ref + this x (p_ref - p) [1/s] (keeps the CoM on the path)."""
     stand_deadband_m: float = 0.04
     """With the reference at rest, position errors below this do not start the trot [m]."""
+    gait: str = "auto"
+    """"auto": trot while the CoM must move, stand otherwise; "trot": trot also at rest."""
     mpc: QuadrupedMpcParams = field(default_factory=QuadrupedMpcParams)
     mission: TowMissionParams = field(default_factory=TowMissionParams)
 
@@ -111,9 +113,11 @@ class QuadrupedMpcNode(Node):
         v_cmd = ref.v_xy + self.params.position_gain_1_s * err
         resting = float(np.linalg.norm(ref.v_xy)) < 1e-6
         if resting and float(np.linalg.norm(err)) < self.params.stand_deadband_m:
-            command = MpcCommand((0.0, 0.0), 0.0, None, "stand", p_ref_xy=tuple(ref.p_xy))
+            command = MpcCommand((0.0, 0.0), 0.0, None, "trot" if self.params.gait == "trot" else "stand",
+                                 p_ref_xy=tuple(ref.p_xy))
         else:
-            command = MpcCommand((float(v_cmd[0]), float(v_cmd[1])), 0.0, None, "auto", p_ref_xy=tuple(ref.p_xy))
+            command = MpcCommand((float(v_cmd[0]), float(v_cmd[1])), 0.0, None, self.params.gait,
+                                 p_ref_xy=tuple(ref.p_xy))
 
         start = time.perf_counter()
         res = self.mpc.solve(t, base, tau_1, tau_2, command, traj, obstacles)

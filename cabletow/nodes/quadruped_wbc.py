@@ -92,7 +92,7 @@ class QuadrupedWbcNode(Node):
             self._blend_from, self._blend_start = self.last_command, t
         if self._blend_from is not None and self.params.blend_s > 0:
             alpha = (t - self._blend_start) / self.params.blend_s
-            if alpha >= 1.0:
+            if alpha >= 1.0 - 1e-9:
                 self._blend_from = None
             else:
                 cmd = blend(self._blend_from, cmd, max(0.0, alpha))

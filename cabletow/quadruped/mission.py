@@ -37,6 +37,9 @@ class TowMissionParams:
     """Acceleration limit of the reference point [m/s^2]."""
     arrive_tolerance_m: float = 0.05
     """Reference at the end of the path and CoM within this of it: arrived [m]."""
+    max_lead_m: float = 0.25
+    """The reference point waits while it is this far ahead of the CoM [m] (a snagged payload
+    or a push must not leave the robot chasing a point running away from it)."""
     obstacle_clearance_m: float = 0.75
     """Distance kept from an obstacle's circle by the path's detour waypoint [m]
     (the CoM's safe distance plus room for the trailing payload)."""
@@ -188,6 +191,8 @@ class TowMission:
         # Speed profile: accelerate to the commanded speed, brake to stop at the end.
         v_brake = math.sqrt(max(0.0, 2.0 * prm.accel_m_s2 * remaining))
         v_target = min(max(speed, 0.0), v_brake)
+        if float(np.linalg.norm(self._point() - p_com_xy)) > prm.max_lead_m:
+            v_target = 0.0
         dv = prm.accel_m_s2 * dt
         self._speed = float(np.clip(v_target, self._speed - dv, self._speed + dv))
         self._s = min(total, self._s + self._speed * dt)

@@ -645,11 +645,11 @@ class QuadrupedMpc:
         if self.prev_z is not None:
             zw = np.concatenate([xs.ravel(), us.ravel(), np.zeros(self.ns)])
             self._solver.warm_start(x=zw / cs)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         self.last_osqp_time_s = float(res.info.solve_time + res.info.update_time)
         status = str(res.info.status)
         iters = int(res.info.iter)
-        if res.info.status_val != osqp.constant("OSQP_SOLVED"):
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED:
             return self._fail(status, iters)
         if res.x is None or not np.all(np.isfinite(res.x)):
             return self._fail("solution_not_finite", iters)

@@ -11,11 +11,16 @@ real UDP on loopback (``hooks`` give px4_link its socket work before and after i
 from __future__ import annotations
 
 import collections
+import json
+import socket
+import time
 from typing import Callable, Iterable
 
 import lcm
 
 from cabletow import channels
+from cabletow.mcaplog.writer import McapLcmWriter
+from cabletow.nodes import params_to_dict
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import Node
@@ -25,13 +30,23 @@ from cabletow.sim.service import SimPlantService
 Hook = Callable[[int], None]
 
 
+def free_udp_port() -> int:
+    """A UDP port on loopback that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 class ClosedLoop:
     """Plant + nodes, one process. ``run(duration_s)``; decoded messages in :attr:`log`."""
 
     def __init__(self, scenario: S.Scenario, nodes: Iterable[Node],
                  hooks: dict[str, tuple[Hook | None, Hook | None]] | None = None,
-                 keep: Iterable[str] = (), px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
-                 px4_remote: tuple[str, int] = ("127.0.0.1", 14540)):
+                 keep: Iterable[str] = (), record: str | None = None,
+                 px4_bind: tuple[str, int] | None = None, px4_remote: tuple[str, int] | None = None):
+        # Default: private ports, so parallel runs (and a px4_link elsewhere) cannot cross-talk.
+        px4_bind = px4_bind or ("127.0.0.1", free_udp_port())
+        px4_remote = px4_remote or ("127.0.0.1", free_udp_port())
         self.lc = lcm.LCM("memq://")
         self.service = SimPlantService(scenario, self.lc, lockstep=False, duration_s=scenario.duration_s,
                                        px4_bind=px4_bind, px4_remote=px4_remote)
@@ -46,9 +61,26 @@ class ClosedLoop:
         """Decoded messages of the ``keep`` channels, in publish order."""
         for channel in self.keep:
             self.lc.subscribe(channel, self._record).set_queue_capacity(100_000)
+        self.writer: McapLcmWriter | None = None
+        if record is not None:
+            # The same log a multi-process run leaves (receive times are wall-clock), so the
+            # summary and replay tools apply unchanged.
+            params = {d.node.name: json.dumps(params_to_dict(d.node.params)) for d in self.drivers}
+            self.writer = McapLcmWriter(record, {
+                "cabletow.params": params,
+                "cabletow.run": {"scenario": scenario.name, "duration_s": str(scenario.duration_s),
+                                 "seed": str(scenario.seed), "lockstep": "true", "faults": "[]",
+                                 "interrupted": "false", "runner": "closed_loop"},
+                "cabletow.scenario": {k: json.dumps(v) for k, v in S.to_dict(scenario).items()},
+            })
+            self.lc.subscribe(".*", self._write).set_queue_capacity(100_000)
 
     def _record(self, channel: str, data: bytes) -> None:
         self.log[channel].append(wire.decode(data, channels.type_of(channel)))
+
+    def _write(self, channel: str, data: bytes) -> None:
+        self.writer.write(channel, data, time.time_ns())
+        self.writer.maybe_flush(time.monotonic())
 
     def _drain(self) -> None:
         while self.lc.handle_timeout(0) > 0:
@@ -81,4 +113,7 @@ class ClosedLoop:
             self.service.tick()
 
     def close(self) -> None:
+        self._drain()
+        if self.writer is not None and not self.writer.closed:
+            self.writer.close()
         self.service.close()

@@ -1,0 +1,223 @@
+"""px4_link: the quadrotor's offboard link to PX4, the pure part (the socket lives in
+``processes/px4_link.py``).
+
+Wraps :class:`cabletow.quadrotor.px4_link.Px4LinkLogic`. The shell hands the node the MAVLink
+messages it read before the step (:meth:`Px4LinkNode.feed`) and sends what the step produced
+afterwards (:meth:`Px4LinkNode.take_outbound`); the node itself touches no socket or clock.
+
+Inputs:
+  QUADROTOR_COMMAND (quadrotor_mpc, ``lag``): a^q [m/s^2], omega^q FLU [rad/s] and the mission's
+  request (1 arm + offboard, 2 land, 3 disarm; a level, asserted while it is sent). px4_link
+  steps before the MPC in a tick (the MPC needs this tick's state), so it forwards the MPC's
+  previous-tick command: a fixed one-tick (10 ms) transport delay.
+  MAVLink from the autopilot (via the shell): HEARTBEAT, ATTITUDE_QUATERNION,
+  LOCAL_POSITION_NED, HIGHRES_IMU, EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT.
+Outputs:
+  QUADROTOR_STATE (world ENU / body FLU, stamped with the autopilot's sample time) whenever
+  new telemetry arrived; MAVLink to the autopilot: HEARTBEAT, SET_MESSAGE_INTERVAL requests,
+  COMMAND_LONG arm / set-mode (retried until the HEARTBEAT shows them; COMMAND_ACK results
+  recorded, denials counted) and SET_ATTITUDE_TARGET (type_mask 128, thrust + FRD rates) at
+  every step, stamped ``time_boot_ms`` = the step's time in ms (what the lockstep sim plant
+  waits for), from the first autopilot HEARTBEAT on, OFFBOARD requested only after
+  ``link.offboard_prestream_s`` of stream.
+  FAULT_EVENT on every fallback transition.
+
+Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.stale_command_s``
+while airborne: hover throttle, zero rates), ``land_request`` (still stale after
+``link.stale_land_s`` in OFFBOARD: AUTO.LAND requested once), ``link_lost`` (no autopilot
+HEARTBEAT for ``link.link_timeout_s``; state publishing stops with the telemetry).
+
+Hover throttle: ``link.hover_throttle`` is the initial value; with ``calibrate`` on, the logic
+refines it from the IMU's specific force during the first ``calibration_duration_s`` of
+commanded flight (hover free, before the cable is taut: it attributes every thrust error to the
+throttle curve), then stops. ``calibrate`` is tunable: setting it to 1 live starts a new run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from cabletow import channels, codec
+from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams
+from cabletow.runtime.node import Inbox, Input, Node, Outputs
+
+STATE, COMMAND = "QUADROTOR_STATE", "QUADROTOR_COMMAND"
+assert STATE in channels.CHANNELS and COMMAND in channels.CHANNELS
+
+REQUEST_NONE, REQUEST_FLY, REQUEST_LAND, REQUEST_DISARM = 0, 1, 2, 3
+
+
+def _default_link() -> Px4LinkParams:
+    # A setpoint at every 100 Hz step, even when the command did not change: the lockstep
+    # plant waits for one stamped with each px4_link tick.
+    return replace(Px4LinkParams(), setpoint_min_rate_hz=100.0)
+
+
+@dataclass(frozen=True)
+class Px4LinkNodeParams:
+    period_s: float = 0.01
+    """Step period [s] (100 Hz: the MPC's rate and the telemetry rate requested from PX4)."""
+    command_period_s: float = 0.01
+    """The MPC's period (lockstep waits for its previous tick) [s]."""
+    command_max_age_s: float = 0.5
+    """The driver hides older commands; the logic's ``stale_command_s`` decides hover [s]."""
+    stamp_setpoints_with_step_time: bool = True
+    """SET_ATTITUDE_TARGET.time_boot_ms = the step's time (else the command's stamp) [-]."""
+    calibrate: bool = False
+    """Run the in-flight hover-throttle calibration (see module doc) [-]."""
+    calibration_duration_s: float = field(default=5.0, metadata={"bounds": (0.0, 600.0)})
+    """Length of a calibration run, counted in commanded airborne OFFBOARD flight [s]."""
+    link: Px4LinkParams = field(default_factory=_default_link)
+    """The link logic's parameters (hover throttle, time-outs, retries, stream rates)."""
+
+
+class Px4LinkNode(Node):
+    name = "px4_link"
+    outputs = (STATE, FAULT_EVENT)
+    tunable = ("calibrate", "calibration_duration_s")
+
+    def __init__(self, params: Px4LinkNodeParams = Px4LinkNodeParams()):
+        super().__init__()
+        self.params = params
+        self.period_s = params.period_s
+        self.inputs = (Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True),)
+        self.logic = Px4LinkLogic(params.link)
+        self.events = FallbackEvents(self.name)
+        self._inbound: list = []
+        self._outbound: list = []
+        self.last_output: LinkOutput | None = None
+        self.calibrated_s = 0.0
+        self._calibration_active = False
+        self._t_prev: float | None = None
+        self._was_link_ok = False
+        self._land_requests_seen = 0
+        self._landing = False
+        if params.calibrate:
+            self._start_calibration()
+
+    # ------------------------------------------------------------------ shell interface
+    def feed(self, messages: list) -> None:
+        """MAVLink messages received by the shell since the last step (any order)."""
+        self._inbound.extend(messages)
+
+    def take_outbound(self) -> list:
+        """The MAVLink messages the last step produced, for the shell to send (then cleared)."""
+        out, self._outbound = self._outbound, []
+        return out
+
+    # ------------------------------------------------------------------ calibration
+    def _start_calibration(self) -> None:
+        self.logic.request("calibrate_start")
+        self._calibration_active = True
+        self.calibrated_s = 0.0
+
+    def _stop_calibration(self) -> None:
+        self.logic.request("calibrate_stop")
+        self._calibration_active = False
+
+    def on_params_changed(self) -> None:
+        if self.params.calibrate and not self._calibration_active:
+            self._start_calibration()
+        elif not self.params.calibrate and self._calibration_active:
+            self._stop_calibration()
+
+    def _advance_calibration(self, t: float, status: dict) -> None:
+        if not self._calibration_active:
+            return
+        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
+        if status["armed"] and status["offboard"] and not status["landed"] and status["setpoint_source"] == "command":
+            self.calibrated_s += dt
+        if self.calibrated_s >= self.params.calibration_duration_s:
+            self._stop_calibration()
+            self.params = replace(self.params, calibrate=False)
+
+    # ------------------------------------------------------------------ step
+    def _apply_request(self, request: int) -> None:
+        if request == REQUEST_FLY:
+            self.logic.request("arm")
+            self.logic.request("offboard")
+        elif request == REQUEST_LAND:
+            self.logic.request("land")
+        elif request == REQUEST_DISARM:
+            self.logic.request("disarm")
+
+    def step(self, t: float, inbox: Inbox) -> Outputs:
+        inbound, self._inbound = self._inbound, []
+        cmd_msg = inbox.get(COMMAND)
+        command = None
+        if cmd_msg is not None:
+            command = codec.quadrotor_command_from_msg(cmd_msg)
+            if t - command.t <= self.params.link.stale_command_s:
+                request, _ = codec.quadrotor_command_meta_from_msg(cmd_msg)
+                self._apply_request(request)  # only a live MPC's requests count
+        out = self.logic.step(t, inbound, command)
+        self.last_output = out
+        if self.params.stamp_setpoints_with_step_time:
+            ms = int(round(t * 1000.0)) & 0xFFFFFFFF
+            for m in out.messages:
+                if m.get_type() == "SET_ATTITUDE_TARGET":
+                    m.time_boot_ms = ms
+        self._outbound.extend(out.messages)
+        st = out.status
+        self._advance_calibration(t, st)
+        self._t_prev = t
+
+        if st["land_requests"] > self._land_requests_seen:
+            self._land_requests_seen, self._landing = st["land_requests"], True
+        if st["setpoint_source"] == "command" or not st["armed"]:
+            self._landing = False
+        fallback, detail = "", ""
+        if self._was_link_ok and not st["link_ok"]:
+            fallback, detail = "link_lost", f"no autopilot HEARTBEAT for > {self.params.link.link_timeout_s:g} s"
+        elif self._landing:
+            fallback, detail = "land_request", (f"command stale > {self.params.link.stale_land_s:g} s: "
+                                                "AUTO.LAND requested")
+        elif st["setpoint_source"] == "hover":
+            fallback, detail = "hover_setpoint", f"command stale > {self.params.link.stale_command_s:g} s"
+        if st["link_ok"]:
+            self._was_link_ok = True
+        self.fallback = fallback
+
+        result: Outputs = {}
+        if out.state is not None:
+            main, sub = self.logic.mode
+            result[STATE] = codec.quadrotor_state_to_msg(out.state, self.logic.specific_force_flu, main, sub)
+        events = self.events.update(t, fallback, detail)
+        if events:
+            result[FAULT_EVENT] = events
+        return result
+
+    def safe_output(self, t: float, reason: str) -> Outputs:
+        """A step failed: send the hover (or idle) setpoint the logic would use without a
+        command, and publish nothing on LCM."""
+        self.fallback = "hover_setpoint"
+        try:
+            out = self.logic.step(t, [], None)
+        except Exception:  # noqa: BLE001 - the logic itself is broken: send nothing
+            return {}
+        ms = int(round(t * 1000.0)) & 0xFFFFFFFF
+        for m in out.messages:
+            if m.get_type() == "SET_ATTITUDE_TARGET":
+                m.time_boot_ms = ms
+        self._outbound.extend(out.messages)
+        events = self.events.update(t, self.fallback, reason)
+        return {FAULT_EVENT: events} if events else {}
+
+    def status_values(self) -> dict[str, float]:
+        out = self.last_output
+        if out is None:
+            return {}
+        st = out.status
+        keys = ("sent", "received", "rejected", "stale_command_events", "land_requests", "link_lost_events",
+                "command_retries", "command_denied", "failed_requests")
+        values = {k: float(st[k]) for k in keys}
+        values.update({
+            "link_ok": float(st["link_ok"]), "armed": float(st["armed"]), "offboard": float(st["offboard"]),
+            "landed": float(st["landed"]), "hover_throttle": float(st["hover_throttle"]),
+            "calibrating": float(st["calibrating"]), "calibrated_s": self.calibrated_s,
+            "last_throttle": float(st["last_throttle"]),
+            "px4_main_mode": float(self.logic.mode[0]), "px4_sub_mode": float(self.logic.mode[1]),
+            "autopilot_time_s": float(self.logic.autopilot_time_s),
+        })
+        return values

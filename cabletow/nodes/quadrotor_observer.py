@@ -1,0 +1,183 @@
+"""quadrotor_observer: tau_1^q-hat by (6a)/(7a) and tau_2^q-hat by the same structure on (2b).
+
+Inputs:
+  QUADROTOR_STATE (px4_link, 100 Hz, lockstep on this tick): p^q, v^q, R^q at the sample time.
+  QUADROTOR_COMMAND (quadrotor_mpc, ``lag``, ``history``): the thrust accelerations a^q the MPC
+  sent. px4_link forwards the MPC's command one of its ticks later (it steps before the MPC in
+  every tick), so the command stamped u is applied by the autopilot over [u + L, u + L + T]
+  with L = ``command_latency_s``; for the interval ending at the state's time t the observer
+  takes the newest command stamped at or before t - dt/2 - L (the one held at mid-interval).
+Output:
+  QUADROTOR_OBSERVER: tau_1 [m/s], tau_2 [m/s^2] (cable pull / mass), p_hat, v_hat, world ENU;
+  ``enabled`` and ``valid``; stamped with the state's time.
+
+On the ground (state ``landed`` or not armed) the observer is reset and publishes zeros: the
+ground reaction is not a cable force and must not wind the estimate up before take-off.
+``enabled=false`` holds the estimates at zero (the ablation, scenario key observer.enabled).
+
+Declared safe behaviours (``self.fallback``):
+  ``hold_estimate``  state missing or stale (or a step failed): the last estimate is
+                     republished with valid=false;
+  ``no_command``     in the air without a known command (MPC silent): the observer assumes
+                     the hover thrust g that px4_link then commands, and flags valid=false.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cabletow import channels, codec
+from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.quadrotor.observer import ObserverEstimate, QuadrotorObserver, QuadrotorObserverParams
+from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime, to_utime
+
+STATE, COMMAND, OBSERVER = "QUADROTOR_STATE", "QUADROTOR_COMMAND", "QUADROTOR_OBSERVER"
+assert all(c in channels.CHANNELS for c in (STATE, COMMAND, OBSERVER))
+
+
+@dataclass(frozen=True)
+class QuadrotorObserverNodeParams:
+    enabled: bool = True
+    """False: both estimates held at zero (scenario key observer.enabled) [-]."""
+    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
+    """High-gain time scale eps of (6a), (7a) [s] (scenario key observer.epsilon)."""
+    alpha_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
+    """(6a) gain [-]."""
+    alpha_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
+    """(7a) gain [-]."""
+    gamma_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
+    """Velocity-level analogue of alpha_1 (tau_2^q) [-]."""
+    gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
+    """Velocity-level analogue of alpha_2 (tau_2^q) [-]."""
+    period_s: float = 0.01
+    """Step period = px4_link's state period [s]."""
+    state_max_age_s: float = 0.05
+    """Older quadrotor state: hold the estimate [s]."""
+    command_period_s: float = 0.01
+    """The MPC's period (lockstep waits for its previous tick) [s]."""
+    command_max_age_s: float = 0.2
+    """No command newer than this: assume the hover thrust (px4_link's fallback) [s]."""
+    command_latency_s: float = 0.01
+    """Delay from a command's stamp to the autopilot applying it (px4_link's lag) [s]."""
+    hover_thrust_accel_m_s2: float = GRAVITY_M_S2
+    """Thrust acceleration assumed without a command (px4_link's hover setpoint) [m/s^2]."""
+    reset_on_ground: bool = True
+    """Reset the estimates while landed or disarmed [-]."""
+
+    def observer_params(self) -> QuadrotorObserverParams:
+        return QuadrotorObserverParams(enabled=self.enabled, epsilon=self.epsilon, alpha_1=self.alpha_1,
+                                       alpha_2=self.alpha_2, gamma_1=self.gamma_1, gamma_2=self.gamma_2)
+
+
+class QuadrotorObserverNode(Node):
+    name = "quadrotor_observer"
+    outputs = (OBSERVER, FAULT_EVENT)
+    tunable = ("epsilon", "alpha_1", "alpha_2", "gamma_1", "gamma_2")
+
+    def __init__(self, params: QuadrotorObserverNodeParams = QuadrotorObserverNodeParams()):
+        super().__init__()
+        self.params = params
+        self.period_s = params.period_s
+        self.inputs = (
+            Input(STATE, params.state_max_age_s, period_s=params.period_s),
+            Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True, history=True),
+        )
+        self.observer = QuadrotorObserver(params.observer_params())
+        self.events = FallbackEvents(self.name)
+        self._cmd_utimes: list[int] = []
+        self._cmd_thrust: list[float] = []
+        self.last: ObserverEstimate | None = None
+        self.applied_thrust = float("nan")
+        self.in_air = False
+
+    def on_params_changed(self) -> None:
+        """New gains/epsilon: restart the observer from the next sample (the old states were
+        shaped by the old gains)."""
+        self.observer = QuadrotorObserver(self.params.observer_params())
+
+    # ------------------------------------------------------------------ commands
+    def _remember_commands(self, inbox: Inbox) -> None:
+        for m in inbox.all(COMMAND) or ([inbox.get(COMMAND)] if inbox.get(COMMAND) is not None else []):
+            u = int(m.utime)
+            if not self._cmd_utimes or u > self._cmd_utimes[-1]:
+                self._cmd_utimes.append(u)
+                self._cmd_thrust.append(float(m.thrust_accel))
+        keep = 64
+        if len(self._cmd_utimes) > keep:
+            del self._cmd_utimes[:-keep], self._cmd_thrust[:-keep]
+
+    def applied_thrust_accel(self, t: float, dt: float) -> float | None:
+        """a^q applied over the interval (t - dt, t], or None if no usable command is known."""
+        prm = self.params
+        at = to_utime(t - 0.5 * dt - prm.command_latency_s)
+        i = bisect.bisect_right(self._cmd_utimes, at) - 1
+        if i < 0:
+            return None
+        if t - from_utime(self._cmd_utimes[i]) > prm.command_max_age_s + prm.command_latency_s + dt:
+            return None
+        return self._cmd_thrust[i]
+
+    # ------------------------------------------------------------------ step
+    def step(self, t: float, inbox: Inbox) -> Outputs:
+        self._remember_commands(inbox)
+        state_msg = inbox.get(STATE)
+        if state_msg is None:
+            return self._hold(t, "hold_estimate", "no fresh quadrotor state")
+        state = codec.quadrotor_state_from_msg(state_msg)
+        self.in_air = bool(state.armed and not state.landed)
+        if self.params.reset_on_ground and not self.in_air:
+            self.observer.reset()
+            est = ObserverEstimate(state.t, np.zeros(3), np.zeros(3), np.asarray(state.p_world, float).copy(),
+                                   np.asarray(state.v_world, float).copy(), True)
+            self.last = est
+            self.fallback = ""
+            return self._outputs(t, est)
+        dt = self.params.period_s
+        a = self.applied_thrust_accel(state.t, dt)
+        fallback, detail = "", ""
+        if a is None:
+            a, fallback, detail = self.params.hover_thrust_accel_m_s2, "no_command", "assuming hover thrust"
+        self.applied_thrust = float(a)
+        est = self.observer.update(state.t, state, a)
+        if not est.valid:
+            fallback, detail = "hold_estimate", "sample rejected (non-finite or stamp not increasing)"
+        elif fallback:
+            est = ObserverEstimate(est.t, est.tau_1, est.tau_2, est.p_hat, est.v_hat, False)
+        self.last = est
+        self.fallback = fallback
+        return self._outputs(t, est, detail)
+
+    def _hold(self, t: float, fallback: str, detail: str) -> Outputs:
+        self.fallback = fallback
+        e = self.last
+        if e is None:
+            e = ObserverEstimate(t, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
+        held = ObserverEstimate(e.t, e.tau_1, e.tau_2, e.p_hat, e.v_hat, False)
+        return self._outputs(t, held, detail)
+
+    def _outputs(self, t: float, est: ObserverEstimate, detail: str = "") -> Outputs:
+        m = codec.quadrotor_observer_to_msg(est, self.params.enabled)
+        m.utime = to_utime(t)  # the tick's time (the held estimate keeps its values, not its age)
+        out: Outputs = {OBSERVER: m}
+        events = self.events.update(t, self.fallback, detail)
+        if events:
+            out[FAULT_EVENT] = events
+        return out
+
+    def safe_output(self, t: float, reason: str) -> Outputs:
+        return self._hold(t, "hold_estimate", reason)
+
+    def status_values(self) -> dict[str, float]:
+        e = self.last
+        if e is None:
+            return {}
+        return {
+            "tau_2_x_m_s2": float(e.tau_2[0]), "tau_2_y_m_s2": float(e.tau_2[1]),
+            "tau_2_z_m_s2": float(e.tau_2[2]), "tau_1_norm_m_s": float(np.linalg.norm(e.tau_1)),
+            "applied_thrust_m_s2": self.applied_thrust, "in_air": float(self.in_air),
+            "rejected_samples": float(self.observer.rejected_count),
+        }

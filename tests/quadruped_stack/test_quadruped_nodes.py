@@ -1,0 +1,141 @@
+"""The quadruped nodes' declared safe behaviours, on hand-made inboxes (no transport)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cabletow import codec, msgs
+from cabletow.models import a1
+from cabletow.nodes import build
+from cabletow.quadruped.wbc import standing_plan
+from cabletow.runtime.driver import NodeDriver
+from cabletow.runtime.node import Inbox, to_utime
+from cabletow.types import BaseState
+
+
+def stand_base(t: float = 0.0) -> BaseState:
+    return BaseState(t=t, quat_wxyz=np.array([1.0, 0, 0, 0]), p_world=np.array([0.0, 0.0, 0.30]),
+                     v_world=np.zeros(3), omega_body=np.zeros(3), q=a1.STAND_JOINT_POSITIONS_RAD.copy(),
+                     dq=np.zeros(12), contact=np.ones(4, bool))
+
+
+def base_msg(t: float = 0.0) -> msgs.base_state_t:
+    return codec.base_state_to_msg(stand_base(t), np.zeros(3))
+
+
+def goal_msg() -> msgs.mission_goal_t:
+    g = msgs.mission_goal_t()
+    g.payload_goal, g.speed, g.formation_offset, g.quadrotor_height, g.phase = [3.0, 0.0, 0.0], 0.3, [0.6, 0, -1.4], 1.4, 1
+    return g
+
+
+def test_wbc_without_plan_holds_a_stand_and_without_state_damps():
+    node = build("quadruped_wbc")
+    out = node.step(0.0, Inbox({"BASE_STATE": base_msg()}, {}))
+    assert node.fallback == "stand_no_plan"
+    cmd = out["LOW_CMD"]
+    assert np.allclose(cmd.q_des, a1.STAND_JOINT_POSITIONS_RAD) and min(cmd.kp) > 10
+    assert sum(cmd.tau_ff) != 0.0  # gravity compensation
+    assert out["FAULT_EVENT"][0].kind == "fallback"
+    node.step(0.5, Inbox({}, {}))
+    assert node.fallback == "damp_no_state"
+    out = node.step(0.5 + node.params.blend_s, Inbox({}, {}))  # blended into pure damping
+    assert max(out["LOW_CMD"].kp) == 0.0 and min(out["LOW_CMD"].kd) > 0.0 and max(map(abs, out["LOW_CMD"].tau_ff)) == 0.0
+
+
+def test_wbc_blends_back_from_a_fallback_without_a_jump():
+    node = build("quadruped_wbc")
+    base = stand_base()
+    plan = codec.plan_to_msg(standing_plan(base, horizon=10, dt=0.03))
+    node.step(0.0, Inbox({"BASE_STATE": base_msg(0.0)}, {}))               # stand_no_plan
+    stand_tau = np.array(node.last_command.tau_ff)
+    out = node.step(0.002, Inbox({"BASE_STATE": base_msg(0.002), "QUADRUPED_PLAN": plan}, {}))
+    assert node.fallback == ""
+    first = np.array(out["LOW_CMD"].tau_ff)
+    later = None
+    for k in range(2, 200):
+        later = np.array(node.step(0.002 * k, Inbox({"BASE_STATE": base_msg(0.002 * k), "QUADRUPED_PLAN": plan}, {}))["LOW_CMD"].tau_ff)
+    # Right after re-entry the command is still (almost) the stand's; after blend_s the WBC's.
+    assert np.max(np.abs(first - stand_tau)) <= np.max(np.abs(later - stand_tau)) * 0.05 + 1e-6
+
+
+def test_wbc_exception_path_damps():
+    node = build("quadruped_wbc")
+    out = node.safe_output(0.0, "boom")
+    assert max(out["LOW_CMD"].kp) == 0.0 and node.fallback == "damp_exception"
+
+
+def test_observer_holds_and_flags_on_stale_input():
+    node = build("quadruped_observer")
+    grf = codec.contact_forces_to_msg(0.0, np.tile([0.0, 0.0, 12.0 * 9.81 / 4], (4, 1)), np.ones(4, bool))
+    for k in range(20):
+        out = node.step(0.002 * k, Inbox({"BASE_STATE": base_msg(0.002 * k), "QUADRUPED_GRF": grf}, {}))
+    assert out["QUADRUPED_OBSERVER"].valid
+    held = list(out["QUADRUPED_OBSERVER"].tau_2)
+    out = node.step(0.1, Inbox({}, {}))
+    assert node.fallback == "hold_estimate" and not out["QUADRUPED_OBSERVER"].valid
+    assert list(out["QUADRUPED_OBSERVER"].tau_2) == held
+    assert out["FAULT_EVENT"][0].kind == "fallback"
+
+
+def test_observer_disabled_publishes_zero():
+    node = build("quadruped_observer", {"enabled": False})
+    grf = codec.contact_forces_to_msg(0.0, np.tile([5.0, 0.0, 40.0], (4, 1)), np.ones(4, bool))
+    for k in range(50):
+        out = node.step(0.002 * k, Inbox({"BASE_STATE": base_msg(0.002 * k), "QUADRUPED_GRF": grf}, {}))
+    assert not out["QUADRUPED_OBSERVER"].enabled
+    assert list(out["QUADRUPED_OBSERVER"].tau_2) == [0.0, 0.0, 0.0]
+
+
+def test_estimator_publishes_nothing_without_low_state():
+    node = build("quadruped_estimator")
+    assert node.step(0.0, Inbox({}, {})) == {} and node.fallback == "no_low_state"
+
+
+def test_mpc_solves_then_shifts_then_stands_on_failures(monkeypatch):
+    node = build("quadruped_mpc")
+    inbox = lambda t: Inbox({"BASE_STATE": base_msg(t), "MISSION_GOAL": goal_msg()}, {})  # noqa: E731
+    out = node.step(0.0, inbox(0.0))
+    assert out["QUADRUPED_PLAN"].source == 0 and node.fallback == ""
+    assert out["QUADRUPED_TRAJECTORY"].n == node.params.mpc.horizon_n + 1
+    # Make every later solve fail the way an infeasible QP does.
+    real = node.mpc.solve
+    monkeypatch.setattr(node.mpc, "solve", lambda *a, **k: node.mpc._fail("primal infeasible"))
+    sources = [node.step(0.03 * k, inbox(0.03 * k))["QUADRUPED_PLAN"].source for k in range(1, 9)]
+    limit = node.params.mpc.max_shift_failures
+    assert sources[:limit] == [1] * limit and set(sources[limit:]) == {2}
+    monkeypatch.setattr(node.mpc, "solve", real)
+    out = node.step(0.3, inbox(0.3))
+    assert out["QUADRUPED_PLAN"].source == 0 and out["FAULT_EVENT"][-1].kind == "recovered"
+
+
+def test_mpc_nan_state_never_publishes_garbage():
+    node = build("quadruped_mpc")
+    drv = NodeDriver(node)
+    good = base_msg(0.0)
+    drv.on_message("MISSION_GOAL", goal_msg().encode())
+    drv.on_message("BASE_STATE", good.encode())
+    assert any(c == "QUADRUPED_PLAN" for c, _ in drv.step(0))
+    bad = base_msg(0.03)
+    bad.p = [math.nan, 0.0, 0.3]
+    assert drv.on_message("BASE_STATE", bad.encode()) is None  # rejected at decode
+    assert drv.counters.nonfinite == 1
+    out = dict(drv.step(to_utime(0.03)))
+    plan = msgs.quadruped_plan_t.decode(out["QUADRUPED_PLAN"])
+    assert plan.source == 2 and np.all(np.isfinite(np.array(plan.x)))
+
+
+def test_mpc_safe_output_without_any_state_is_silent():
+    node = build("quadruped_mpc")
+    assert node.safe_output(0.0, "no state") == {}
+
+
+@pytest.mark.parametrize("name", ["quadruped_estimator", "quadruped_observer", "quadruped_mpc", "quadruped_wbc"])
+def test_registered_and_rebuildable_from_params(name):
+    from cabletow.nodes import params_to_dict
+    node = build(name)
+    again = build(name, params_to_dict(node.params))
+    assert again.params == node.params and again.name == name
