@@ -1,0 +1,371 @@
+"""Plots (PNG) and an ``index.html`` page for one recorded run: ``cabletow report LOG --out DIR``.
+
+:func:`make_report` reads the log once (:func:`cabletow.summary.collect`), computes the
+summary from the same data and draws each figure it has the channels for; a figure whose
+channels are missing is skipped and the page says why.
+"""
+
+from __future__ import annotations
+
+import html
+import os
+import pathlib
+from collections.abc import Callable
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+from cabletow import summary as S  # noqa: E402
+
+DPI = 110
+
+
+class Skip(Exception):
+    """A plot cannot be drawn from this log (the message says why)."""
+
+
+def _need(cond: bool, why: str) -> None:
+    if not cond:
+        raise Skip(why)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) index of each run of True in ``mask``."""
+    m = np.asarray(mask, dtype=bool)
+    if not m.size:
+        return []
+    edges = np.diff(np.concatenate([[0], m.astype(int), [0]]))
+    starts = np.nonzero(edges == 1)[0]
+    ends = np.nonzero(edges == -1)[0] - 1
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _towing_span(ax: Any, d: S.LogData) -> None:
+    start, end, _ = S.towing_phase(d)
+    if start is not None and end is not None and end > start:
+        ax.axvspan(start, end, color="0.9", zorder=0, label="towing phase")
+
+
+# ------------------------------------------------------------------------------- the figures
+def plot_formation(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt), "no GROUND_TRUTH messages")
+    t = d.gt["t"]
+    qr = d.gt["quadrotor.p"]
+    off = S.offset_at(d, t)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for k, (ax, lab) in enumerate(zip(axes, "xyz")):
+        _towing_span(ax, d)
+        ax.plot(t, qr[:, k], label="quadrotor (true)")
+        if off is not None:
+            ax.plot(t, d.gt["quadruped_com.p"][:, k] - off[:, k], "--",
+                    label="formation reference p - p^d")
+        ax.set_ylabel(f"{lab} [m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("sim time [s]")
+    fig.suptitle("Quadrotor position and its formation reference")
+    _save(fig, path)
+    return ("Quadrotor position x/y/z (ground truth) and the formation reference p_com - p^d "
+            "(p^d from MISSION_GOAL); grey: towing phase."
+            + ("" if off is not None else " No MISSION_GOAL/scenario offset: reference not drawn."))
+
+
+def _obstacles(ax: Any, d: S.LogData) -> None:
+    for i, ob in enumerate(d.obstacles):
+        (cx, cy), (sx, sy) = ob["center"], ob["size"][:2]
+        ax.add_patch(Rectangle((cx - sx / 2, cy - sy / 2), sx, sy, color="tab:red", alpha=0.4,
+                               label="obstacle" if i == 0 else None))
+
+
+def plot_paths(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt), "no GROUND_TRUTH messages")
+    fig, ax = plt.subplots(figsize=(9, 6))
+    for key, lab in (("quadruped_com.p", "quadruped CoM"), ("quadrotor.p", "quadrotor"),
+                     ("payload.p", "payload")):
+        p = d.gt[key]
+        ax.plot(p[:, 0], p[:, 1], label=lab)
+        ax.plot(p[:1, 0], p[:1, 1], "o", color=ax.lines[-1].get_color(), ms=4)
+    goal = None
+    if d.goals:
+        goal = S._sorted(d.goals)["goal"][-1]
+    elif isinstance(d.scenario, dict) and isinstance(d.scenario.get("goal"), dict):
+        goal = [d.scenario["goal"].get("x"), d.scenario["goal"].get("y")]
+    if goal is not None:
+        ax.plot([goal[0]], [goal[1]], "k*", ms=14, label="payload goal")
+    _obstacles(ax, d)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("x-y paths (ground truth); dots: start")
+    _save(fig, path)
+    return ("x-y paths of the quadruped CoM, the quadrotor and the payload (dots: start), "
+            f"the payload goal (star) and {len(d.obstacles)} obstacle(s) (true geometry).")
+
+
+def plot_pushes(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt), "no GROUND_TRUTH messages")
+    p = d.gt["quadruped_com.p"]
+    push = d.gt["push_force"]
+    mag = np.linalg.norm(push, axis=1)
+    fig, ax = plt.subplots(figsize=(9, 6))
+    ax.plot(p[:, 0], p[:, 1], label="quadruped CoM")
+    on = np.nan_to_num(mag) > 0.0
+    n_push = 0
+    fmax = float(np.nanmax(mag)) if np.isfinite(mag).any() else 0.0
+    if on.any() and fmax > 0:
+        scale = 0.5 / fmax  # the largest push is drawn 0.5 m long
+        for i0, i1 in _runs(on):
+            n_push += 1
+            idx = np.arange(i0, i1 + 1, max(1, (i1 - i0 + 1) // 5))
+            ax.quiver(p[idx, 0], p[idx, 1], push[idx, 0] * scale, push[idx, 1] * scale,
+                      angles="xy", scale_units="xy", scale=1.0, color="tab:red", width=0.004,
+                      label="push (0.5 m = %.0f N)" % fmax if n_push == 1 else None)
+            ax.annotate(f"{d.gt['t'][i0]:.1f} s", (p[i0, 0], p[i0, 1]), fontsize=7)
+    _obstacles(ax, d)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Quadruped path and pushes")
+    _save(fig, path)
+    return (f"Quadruped CoM path with the pushes applied to the trunk (GROUND_TRUTH push_force, "
+            f"world x-y; {n_push} push episode(s), labelled with their onset).")
+
+
+def plot_attitude(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt) and np.isfinite(d.gt["quadruped.quat"]).all(axis=1).any(),
+          "no quadruped trunk pose in GROUND_TRUTH")
+    t = d.gt["t"]
+    roll, pitch = S.roll_pitch_deg(d.gt["quadruped.quat"])
+    fig, ax = plt.subplots(figsize=(9, 4))
+    _towing_span(ax, d)
+    ax.plot(t, roll, label="roll")
+    ax.plot(t, pitch, label="pitch")
+    fell = d.gt["quadruped_fell"] > 0.5
+    if fell.any():
+        ax.axvline(t[np.argmax(fell)], color="k", ls=":", label="fell")
+    ax.set_xlabel("sim time [s]")
+    ax.set_ylabel("[deg]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Quadruped trunk roll / pitch (Z-Y-X Euler, ground truth)")
+    _save(fig, path)
+    return "Quadruped trunk roll and pitch over time (ground truth); grey: towing phase."
+
+
+def plot_cables(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt), "no GROUND_TRUTH messages")
+    t = d.gt["t"]
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ax, robot in zip(axes, S._CABLES):
+        tension = d.gt[f"cable.{robot}.tension"]
+        taut = d.gt[f"cable.{robot}.taut"] > 0.5
+        for k, (i0, i1) in enumerate(_runs(taut)):
+            t1 = t[min(i1 + 1, t.size - 1)]
+            ax.axvspan(t[i0], t1 if t1 > t[i0] else t[i0] + 0.01, color="tab:green", alpha=0.15,
+                       label="taut" if k == 0 else None)
+        ax.plot(t, tension, color="tab:blue", label="tension")
+        ax.set_ylabel(f"{robot} cable [N]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("sim time [s]")
+    fig.suptitle("Cable tensions (green: taut, white: slack)")
+    _save(fig, path)
+    return "Cable tensions of the quadruped and quadrotor cables; green shading: taut, white: slack."
+
+
+def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.gt), "no GROUND_TRUTH messages (no truth to compare with)")
+    _need(bool(d.qp_obs) or bool(d.qr_obs), "no QUADRUPED_OBSERVER or QUADROTOR_OBSERVER messages")
+    t = d.gt["t"]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+    missing = []
+    for k, lab in enumerate("xyz"):
+        ax = axes[0, k]
+        ax.plot(t, d.gt["cable.quadruped.force"][:, k], color="k", lw=1, label="true cable force")
+        if d.qp_obs:
+            o = S._sorted(d.qp_obs)
+            ax.plot(o["t"], o["force"][:, k], color="tab:orange", lw=1, alpha=0.8,
+                    label="estimate m R tau_2")
+        ax.set_title(f"quadruped force {lab} [N]", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax = axes[1, k]
+        ax.plot(t, d.gt["cable.quadrotor.force"][:, k] / d.quadrotor_mass_kg, color="k", lw=1,
+                label="true cable force / m")
+        if d.qr_obs:
+            o = S._sorted(d.qr_obs)
+            ax.plot(o["t"], o["tau_2"][:, k], color="tab:orange", lw=1, alpha=0.8,
+                    label="estimate tau_2^q")
+        ax.set_title(f"quadrotor tau_2 {lab} [m/s^2]", fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.set_xlabel("sim time [s]")
+    if not d.qp_obs:
+        missing.append("QUADRUPED_OBSERVER")
+    if not d.qr_obs:
+        missing.append("QUADROTOR_OBSERVER")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle("Disturbance observers: estimate vs truth")
+    _save(fig, path)
+    return ("Observer estimates vs ground truth: top, the quadruped's estimated external force "
+            "(force_world = m R tau_2) vs the quadruped cable's force_on_robot; bottom, the "
+            f"quadrotor's tau_2 vs its cable's force_on_robot / {d.quadrotor_mass_kg:g} kg."
+            + (f" Missing: {', '.join(missing)}." if missing else ""))
+
+
+def plot_timing(d: S.LogData, path: pathlib.Path) -> str:
+    _need(bool(d.status), "no STATUS_* messages")
+    procs = sorted(d.status)
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7))
+    ax = axes[0]
+    names = []
+    misses = []
+    for ch in procs:
+        rows = [r for r in d.status[ch] if r["max"] > 0.0]
+        name = next((r["process"] for r in d.status[ch] if r["process"]), ch[7:].lower())
+        names.append(name)
+        misses.append(S._last_per_pid(d.status[ch], ("deadline_misses",)))
+        pids = list(dict.fromkeys(r["pid"] for r in d.status[ch]))
+        color = None
+        for k, pid in enumerate(pids):
+            seg = [r for r in rows if r["pid"] == pid]
+            if k > 0:  # a restart: a new pid
+                t_new = next(r["t"] for r in d.status[ch] if r["pid"] == pid)
+                ax.axvline(t_new, color=color or "0.5", ls=":", lw=1)
+            if not seg:
+                continue
+            tt = [r["t"] for r in seg]
+            line, = ax.plot(tt, [r["p50"] for r in seg], lw=1, color=color,
+                            label=f"{name} p50" if color is None else None)
+            color = line.get_color()
+            ax.plot(tt, [r["p99"] for r in seg], lw=1, ls="--", color=color)
+    ax.set_yscale("log")
+    ax.set_xlabel("sim time [s]")
+    ax.set_ylabel("step time [ms] (solid p50, dashed p99)")
+    ax.grid(True, alpha=0.3, which="both")
+    if ax.lines:
+        ax.legend(fontsize=7, ncol=2, loc="best")
+    ax = axes[1]
+    bars = ax.bar(range(len(names)), misses, color="tab:red")
+    ax.bar_label(bars, fontsize=8)
+    ax.set_xticks(range(len(names)))
+    ax.set_xticklabels(names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("deadline misses (all lifetimes)")
+    ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle("Per-process step (solve) times and deadline misses")
+    fig.tight_layout()
+    _save(fig, path)
+    return ("Per-process step compute time per status period (STATUS_<process>: step_p50_ms solid, "
+            "step_p99_ms dashed; the MPCs' steps are their solves; dotted vertical lines: a "
+            "restart, i.e. a new pid) and deadline misses summed over each process's lifetimes.")
+
+
+PLOTS: tuple[tuple[str, str, Callable[[S.LogData, pathlib.Path], str]], ...] = (
+    ("quadrotor_formation.png", "Quadrotor position vs formation reference", plot_formation),
+    ("paths_xy.png", "x-y paths", plot_paths),
+    ("quadruped_pushes.png", "Quadruped path and pushes", plot_pushes),
+    ("quadruped_roll_pitch.png", "Quadruped roll and pitch", plot_attitude),
+    ("cable_tensions.png", "Cable tensions", plot_cables),
+    ("observers.png", "Observer estimates vs truth", plot_observers),
+    ("timing.png", "Process timing and deadline misses", plot_timing),
+)
+
+
+def _save(fig: Any, path: pathlib.Path) -> None:
+    try:
+        fig.savefig(path, dpi=DPI)
+    finally:
+        plt.close(fig)
+
+
+# ------------------------------------------------------------------------------- the page
+def _html_value(v: Any) -> str:
+    return html.escape(S._fmt(v))
+
+
+def _summary_html(summary: dict[str, Any]) -> str:
+    rows = [f"<tr><td>{html.escape(k)}</td><td>{_html_value(v)}</td></tr>"
+            for k, v in summary.items() if k != "faults"]
+    out = ["<table class='kv'><tr><th>key</th><th>value</th></tr>", *rows, "</table>"]
+    faults = summary.get("faults") or []
+    out.append("<h3>Faults</h3>")
+    if not faults:
+        out.append("<p>none</p>")
+    else:
+        cols = list(faults[0].keys())
+        out.append("<table class='kv'><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+                   + "</tr>")
+        for f in faults:
+            out.append("<tr>" + "".join(f"<td>{_html_value(f.get(c))}</td>" for c in cols) + "</tr>")
+        out.append("</table>")
+    return "\n".join(out)
+
+
+def write_index(out_dir: pathlib.Path, log_path: str, summary: dict[str, Any],
+                figures: list[tuple[str, str, str]], skipped: list[tuple[str, str]]) -> pathlib.Path:
+    parts = [
+        "<!DOCTYPE html><html><head><meta charset='utf-8'>",
+        f"<title>cabletow report: {html.escape(os.path.basename(log_path))}</title>",
+        "<style>body{font-family:sans-serif;max-width:1300px;margin:auto}"
+        "table.kv{border-collapse:collapse;font-size:13px}"
+        "table.kv td,table.kv th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
+        "figure{margin:24px 0}img{max-width:100%}figcaption{color:#333}</style></head><body>",
+        f"<h1>cabletow report</h1><p>log: <code>{html.escape(str(log_path))}</code></p>",
+        "<h2>Summary</h2>", _summary_html(summary), "<h2>Plots</h2>",
+    ]
+    for fname, title, caption in figures:
+        parts.append(f"<figure><h3>{html.escape(title)}</h3><img src='{html.escape(fname)}' "
+                     f"alt='{html.escape(title)}'><figcaption>{html.escape(caption)}</figcaption>"
+                     "</figure>")
+    if skipped:
+        parts.append("<h2>Plots not drawn</h2><ul>")
+        for title, why in skipped:
+            parts.append(f"<li><b>{html.escape(title)}</b>: skipped, {html.escape(why)}</li>")
+        parts.append("</ul>")
+    parts.append("</body></html>")
+    path = out_dir / "index.html"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path
+
+
+def make_report(log_path: str | os.PathLike, out_dir: str | os.PathLike,
+                data: S.LogData | None = None,
+                summary: dict[str, Any] | None = None) -> list[pathlib.Path]:
+    """Write the PNG plots and ``index.html`` for ``log_path`` into ``out_dir``; returns the
+    paths written (the PNGs that could be drawn, then index.html). ``data``/``summary``: what
+    :func:`cabletow.summary.collect`/``compute`` already returned for this log (saves a pass)."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if data is None:
+        data = S.collect(log_path)
+    if summary is None:
+        summary = S.compute(data)
+    written: list[pathlib.Path] = []
+    figures: list[tuple[str, str, str]] = []
+    skipped: list[tuple[str, str]] = []
+    for fname, title, fn in PLOTS:
+        target = out / fname
+        try:
+            caption = fn(data, target)
+        except Skip as exc:
+            skipped.append((title, str(exc)))
+            continue
+        except Exception as exc:  # noqa: BLE001 - one broken plot must not lose the others
+            plt.close("all")
+            skipped.append((title, f"failed: {type(exc).__name__}: {exc}"))
+            continue
+        written.append(target)
+        figures.append((fname, title, caption))
+    written.append(write_index(out, str(log_path), summary, figures, skipped))
+    return written
+
+
+__all__ = ["PLOTS", "make_report", "write_index"]
