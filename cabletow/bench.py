@@ -29,7 +29,9 @@ def _lazy(module: str, func: str, *args, **kwargs) -> Callable[[], dict]:
 
 ENTRIES: dict[str, Callable[[], dict]] = {
     "lcm.hop_latency": _lcm_hop,
-    "recorder.throughput": _lazy("cabletow.mcaplog.recorder", "bench_recorder_throughput"),
+    # sustained: 20 000 msg/s for 60 s, zero loss expected (lost, udp_rcvbuf_errors in --json)
+    "recorder.throughput": _lazy("cabletow.mcaplog.recorder", "bench_recorder_throughput",
+                                 rate_hz=20_000.0, duration_s=60.0),
     "sim.step": _lazy("cabletow.sim.plant", "bench_sim_step"),
     "quadruped_observer.step": _lazy("cabletow.quadruped.observer", "bench_quadruped_observer"),
     "estimator.step": _lazy("cabletow.quadruped.estimator", "bench_estimator"),

@@ -28,6 +28,8 @@ from cabletow.runtime.node import Inbox, Input, Node, from_utime, to_utime
 
 HISTORY_LEN = 256
 """Messages kept per input channel for selection by utime [-]."""
+INT64_MAX = 2**63 - 1
+"""Largest value an int64_t status counter can carry [-]."""
 
 
 @dataclass
@@ -216,7 +218,9 @@ class NodeDriver:
         s.decode_errors = c.decode_errors
         s.nonfinite = c.nonfinite
         s.stale = c.stale
-        s.seq_gaps = c.seq_gaps
+        # one garbled-but-valid seq (e.g. -2**63 then 2**63-1) adds ~2**64 gaps: saturate, or
+        # encoding the status raises and kills the runner loop
+        s.seq_gaps = min(c.seq_gaps, INT64_MAX)
         s.lockstep_timeouts = c.lockstep_timeouts
         s.exceptions = c.exceptions
         s.fallbacks = c.fallbacks

@@ -80,25 +80,29 @@ def message_type(cls: type) -> MessageType:
     return registry()[f"cabletow.msgs.{cls.__name__}"]
 
 
-def _walk_check(msg: object, cls: type) -> None:
-    """Recursively check array sizes and finiteness of every float field."""
+def _walk_check(msg: object, cls: type, finite: bool = True) -> None:
+    """Recursively check array sizes and (``finite``) finiteness of every float field."""
     for name, tname, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
         value = getattr(msg, name)
         if dims is not None:
-            _check_array(value, tname, dims, name)
+            for dim in dims:
+                # a negative size field decodes to an empty array (range(-1)): reject it
+                if isinstance(dim, str) and not 0 <= getattr(msg, dim) <= MAX_ARRAY_LEN:
+                    raise DecodeError(Reject.ARRAY_SIZE, f"field {name}: {dim} = {getattr(msg, dim)}")
+            _check_array(value, tname, dims, name, finite)
         else:
-            _check_scalar(value, tname, name)
+            _check_scalar(value, tname, name, finite)
 
 
-def _check_scalar(value: object, tname: str, name: str) -> None:
+def _check_scalar(value: object, tname: str, name: str, finite: bool = True) -> None:
     if tname in ("double", "float"):
-        if not math.isfinite(value):  # type: ignore[arg-type]
+        if finite and not math.isfinite(value):  # type: ignore[arg-type]
             raise DecodeError(Reject.NONFINITE, f"field {name} = {value}")
     elif tname.startswith("cabletow.msgs."):
-        _walk_check(value, type(value))
+        _walk_check(value, type(value), finite)
 
 
-def _check_array(value: object, tname: str, dims: list, name: str) -> None:
+def _check_array(value: object, tname: str, dims: list, name: str, finite: bool = True) -> None:
     if isinstance(value, (bytes, bytearray)):
         return
     seq = list(value)  # type: ignore[call-overload]
@@ -106,10 +110,29 @@ def _check_array(value: object, tname: str, dims: list, name: str) -> None:
         raise DecodeError(Reject.ARRAY_SIZE, f"field {name} has {len(seq)} elements")
     if len(dims) > 1:
         for item in seq:
-            _check_array(item, tname, dims[1:], name)
+            _check_array(item, tname, dims[1:], name, finite)
         return
     for item in seq:
-        _check_scalar(item, tname, name)
+        _check_scalar(item, tname, name, finite)
+
+
+class _ExactReader(io.BytesIO):
+    """``BytesIO`` whose ``read(n)`` returns exactly ``n`` bytes or raises.
+
+    The generated decoders read strings with ``buf.read(length)`` and never check the result,
+    so a payload cut inside its last string decoded "successfully"; a negative array size made
+    ``buf.read(-8)`` swallow the rest of the payload.
+    """
+
+    _read = io.BytesIO.read
+
+    def read(self, n: int | None = -1) -> bytes:
+        if n is None or n < 0:
+            raise DecodeError(Reject.ARRAY_SIZE, f"negative read size {n}")
+        out = self._read(n)
+        if len(out) != n:
+            raise DecodeError(Reject.TRUNCATED, f"wanted {n} bytes, {len(out)} left")
+        return out
 
 
 def decode(data: bytes, expected: type | None = None, check_finite: bool = True) -> object:
@@ -130,22 +153,20 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
         cls = expected
         if fp != cls._get_packed_fingerprint():
             raise DecodeError(Reject.FINGERPRINT, f"not a {cls.__name__} ({fp.hex()})")
-    buf = io.BytesIO(data)
+    buf = _ExactReader(data)
     buf.seek(8)
     try:
         msg = cls._decode_one(buf)
+    except DecodeError:
+        raise
     except (struct.error, ValueError, UnicodeDecodeError, IndexError, MemoryError, OverflowError) as exc:
         raise DecodeError(Reject.TRUNCATED, f"{cls.__name__}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - generated decoders raise assorted errors
         raise DecodeError(Reject.MALFORMED, f"{cls.__name__}: {type(exc).__name__}: {exc}") from None
     if buf.tell() != len(data):
         raise DecodeError(Reject.TRAILING, f"{len(data) - buf.tell()} bytes after {cls.__name__}")
-    try:
-        _walk_check(msg, cls)
-    except DecodeError as exc:
-        if exc.reason is Reject.NONFINITE and not check_finite:
-            return msg
-        raise
+    # check_finite=False skips only the finiteness test: sizes are still checked in full
+    _walk_check(msg, cls, check_finite)
     return msg
 
 
