@@ -29,6 +29,14 @@ from cabletow.runtime.sdnotify import SdNotify
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 QUEUE_CAPACITY = 2000
 """Per-subscription queue [messages] (LCM's default of 30 silently drops bursts)."""
+REMOTE_CHANNELS_ENV = "CABLETOW_REMOTE_CHANNELS"
+"""Comma-separated channels produced on the other robot, across the Wi-Fi link (set by the
+launcher for ``sim --split``): lockstep never waits for them, since the link may drop them."""
+
+
+def remote_channels(env: dict[str, str] | None = None) -> frozenset[str]:
+    text = (os.environ if env is None else env).get(REMOTE_CHANNELS_ENV, "")
+    return frozenset(c.strip() for c in text.split(",") if c.strip())
 
 
 def lcm_url() -> str:
@@ -69,6 +77,7 @@ class LcmRunner:
         self._status_seq = 0
         self.clock_errors = 0
         self.faults = TransportFaults.from_env()
+        self.remote = remote_channels()
         self._delayed: list[tuple[float, int, str, bytes]] = []
         self._now_utime = 0
         for spec in node.inputs:
@@ -134,7 +143,7 @@ class LcmRunner:
             resp.values = values
             resp.min_values = [b[0] for b in bounds]
             resp.max_values = [b[1] for b in bounds]
-        except (KeyError, ValueError, TypeError) as exc:
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
             resp.ok = False
             resp.error = str(exc)
         resp.utime = self.ticks[-1] if self.ticks else 0
@@ -173,6 +182,11 @@ class LcmRunner:
         while not self.stop_event.is_set():
             if not self.ticks:
                 self._handle(50)
+                # No clock (plant not started, or paused): the loop is alive, keep systemd's
+                # watchdog fed on wall time; a hung loop still stops feeding it.
+                if time.monotonic() - self._wall_at_status > 1.0:
+                    self.notify.watchdog()
+                    self._wall_at_status = time.monotonic()
                 continue
             utime = self.ticks.popleft()
             self._now_utime = utime
@@ -186,7 +200,7 @@ class LcmRunner:
     def _wait_inputs(self, utime: int) -> None:
         deadline = time.monotonic() + self.lockstep_timeout_s
         while not self.stop_event.is_set():
-            excused = self.dead | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
+            excused = self.dead | self.remote | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
             missing = self.driver.missing(utime, excused)
             if not missing:
                 return
