@@ -17,6 +17,7 @@ import json
 import os
 import pathlib
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -152,6 +153,17 @@ def _parse_meta(items: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def _add_final_metadata(writer: McapLcmWriter, path: str | None) -> None:
+    if not path or not os.path.exists(path):
+        return
+    try:
+        records = json.loads(pathlib.Path(path).read_text())
+        for name, fields in records.items():
+            writer.add_metadata(name, fields)
+    except Exception as exc:  # noqa: BLE001 - a bad outcome file must not lose the recording
+        print(f"recorder: final metadata {path}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cabletow.mcaplog.recorder", description=__doc__)
     ap.add_argument("--out", required=True, help="MCAP file to write (PATH.part until done)")
@@ -160,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--meta-json", help="JSON file {name: {key: value}} of metadata records")
     ap.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="[bytes]")
     ap.add_argument("--flush-period", type=float, default=DEFAULT_FLUSH_PERIOD_S, help="[s]")
+    ap.add_argument("--final-meta-json", help="JSON file {name: {key: value}} read at close (if it "
+                    "exists then) and written as metadata records last; a record repeating a name "
+                    "supersedes the earlier one for readers (the launcher's run outcome)")
     args = ap.parse_args(argv)
 
     meta: dict[str, dict[str, str]] = {}
@@ -186,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         rec.run(stop)
         rec.drain(timeout_ms=20)
     finally:
+        _add_final_metadata(writer, args.final_meta_json)
         path = rec.close()
     print(json.dumps({"path": str(path), **rec.counts()}), flush=True)
     return 0
@@ -219,6 +235,16 @@ def _publish_paced(url: str, rate_hz: float, n: int, channel: str = "BASE_STATE"
     return n
 
 
+def _udp_counters() -> dict[str, int]:
+    """This network namespace's UDP counters (``/proc/net/snmp``), {} if unreadable."""
+    try:
+        lines = [ln.split() for ln in pathlib.Path("/proc/net/snmp").read_text().splitlines()
+                 if ln.startswith("Udp:")]
+        return {k: int(v) for k, v in zip(lines[0][1:], lines[1][1:])}
+    except (OSError, IndexError, ValueError):
+        return {}
+
+
 def _bench_driver(out: str, url: str, rate_hz: float, n: int) -> None:
     """Runs inside the namespace: start the recorder process, publish, stop, print counts."""
     rec = subprocess.Popen(
@@ -230,6 +256,7 @@ def _bench_driver(out: str, url: str, rate_hz: float, n: int) -> None:
     if line != READY_LINE:
         rec.kill()
         raise RuntimeError(f"recorder did not start: {line!r}")
+    udp0 = _udp_counters()
     t0 = time.perf_counter()
     _publish_paced(url, rate_hz, n)
     elapsed = time.perf_counter() - t0
@@ -237,13 +264,20 @@ def _bench_driver(out: str, url: str, rate_hz: float, n: int) -> None:
     rec.send_signal(signal.SIGINT)
     tail = rec.stdout.read()
     rec.wait()
+    udp1 = _udp_counters()
     counts = json.loads(tail.strip().splitlines()[-1])
-    from cabletow import msgs
     from cabletow.mcaplog.reader import iter_lcm_messages
 
-    seqs = sorted(msgs.base_state_t.decode(m.data).seq for m in iter_lcm_messages(counts["path"]))
-    missing = sorted(set(range(n)) - set(seqs))
-    print(json.dumps({"sent": n, "publish_s": elapsed, "missing_first": missing[:10], **counts}))
+    # base_state_t: 8-byte fingerprint, utime, then seq (int64, big endian)
+    seqs = {struct.unpack_from(">q", m.data, 16)[0] for m in iter_lcm_messages(counts["path"])}
+    missing = sorted(set(range(n)) - seqs)
+    by_second: dict[int, int] = {}
+    for s in missing:
+        by_second[int(s / rate_hz)] = by_second.get(int(s / rate_hz), 0) + 1
+    udp = {k: udp1[k] - udp0.get(k, 0) for k in ("RcvbufErrors", "InErrors") if k in udp1}
+    print(json.dumps({"sent": n, "publish_s": elapsed, "missing": len(missing),
+                      "missing_first": missing[:10], "lost_by_second": by_second,
+                      "udp_rcvbuf_errors": udp.get("RcvbufErrors"), **counts}))
 
 
 def bench_recorder_throughput(
@@ -252,8 +286,13 @@ def bench_recorder_throughput(
 ) -> dict:
     """Publisher process -> recorder process over UDP multicast in a private netns.
 
-    Returns {"p50": achieved msg/s, "p99": same (one run), "unit": "msg/s", "messages",
-    "lost", "offered_hz"}. Achieved = messages recorded / publishing time.
+    Offers ``rate_hz`` base_state_t messages per second for ``duration_s`` (``cabletow bench``
+    runs the sustained case, 20 000 msg/s for 60 s). Returns {"p50": achieved msg/s, "p99": same
+    (one run), "unit": "msg/s", "messages" (recorded), "lost" (sent - recorded), "offered_hz",
+    "duration_s", "sent", "publish_hz" (achieved publishing rate), "received" (recorder handler
+    calls), "udp_rcvbuf_errors" (datagrams the kernel dropped, socket buffer full),
+    "lost_by_second" ({second: messages lost}), "missing_first"}. Achieved = messages recorded /
+    publishing time.
     """
     n = int(rate_hz * duration_s)
     with tempfile.TemporaryDirectory() as d:
@@ -274,7 +313,11 @@ def bench_recorder_throughput(
         r = json.loads(res.stdout.strip().splitlines()[-1])
     rate = r["written"] / r["publish_s"]
     return {"p50": rate, "p99": rate, "unit": "msg/s", "messages": r["written"],
-            "lost": r["sent"] - r["written"], "offered_hz": rate_hz}
+            "lost": r["sent"] - r["written"], "offered_hz": rate_hz, "duration_s": duration_s,
+            "sent": r["sent"], "publish_hz": r["sent"] / r["publish_s"],
+            "received": r["received"], "dropped": r["dropped"],
+            "udp_rcvbuf_errors": r["udp_rcvbuf_errors"], "lost_by_second": r["lost_by_second"],
+            "missing_first": r["missing_first"]}
 
 
 def bench_recorder_memq(n: int = 100_000) -> dict:

@@ -26,7 +26,7 @@ from cabletow import codec, msgs
 from cabletow.runtime import wire
 from cabletow.runtime.node import to_utime
 from cabletow.sim import scenarios as S
-from cabletow.sim.plant import GroundTruth, Plant
+from cabletow.sim.plant import GroundTruth, Plant, Push
 from cabletow.sim.px4_emulator import Px4Emulator
 
 
@@ -61,7 +61,13 @@ class SimPlantService:
     def __init__(self, scenario: S.Scenario, lc: lcm.LCM, lockstep: bool = True,
                  params: ServiceParams = ServiceParams(), duration_s: float | None = None,
                  px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
-                 px4_remote: tuple[str, int] = ("127.0.0.1", 14540)):
+                 px4_remote: tuple[str, int] = ("127.0.0.1", 14540),
+                 faults: tuple = (), wait_low_cmd: bool = True, wait_mavlink: bool = True):
+        """faults: :class:`~cabletow.runtime.faults.Fault` of kind ``mavlink-loss`` (MAVLink
+        blocked both ways over [t0, t1)) and ``push`` (force ``vector`` on the A1 trunk over
+        [t0, t1)); others are ignored. Each is announced on FAULT_EVENT when it starts.
+        wait_low_cmd / wait_mavlink: in lockstep, wait for that command source at all (False
+        when the launcher runs no quadruped_wbc / px4_link)."""
         self.scenario = scenario
         self.params = params
         self.lc = lc
@@ -78,6 +84,16 @@ class SimPlantService:
         self.dead: set[str] = set()
         self.counters = collections.Counter()
         self.mavlink_blocked_until = -1.0
+        self.faults = tuple(f for f in faults if f.kind in ("mavlink-loss", "push"))
+        for f in self.faults:
+            if f.kind == "push":
+                self.plant.add_push(Push(force_world_n=tuple(f.vector), start_s=f.t0, duration_s=f.t1 - f.t0))
+        self._announced: set[str] = set()
+        self.never_wait: set[str] = set()
+        if not wait_low_cmd:
+            self.never_wait.add("LOW_CMD")
+        if not wait_mavlink:
+            self.never_wait.add("MAVLINK")
         self.controllers: Callable[[int], None] | None = None
         """In-process runs (:mod:`cabletow.sim.closed_loop`): called after each tick's publish
         with its utime, in place of the lockstep wait, to step the controllers synchronously."""
@@ -106,6 +122,16 @@ class SimPlantService:
         msg.seq = self.seq[channel]
         self.seq[channel] += 1
         self.lc.publish(channel, msg.encode())
+
+    def _publish_fault(self, f, utime: int) -> None:
+        m = msgs.fault_event_t()
+        m.utime, m.spec, m.kind, m.process = utime, f.spec, "injected", "sim_plant"
+        if f.kind == "push":
+            m.detail = (f"push {tuple(round(x, 3) for x in f.vector)} N on the quadruped trunk "
+                        f"for {f.t1 - f.t0:g} s")
+        else:
+            m.detail = f"MAVLink blocked both ways until t={f.t1:g} s"
+        self.publish("FAULT_EVENT", m)
 
     # -- sensors ---------------------------------------------------------------------------------
     def _due(self, t: float, period: float) -> bool:
@@ -164,8 +190,20 @@ class SimPlantService:
         utime = to_utime(t)
         truth = plant.quadrotor_truth()
         self.px4.observe(t, truth)
+        for f in self.faults:
+            if f.t0 <= t + 1e-9 and f.spec not in self._announced:
+                self._announced.add(f.spec)
+                self._publish_fault(f, utime)
+            if f.kind == "mavlink-loss" and f.t0 <= t + 1e-9 < f.t1:
+                self.mavlink_blocked_until = max(self.mavlink_blocked_until, f.t1)
         if t >= self.mavlink_blocked_until:
+            before = self.px4.last_setpoint_time_boot_ms
             self.px4.poll(t)
+            if self.px4.last_setpoint_time_boot_ms > before and "MAVLINK" not in self.never_wait:
+                self.dead.discard("MAVLINK")  # px4_link heard again: wait for it again
+        else:
+            self.px4.conn.receive()  # link down: what px4_link sends is lost
+        self.dead |= self.never_wait
         self._publish_sensors(t)
         self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
         clock = msgs.sim_clock_t()
@@ -279,14 +317,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--scenario-json", default=None, help="full scenario as JSON (launcher)")
     ap.add_argument("--viewer", action="store_true", help="open MuJoCo's passive viewer (needs a display)")
+    ap.add_argument("--fault", dest="faults", action="append", default=[], metavar="SPEC",
+                    help="mavlink-loss@T1-T2 or push:FX,FY,FZ:DUR@T (repeatable; other kinds ignored)")
+    ap.add_argument("--no-wait-low-cmd", action="store_true",
+                    help="lockstep: do not wait for LOW_CMD (no quadruped_wbc in this run)")
+    ap.add_argument("--no-wait-mavlink", action="store_true",
+                    help="lockstep: do not wait for MAVLink setpoints (no px4_link in this run)")
+    ap.add_argument("--px4-bind", default="127.0.0.1:14580", metavar="HOST:PORT",
+                    help="PX4 emulator's UDP address (default %(default)s)")
+    ap.add_argument("--px4-remote", default="127.0.0.1:14540", metavar="HOST:PORT",
+                    help="where the PX4 emulator sends (px4_link; default %(default)s)")
     args = ap.parse_args(argv)
+    from cabletow.runtime import faults as F
+    try:
+        fault_list = [F.parse(spec) for spec in args.faults]
+    except ValueError as exc:
+        ap.error(str(exc))
     sc = S.scenario(args.scenario)
     if args.sets:
         sc = S.apply_overrides(sc, dict(s.split("=", 1) for s in args.sets))
     if args.scenario_json:
         sc = S.apply_overrides(sc, {k: str(v) for k, v in json.loads(args.scenario_json).items()})
     duration = args.duration if args.duration is not None else (sc.duration_s if args.lockstep else math.inf)
-    svc = SimPlantService(sc, lcm.LCM(args.lcm_url), lockstep=args.lockstep, duration_s=duration)
+    svc = SimPlantService(sc, lcm.LCM(args.lcm_url), lockstep=args.lockstep, duration_s=duration,
+                          px4_bind=_host_port(args.px4_bind), px4_remote=_host_port(args.px4_remote),
+                          faults=tuple(fault_list), wait_low_cmd=not args.no_wait_low_cmd,
+                          wait_mavlink=not args.no_wait_mavlink)
     signal.signal(signal.SIGINT, lambda *_: svc.stop_event.set())
     signal.signal(signal.SIGTERM, lambda *_: svc.stop_event.set())
     viewer = None
@@ -300,3 +356,8 @@ def main(argv: list[str] | None = None) -> int:
             viewer.close()
         svc.close()
     return 0
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    return host or "0.0.0.0", int(port)

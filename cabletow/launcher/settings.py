@@ -1,0 +1,317 @@
+"""A run's configuration: what ``cabletow sim`` was asked to do, validated, routed, serialisable.
+
+:func:`build_config` turns the command line (scenario, ``--set``, ``--fault``, ``--seed``, the
+process list) into one frozen :class:`RunConfig` or raises :class:`ConfigError` with a message
+for the user. It is built once, outside the network namespace, and handed to the launcher
+core as JSON (:meth:`RunConfig.to_json` / :func:`from_json`).
+
+Routing of ``--set KEY=VALUE`` (first rule that applies):
+
+1. ``link.delay_ms``, ``link.jitter_ms``, ``link.loss``, ``link.backend`` — the emulated Wi-Fi
+   link of ``--split`` (:class:`LinkSettings`).
+2. A key the scenario knows (``payload.mass``, ``goal.x``, ``observer.enabled``, …,
+   :func:`cabletow.sim.scenarios.override_keys`) — the sim plant's scenario; if the key is also
+   in :data:`SCENARIO_TO_NODE_PARAMS`, the matching parameter of each launched node as well.
+3. ``NODE.PARAM`` with NODE a registered node (``quadruped_mpc.horizon_n=12``) — ``--set
+   PARAM=VALUE`` of that node's process.
+Anything else is an error naming the forms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+from cabletow import nodes
+from cabletow.runtime import faults as F
+
+DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+"""Bus of a single-namespace run (traffic stays on loopback)."""
+SPLIT_LCM_URL = "udpm://239.255.76.67:7667?ttl=1"
+"""Bus of a ``--split`` run: ttl=1 so multicast leaves each namespace onto the link."""
+
+SCENARIO_TO_NODE_PARAMS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
+    # scenario key -> ((node, candidate parameter paths, first existing one wins), ...)
+    "observer.enabled": (("quadruped_observer", ("enabled", "observer.enabled")),
+                         ("quadrotor_observer", ("enabled", "observer.enabled"))),
+    "observer.epsilon": (("quadruped_observer", ("epsilon", "observer.epsilon")),
+                         ("quadrotor_observer", ("epsilon", "observer.epsilon"))),
+}
+"""Scenario-level keys that are also node parameters (the one table of such mappings)."""
+
+
+
+class ConfigError(ValueError):
+    """A bad command line: the message is for the user (``cabletow sim`` exits 2)."""
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """The emulated Wi-Fi link between the two robots' namespaces (``--split``)."""
+
+    delay_ms: float = 5.0
+    """One-way delay [ms]."""
+    jitter_ms: float = 2.0
+    """Delay jitter: uniform in [delay - jitter, delay + jitter] [ms]."""
+    loss: float = 0.01
+    """Fraction of datagrams lost [-]."""
+    backend: str = "auto"
+    """"netem" (kernel tc netem), "relay" (user-space relay) or "auto" (netem if the kernel has it)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    scenario: str
+    duration_s: float
+    lockstep: bool
+    seed: int
+    log_path: str
+    summary_path: str
+    processes: tuple[str, ...]
+    """Control processes to launch (the sim plant and the recorder always run)."""
+    sides: dict[str, str] = field(default_factory=dict)
+    """process -> "quadruped" | "quadrotor" (which robot computer it runs on)."""
+    scenario_sets: dict[str, str] = field(default_factory=dict)
+    """Flat scenario overrides for the sim plant (``--set`` keys, plus ``seed``)."""
+    scenario_dict: dict[str, Any] = field(default_factory=dict)
+    """:func:`cabletow.sim.scenarios.to_dict` of the final scenario (for the log)."""
+    node_sets: dict[str, dict[str, str]] = field(default_factory=dict)
+    """process -> {param path: value} passed as ``--set`` to that process."""
+    node_params: dict[str, str] = field(default_factory=dict)
+    """process -> JSON of its params dataclass after the overrides (``cabletow.params``)."""
+    faults: tuple[str, ...] = ()
+    split: bool = False
+    link: LinkSettings = field(default_factory=LinkSettings)
+    viewer: bool = False
+    lcm_url: str = DEFAULT_LCM_URL
+    user_sets: tuple[str, ...] = ()
+    """The ``--set`` pairs as given (for the log)."""
+    warnings: tuple[str, ...] = ()
+
+    def parsed_faults(self) -> list[F.Fault]:
+        return [F.parse(s) for s in self.faults]
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self))
+
+
+def from_json(text: str) -> RunConfig:
+    d = json.loads(text)
+    d["link"] = LinkSettings(**d["link"])
+    for key in ("processes", "faults", "user_sets", "warnings"):
+        d[key] = tuple(d[key])
+    return RunConfig(**d)
+
+
+# ------------------------------------------------------------------------------- sides
+SIDES: dict[str, str] = {
+    **{p: "quadruped" for p in nodes.QUADRUPED_PROCESSES},
+    **{p: "quadrotor" for p in nodes.QUADROTOR_PROCESSES},
+    # the toy pipeline of the runtime tests, one node per robot so --split has traffic to carry
+    "toy_source": "quadruped",
+    "toy_filter": "quadrotor",
+}
+"""Which robot computer a process runs on (``--split``); ``--processes NAME@SIDE`` overrides."""
+ROBOTS = ("quadruped", "quadrotor")
+
+
+def parse_processes(text: str | None) -> tuple[tuple[str, ...], dict[str, str]]:
+    """``a,b@quadrotor,c`` -> (names, sides). Default: the seven control processes."""
+    if not text:
+        names = list(nodes.CONTROL_PROCESSES)
+        return tuple(names), {n: SIDES[n] for n in names}
+    names, sides = [], {}
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        name, _, side = item.partition("@")
+        if name not in nodes.REGISTRY:
+            raise ConfigError(f"--processes: unknown process {name!r}; known: {', '.join(sorted(nodes.REGISTRY))}")
+        side = side or SIDES.get(name, "")
+        if side and side not in ROBOTS:
+            raise ConfigError(f"--processes: side of {name!r} must be one of {ROBOTS}, got {side!r}")
+        if name in names:
+            raise ConfigError(f"--processes: {name!r} given twice")
+        names.append(name)
+        sides[name] = side
+    if not names:
+        raise ConfigError("--processes: empty list")
+    return tuple(names), sides
+
+
+# ------------------------------------------------------------------------------- params
+def params_class(name: str) -> type:
+    entry = nodes.REGISTRY[name]
+    try:
+        mod = importlib.import_module(entry.module)
+    except ModuleNotFoundError as exc:
+        raise ConfigError(f"process {name!r}: its node module {entry.module} is not available ({exc})") from None
+    return getattr(mod, entry.params_class)
+
+
+def has_param(cls: type, path: str) -> bool:
+    obj: Any = cls
+    for part in path.split("."):
+        if not dataclasses.is_dataclass(obj):
+            return False
+        fields = {f.name: f for f in dataclasses.fields(obj)}
+        if part not in fields:
+            return False
+        f = fields[part]
+        if f.default is not dataclasses.MISSING:
+            obj = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            obj = f.default_factory()  # type: ignore[misc]
+        else:
+            obj = None
+    return True
+
+
+def node_params_json(name: str, sets: dict[str, str]) -> str:
+    """JSON of ``name``'s params after ``sets`` (what replay rebuilds the node from)."""
+    from cabletow.runtime.process import apply_sets
+    cls = params_class(name)
+    try:
+        params = apply_sets(cls(), sets)
+    except SystemExit as exc:  # apply_sets reports an unknown key this way
+        raise ConfigError(f"--set for {name}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"--set for {name}: {exc}") from None
+    return json.dumps(dataclasses.asdict(params), default=_json_default)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    return str(obj)
+
+
+# ------------------------------------------------------------------------------- build
+def parse_pairs(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects KEY=VALUE, got {pair!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _link_settings(sets: dict[str, str]) -> LinkSettings:
+    link = LinkSettings()
+    kw: dict[str, Any] = {}
+    for key, value in sets.items():
+        name = key.split(".", 1)[1]
+        if name not in {f.name for f in dataclasses.fields(LinkSettings)}:
+            raise ConfigError(f"unknown link key {key!r}; valid: link.delay_ms, link.jitter_ms, link.loss, link.backend")
+        if name == "backend":
+            if value not in ("auto", "netem", "relay"):
+                raise ConfigError(f"link.backend must be auto, netem or relay, got {value!r}")
+            kw[name] = value
+            continue
+        try:
+            x = float(value)
+        except ValueError:
+            raise ConfigError(f"{key}: not a number: {value!r}") from None
+        if not math.isfinite(x) or x < 0 or (name == "loss" and x > 1):
+            raise ConfigError(f"{key}: out of range: {value!r}")
+        kw[name] = x
+    link = dataclasses.replace(link, **kw)
+    if link.jitter_ms > link.delay_ms:
+        raise ConfigError(f"link.jitter_ms ({link.jitter_ms:g}) must not exceed link.delay_ms ({link.delay_ms:g})")
+    return link
+
+
+def build_config(scenario: str = "indoor", *, duration_s: float | None = None, lockstep: bool = True,
+                 log_path: str, summary_path: str | None = None, sets: list[str] | tuple[str, ...] = (),
+                 faults: list[str] | tuple[str, ...] = (), split: bool = False, viewer: bool = False,
+                 seed: int | None = None, processes: str | None = None) -> RunConfig:
+    """Validate and route a ``cabletow sim`` command line (see the module docstring)."""
+    from cabletow.sim import scenarios as S
+    if scenario not in S.SCENARIO_NAMES:
+        raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(S.SCENARIO_NAMES)}")
+    names, sides = parse_processes(processes)
+    warnings: list[str] = []
+
+    # faults: all parsed before anything starts
+    parsed: list[F.Fault] = []
+    for spec in faults:
+        try:
+            parsed.append(F.parse(spec))
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+    for f in parsed:
+        if f.kind in ("kill", "stop") and f.target not in names:
+            raise ConfigError(f"fault {f.spec!r}: {f.target!r} is not a launched process "
+                              f"(launched: {', '.join(names)})")
+
+    pairs = parse_pairs(sets)
+    link_sets = {k: v for k, v in pairs.items() if k.startswith("link.")}
+    link = _link_settings(link_sets)
+    if link_sets and not split:
+        warnings.append("link.* settings only apply with --split")
+
+    sc = S.scenario(scenario)
+    scenario_keys = set(S.override_keys(sc))
+    scenario_sets: dict[str, str] = {}
+    node_sets: dict[str, dict[str, str]] = {n: {} for n in names}
+    for key, value in pairs.items():
+        if key.startswith("link."):
+            continue
+        if key in scenario_keys:
+            scenario_sets[key] = value
+            for node, candidates in SCENARIO_TO_NODE_PARAMS.get(key, ()):
+                if node not in names:
+                    continue
+                cls = params_class(node)
+                path = next((c for c in candidates if has_param(cls, c)), None)
+                if path is None:
+                    warnings.append(f"{key}: {node} has none of the parameters {candidates}; "
+                                    "only the scenario gets it")
+                else:
+                    node_sets[node][path] = value
+            continue
+        node, dot, rest = key.partition(".")
+        if dot and node in nodes.REGISTRY:
+            if node not in names:
+                warnings.append(f"--set {key}: {node} is not launched; ignored")
+                continue
+            node_sets[node][rest] = value
+            continue
+        raise ConfigError(f"unknown --set key {key!r}: expected a scenario key (e.g. payload.mass; "
+                          f"all: {', '.join(sorted(scenario_keys))}), NODE.PARAM with NODE one of "
+                          f"{', '.join(sorted(nodes.REGISTRY))}, or link.delay_ms/jitter_ms/loss")
+    if seed is not None:
+        scenario_sets["seed"] = str(int(seed))
+    try:
+        sc = S.apply_overrides(sc, scenario_sets)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    final_seed = int(sc.seed)
+    duration = float(duration_s) if duration_s is not None else float(sc.duration_s)
+    if not duration > 0:
+        raise ConfigError(f"--duration must be positive, got {duration:g}")
+
+    if split:
+        for n in names:
+            if not sides.get(n):
+                raise ConfigError(f"--split: no robot side for {n!r}; give it as {n}@quadruped or {n}@quadrotor")
+
+    node_params = {n: node_params_json(n, node_sets[n]) for n in names}
+    return RunConfig(
+        scenario=scenario, duration_s=duration, lockstep=lockstep, seed=final_seed,
+        log_path=log_path, summary_path=summary_path or f"{log_path}.summary.json",
+        processes=names, sides=sides, scenario_sets=scenario_sets, scenario_dict=S.to_dict(sc),
+        node_sets={n: s for n, s in node_sets.items() if s}, node_params=node_params,
+        faults=tuple(f.spec for f in parsed), split=split, link=link, viewer=viewer,
+        lcm_url=SPLIT_LCM_URL if split else DEFAULT_LCM_URL, user_sets=tuple(sets),
+        warnings=tuple(warnings))
+
+
+def warn(text: str) -> None:
+    print(f"cabletow sim: warning: {text}", file=sys.stderr, flush=True)

@@ -1,0 +1,229 @@
+"""`cabletow sim` end to end: real processes (sim plant, toy nodes, recorder) over real LCM
+multicast in private network namespaces, through the real command line."""
+
+from __future__ import annotations
+
+import pathlib
+import signal
+import subprocess
+import time
+
+import pytest
+from mcap.reader import make_reader
+
+from cabletow.launcher import split
+from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
+from cabletow.runtime import netns
+from tests.launcher.helpers import TOYS, fault_events, sim, sim_popen, status_pids, summary
+
+needs_netns = pytest.mark.skipif(not netns.available(), reason="needs unshare -rn")
+
+
+@pytest.mark.netns
+@needs_netns
+def test_lockstep_toy_run_writes_a_finished_log_with_metadata(tmp_path: pathlib.Path) -> None:
+    log = tmp_path / "run.mcap"
+    t0 = time.monotonic()
+    out = sim(["--processes", TOYS, "--duration", "2", "--log", str(log), "--set", "payload.mass=2.5",
+               "toy_filter.alpha=0.5"])
+    wall = time.monotonic() - t0
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert log.exists() and not pathlib.Path(f"{log}.part").exists()
+    with open(log, "rb") as f:  # the official reader, with its summary section
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        names = {m.name for m in reader.iter_metadata()}
+    assert {"SIM_CLOCK", "GROUND_TRUTH", "STATUS_TOY_SOURCE", "STATUS_TOY_FILTER", "TOY_FILTERED"} <= topics
+    assert {"cabletow.run", "cabletow.scenario", "cabletow.params"} <= names
+    meta = read_metadata(log)
+    run = meta["cabletow.run"]
+    assert run["scenario"] == "indoor" and run["lockstep"] == "true" and run["interrupted"] == "false"
+    assert run["faults"] == "[]" and float(run["duration_s"]) == 2.0 and run["seed"] == "0"
+    assert meta["cabletow.scenario"]["payload"].startswith("{") and '"mass": 2.5' in meta["cabletow.scenario"]["payload"]
+    assert '"alpha": 0.5' in meta["cabletow.params"]["toy_filter"]
+    s = summary(log)
+    assert s["interrupted"] is False and s["launcher.exit_code"] == 0 and s["launcher.restarts"] == 0
+    assert s["sim_time_s"] == pytest.approx(2.0, abs=0.01)
+    assert "launcher.completed" in out.stdout  # the table
+    assert (tmp_path / "run.mcap.d" / "toy_filter.log").exists()
+    print(f"lockstep toy run, 2 s sim: {wall:.2f} s wall")
+
+
+@pytest.mark.netns
+@needs_netns
+def test_killed_process_is_restarted_and_fault_events_are_logged(tmp_path: pathlib.Path) -> None:
+    log = tmp_path / "kill.mcap"
+    out = sim(["--processes", TOYS, "--duration", "4", "--log", str(log),
+               "--fault", "kill:toy_filter@1", "--fault", "drop:TOY_SIGNAL:0.5@1-2"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert len(status_pids(log, "toy_filter")) == 2
+    assert len(status_pids(log, "toy_source")) == 1
+    events = [(e.kind, e.spec) for e in fault_events(log)]
+    assert ("injected", "kill:toy_filter@1") in events
+    assert ("recovered", "kill:toy_filter@1") in events
+    assert ("injected", "drop:TOY_SIGNAL:0.5@1-2") in events
+    kill = next(e for e in fault_events(log) if e.kind == "injected" and e.spec.startswith("kill"))
+    assert kill.utime >= 1_000_000 and kill.process == "launcher"
+    s = summary(log)
+    assert s["launcher.restarts"] == 1 and s["launcher.restart_events"][0]["process"] == "toy_filter"
+    assert "restarted toy_filter" in out.stderr
+
+
+@pytest.mark.netns
+@needs_netns
+def test_stopped_process_resumes_and_is_reported_recovered(tmp_path: pathlib.Path) -> None:
+    log = tmp_path / "stop.mcap"
+    out = sim(["--processes", TOYS, "--duration", "3", "--log", str(log), "--fault", "stop:toy_source@1-1.5"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    kinds = [(e.kind, e.process) for e in fault_events(log) if e.spec == "stop:toy_source@1-1.5"]
+    assert kinds == [("injected", "launcher"), ("recovered", "toy_source")]
+    assert len(status_pids(log, "toy_source")) == 1  # stopped, never restarted
+
+
+@pytest.mark.netns
+@needs_netns
+def test_sigint_mid_run_leaves_a_finished_log_marked_interrupted(tmp_path: pathlib.Path) -> None:
+    log = tmp_path / "int.mcap"
+    proc = sim_popen(["--processes", TOYS, "--duration", "600", "--realtime", "--log", str(log)])
+    try:
+        deadline = time.monotonic() + 60
+        part = pathlib.Path(f"{log}.part")
+        while not part.exists() and time.monotonic() < deadline:  # the recorder is up
+            time.sleep(0.1)
+        time.sleep(2.5)  # ... and the plant ticking for a while
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert log.exists() and not pathlib.Path(f"{log}.part").exists()
+    assert read_metadata(log)["cabletow.run"]["interrupted"] == "true"
+    s = summary(log)
+    assert s["interrupted"] is True and s["launcher.completed"] is False
+    assert 0.5 < s["sim_time_s"] < 60
+    assert sum(1 for _ in iter_lcm_messages(log, ["SIM_CLOCK"])) > 100
+
+
+def test_bad_fault_spec_exits_2_with_a_message(tmp_path: pathlib.Path) -> None:
+    out = sim(["--processes", TOYS, "--log", str(tmp_path / "x.mcap"), "--fault", "kill:toy_filter"])
+    assert out.returncode == 2
+    assert "bad fault spec 'kill:toy_filter'" in out.stderr and "kill:PROCESS@T" in out.stderr
+    out = sim(["--processes", TOYS, "--log", str(tmp_path / "x.mcap"), "--fault", "kill:quadruped_mpc@3"])
+    assert out.returncode == 2 and "not a launched process" in out.stderr
+    out = sim(["--processes", TOYS, "--log", str(tmp_path / "x.mcap"), "--set", "no.such.key=1"])
+    assert out.returncode == 2 and "unknown --set key" in out.stderr
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def _ours(pid: int) -> list[str]:
+    return [n for n in split.netns_names() if n.startswith(f"ctw{pid}-")]
+
+
+@pytest.mark.netns
+@pytest.mark.skipif(split.requirements_error() is not None, reason=str(split.requirements_error()))
+def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_path: pathlib.Path) -> None:
+    log = tmp_path / "split.mcap"
+    backend = "netem" if split.netem_available() else "relay"
+    proc = sim_popen(["--processes", TOYS, "--duration", "4", "--split", "--log", str(log),
+                      "--set", "link.delay_ms=20", "link.jitter_ms=5", "link.loss=0.1"])
+    seen_ns: list[str] = []
+    qdisc, addrs = "", ""
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            names = _ours(proc.pid)
+            if len(names) == 3 and not seen_ns:
+                seen_ns = names
+                time.sleep(0.3)
+                qdisc = subprocess.run(["tc", "-n", f"ctw{proc.pid}-plant", "qdisc", "show"],
+                                       capture_output=True, text=True).stdout
+                addrs = subprocess.run(["ip", "-n", f"ctw{proc.pid}-quadrotor", "-4", "addr", "show"],
+                                       capture_output=True, text=True).stdout
+                break
+            time.sleep(0.05)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert sorted(seen_ns) == sorted(f"ctw{proc.pid}-{s}" for s in ("plant", "quadruped", "quadrotor"))
+    assert split.QUADROTOR_IP in addrs
+    assert _ours(proc.pid) == []  # every namespace (and with them veths and bridge) is gone
+    s = summary(log)
+    assert s["launcher.split"] is True and s["link.backend"] == backend
+    assert s["link.delay_ms"] == 20 and s["link.loss"] == 0.1
+    if backend == "netem":
+        assert "netem" in qdisc and "delay 20ms" in qdisc
+    else:  # this kernel has no netem: the user-space relay carries robot<->robot traffic
+        st = s["link.stats"]["quadruped_to_quadrotor"]
+        assert st["channels"].get("TOY_SIGNAL", 0) > 100
+        assert "SIM_CLOCK" not in st["channels"] and "GROUND_TRUTH" not in st["channels"]
+        assert 0.03 < st["dropped"] / st["received"] < 0.2
+        assert 15.0 < st["mean_delay_ms"] < 40.0
+    # the filter (quadrotor namespace) heard the source (quadruped namespace) across the link
+    from cabletow import msgs
+    from cabletow.nodes.toy import FILTERED
+    ys = [msgs.odometry_pose_t.decode(m.data).p[0] for m in iter_lcm_messages(log, [FILTERED])]
+    assert len(ys) > 100 and max(abs(y) for y in ys) > 0.1
+    meta = read_metadata(log)
+    assert meta["cabletow.link"]["delay_ms"] == "20" and meta["cabletow.link"]["backend"] == backend
+
+
+@pytest.mark.netns
+@pytest.mark.skipif(split.requirements_error() is not None, reason=str(split.requirements_error()))
+def test_split_netem_backend_refused_clearly_without_kernel_netem(tmp_path: pathlib.Path) -> None:
+    if split.netem_available():
+        pytest.skip("this kernel has netem")
+    proc = sim_popen(["--processes", TOYS, "--duration", "1", "--split", "--log", str(tmp_path / "n.mcap"),
+                      "--set", "link.backend=netem"])
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "no netem qdisc" in err
+    assert _ours(proc.pid) == []
+
+
+@pytest.mark.netns
+@pytest.mark.slow
+@needs_netns
+def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
+    import importlib.util
+
+    from cabletow import nodes
+    missing = [n for n in nodes.CONTROL_PROCESSES if importlib.util.find_spec(nodes.REGISTRY[n].module) is None]
+    if missing:
+        pytest.skip(f"node modules not there yet: {', '.join(missing)}")
+    log = tmp_path / "full.mcap"
+    out = sim(["indoor", "--duration", "3", "--log", str(log)], timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    for p in nodes.CONTROL_PROCESSES:
+        assert len(status_pids(log, p)) == 1, p
+
+
+@pytest.mark.netns
+@pytest.mark.slow
+@needs_netns
+def test_full_stack_lockstep_runs_are_identical_message_for_message(tmp_path: pathlib.Path) -> None:
+    import collections
+    import importlib.util
+
+    from cabletow import nodes
+    missing = [n for n in nodes.CONTROL_PROCESSES if importlib.util.find_spec(nodes.REGISTRY[n].module) is None]
+    if missing:
+        pytest.skip(f"node modules not there yet: {', '.join(missing)}")
+
+    def payloads(log: pathlib.Path) -> dict[str, list[bytes]]:
+        out: dict[str, list[bytes]] = collections.defaultdict(list)
+        for m in iter_lcm_messages(log):
+            if not m.channel.startswith("STATUS_") and m.channel != "LCM_SELF_TEST":  # pids, timings
+                out[m.channel].append(m.data)
+        return out
+
+    runs = []
+    for k in range(2):
+        log = tmp_path / f"det{k}.mcap"
+        out = sim(["indoor", "--duration", "1.5", "--log", str(log), "--seed", "4"], timeout=600)
+        assert out.returncode == 0, out.stderr[-3000:]
+        runs.append(payloads(log))
+    assert runs[0].keys() == runs[1].keys() and "QUADRUPED_TRAJECTORY" in runs[0]
+    for channel in runs[0]:
+        assert runs[0][channel] == runs[1][channel], channel

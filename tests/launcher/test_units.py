@@ -1,0 +1,172 @@
+"""The launcher's pure parts, the plant's fault option and the runner's remote channels."""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+
+import lcm
+import pytest
+
+from cabletow import msgs
+from cabletow.launcher import settings, stack
+from cabletow.launcher.bench_stack import window_factors
+from cabletow.launcher.relay import channel_of
+from cabletow.launcher.settings import ConfigError, build_config
+from cabletow.runtime import faults as F
+from cabletow.runtime.runner import REMOTE_CHANNELS_ENV, LcmRunner, remote_channels
+
+
+def cfg(**kw):
+    kw.setdefault("log_path", "/tmp/x.mcap")
+    kw.setdefault("processes", "toy_source,toy_filter")
+    return build_config(kw.pop("scenario", "indoor"), **kw)
+
+
+def test_set_keys_route_to_scenario_nodes_and_link() -> None:
+    c = cfg(sets=["payload.mass=3.5", "toy_filter.alpha=0.7", "link.delay_ms=50", "link.jitter_ms=20",
+                  "link.loss=0.1"], split=True, seed=7)
+    assert c.scenario_sets == {"payload.mass": "3.5", "seed": "7"}
+    assert c.scenario_dict["payload"]["mass"] == 3.5 and c.seed == 7
+    assert c.node_sets == {"toy_filter": {"alpha": "0.7"}}
+    assert json.loads(c.node_params["toy_filter"])["alpha"] == 0.7
+    assert (c.link.delay_ms, c.link.jitter_ms, c.link.loss) == (50.0, 20.0, 0.1)
+    assert c.lcm_url.endswith("ttl=1")
+    assert settings.from_json(c.to_json()) == c
+
+
+@pytest.mark.parametrize("sets, fault, match", [
+    (["nope=1"], None, "unknown --set key"),
+    (["toy_filter.nope=1"], None, "unknown parameter"),
+    (["payload.mass=heavy"], None, "bad value"),
+    (["link.loss=2"], None, "out of range"),
+    ([], "drop:X@1", "bad fault spec"),
+    ([], "stop:toy_filter@3-2", "ends before it starts"),
+    ([], "kill:quadruped_wbc@1", "not a launched process"),
+])
+def test_bad_command_lines_raise_config_errors(sets, fault, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        cfg(sets=sets, faults=[fault] if fault else [])
+
+
+def test_processes_sides_and_default_list() -> None:
+    names, sides = settings.parse_processes("toy_source@quadrotor,toy_filter")
+    assert names == ("toy_source", "toy_filter") and sides == {"toy_source": "quadrotor", "toy_filter": "quadrotor"}
+    names, sides = settings.parse_processes(None)
+    assert names[0] == "quadruped_estimator" and sides["px4_link"] == "quadrotor" and len(names) == 7
+    with pytest.raises(ConfigError):
+        settings.parse_processes("toy_source@moon")
+
+
+def test_command_lines_and_environment() -> None:
+    c = cfg(faults=["drop:TOY_SIGNAL:0.5@1-2", "push:0,40,0:0.3@1", "mavlink-loss@2-3", "kill:toy_filter@1"],
+            split=True, seed=3)
+    plant = stack.plant_spec(c, None, "0.0.0.0:14580", "10.213.0.3:14540").argv
+    assert "--lockstep" in plant and "--no-wait-low-cmd" in plant and "--no-wait-mavlink" in plant
+    assert plant.count("--fault") == 2 and "push:0,40,0:0.3@1" in plant and "mavlink-loss@2-3" in plant
+    assert plant[plant.index("--px4-remote") + 1] == "10.213.0.3:14540"
+    filt = stack.control_spec(c, "toy_filter", "ns-b")
+    assert filt.argv[:4] == ["ip", "netns", "exec", "ns-b"] and filt.restart
+    env = json.loads(filt.env[F.ENV])
+    assert env["seed"] == 3 and [f["kind"] for f in env["faults"]] == ["drop"]
+    assert filt.env[REMOTE_CHANNELS_ENV] == "TOY_SIGNAL"  # toy_source is on the other robot
+    assert stack.control_spec(c, "toy_source").env[REMOTE_CHANNELS_ENV] == "TOY_FILTERED"
+    rt = cfg(lockstep=False)
+    assert "--no-lockstep" in stack.control_spec(rt, "toy_filter").argv
+    assert "--lockstep" not in stack.plant_spec(rt).argv
+
+
+def test_runner_never_waits_for_remote_channels(monkeypatch) -> None:
+    from cabletow.nodes.toy import SIGNAL, ToyFilter
+    assert remote_channels({REMOTE_CHANNELS_ENV: " A,B ,,"}) == {"A", "B"}
+    monkeypatch.setenv(REMOTE_CHANNELS_ENV, SIGNAL)
+    runner = LcmRunner(ToyFilter(), lc=lcm.LCM("memq://"), lockstep_timeout_s=1.0, log=lambda s: None)
+    t0 = time.monotonic()
+    runner._wait_inputs(20_000)
+    assert time.monotonic() - t0 < 0.2
+    assert runner.driver.counters.lockstep_timeouts == 0
+
+
+def test_relay_reads_lcm_channel_names() -> None:
+    short = b"LC02" + struct.pack(">I", 7) + b"QUADRUPED_TRAJECTORY\0payload"
+    first = b"LC03" + struct.pack(">IIIHH", 7, 5000, 0, 0, 4) + b"GROUND_TRUTH\0data"
+    later = b"LC03" + struct.pack(">IIIHH", 7, 5000, 1400, 1, 4) + b"data"
+    assert channel_of(short) == "QUADRUPED_TRAJECTORY"
+    assert channel_of(first) == "GROUND_TRUTH"
+    assert channel_of(later) == "" and channel_of(b"junk") == ""
+
+
+def test_window_factors() -> None:
+    ticks = [(k * 2000, k * 1_000_000) for k in range(2001)]  # 2 ms sim per 1 ms wall
+    f = window_factors(ticks)
+    assert len(f) == 4 and all(x == pytest.approx(2.0) for x in f)
+
+
+def test_plant_applies_and_announces_push_and_mavlink_loss() -> None:
+    from cabletow.sim import scenarios as S
+    from cabletow.sim.service import SimPlantService
+    lc = lcm.LCM("memq://")
+    events, pushes = [], []
+    lc.subscribe("FAULT_EVENT", lambda c, d: events.append(msgs.fault_event_t.decode(d)))
+    lc.subscribe("GROUND_TRUTH", lambda c, d: pushes.append(msgs.ground_truth_t.decode(d).push_force[1]))
+    faults = (F.parse("push:0,40,0:0.1@0.1"), F.parse("mavlink-loss@0.05-0.15"))
+    svc = SimPlantService(S.scenario("indoor"), lc, lockstep=True, duration_s=0.3, faults=faults,
+                          wait_low_cmd=False, wait_mavlink=False, px4_bind=("127.0.0.1", 24680),
+                          px4_remote=("127.0.0.1", 24681))
+    t0 = time.monotonic()
+    blocked = []
+    while svc.plant.time < 0.3 - 1e-9:
+        svc.tick()
+        blocked.append(svc.mavlink_blocked_until)
+    svc.close()
+    assert time.monotonic() - t0 < 5  # never waited for the absent command sources
+    while lc.handle_timeout(0) > 0:
+        pass
+    assert [(e.spec, e.kind, e.process) for e in events] == [
+        ("mavlink-loss@0.05-0.15", "injected", "sim_plant"), ("push:0,40,0:0.1@0.1", "injected", "sim_plant")]
+    assert events[0].utime == 50_000 and events[1].utime == 100_000
+    assert max(pushes) == pytest.approx(40.0) and pushes[-1] == 0.0
+    assert max(blocked) == pytest.approx(0.15)
+
+
+def test_supervisor_restarts_on_failure_up_to_the_start_limit(tmp_path) -> None:
+    import sys
+
+    from cabletow.launcher.supervisor import Supervisor
+    logs: list[str] = []
+    sup = Supervisor(tmp_path, logs.append, restart_delay_s=0.05, start_limit_burst=3, start_limit_interval_s=60)
+    crash = stack.ProcessSpec("crasher", [sys.executable, "-c", "import sys; print('up'); sys.exit(3)"],
+                              stack.CONTROL, restart=True)
+    clean = stack.ProcessSpec("clean", [sys.executable, "-c", "pass"], stack.CONTROL, restart=True)
+    sup.start(crash)
+    sup.start(clean)
+    kinds: list[tuple[str, str]] = []
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and sup.children["crasher"].state != "failed":
+        kinds += [(k, c.spec.name) for k, c in sup.poll()]
+        time.sleep(0.02)
+    kinds += [(k, c.spec.name) for k, c in sup.poll()]
+    assert sup.children["crasher"].state == "failed" and len(sup.children["crasher"].starts) == 3
+    assert kinds.count(("restarted", "crasher")) == 2 and ("failed", "crasher") in kinds
+    assert ("exited", "clean") in kinds and sup.children["clean"].restarts == 0  # Restart=on-failure
+    assert len(sup.restarts) == 2 and sup.restarts[0].reason == "exited with status 3"
+    assert (tmp_path / "crasher.log").read_text().splitlines().count("up") == 3
+    assert any("start limit hit" in line for line in logs)
+
+
+def test_scenario_observer_keys_reach_both_observers() -> None:
+    import importlib.util
+
+    from cabletow import nodes
+    for n in ("quadruped_observer", "quadrotor_observer"):
+        if importlib.util.find_spec(nodes.REGISTRY[n].module) is None:
+            pytest.skip(f"{n} not there")
+    c = cfg(processes="quadruped_observer,quadrotor_observer",
+            sets=["observer.enabled=false", "observer.epsilon=0.1"])
+    assert c.scenario_sets == {"observer.enabled": "false", "observer.epsilon": "0.1"}
+    for n in ("quadruped_observer", "quadrotor_observer"):
+        assert c.node_sets[n] == {"enabled": "false", "epsilon": "0.1"}
+        p = json.loads(c.node_params[n])
+        assert p["enabled"] is False and p["epsilon"] == 0.1
+    assert not c.warnings
