@@ -201,6 +201,9 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 10
     report = RecoverReport(src=str(src), dst=str(dst))
     dst_p = pathlib.Path(dst)
     tmp = dst_p.with_name(dst_p.name + ".part")
+    if tmp.resolve() == pathlib.Path(src).resolve():
+        # The usual call (``recover run.mcap.part run.mcap``): never write over the source.
+        tmp = dst_p.with_name(dst_p.name + ".recovering")
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     topics: dict[str, None] = {}

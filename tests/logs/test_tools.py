@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pathlib
+
 import json
 import math
 import shutil
@@ -168,6 +170,17 @@ def test_recover_of_finished_file_is_lossless(log, tmp_path):
     rep = tools.recover(log, tmp_path / "r.mcap")
     assert rep.complete and rep.messages == N and rep.metadata == 1
     assert tools.diff(log, tmp_path / "r.mcap").equal
+
+
+def test_recover_part_next_to_its_own_name_keeps_the_source(log, tmp_path):
+    """``recover run.mcap.part run.mcap``: the output's temporary name is the source's name."""
+    part = tmp_path / "run.mcap.part"
+    data = pathlib.Path(log).read_bytes()[:-200]  # unfinished: no footer
+    part.write_bytes(data)
+    rep = tools.recover(part, tmp_path / "run.mcap")
+    assert rep.messages > 0 and part.read_bytes() == data
+    again = tools.recover(tmp_path / "run.mcap", tmp_path / "again.mcap")
+    assert again.complete and again.messages == rep.messages
 
 
 def test_recover_drops_only_a_corrupt_chunk(tmp_path):
