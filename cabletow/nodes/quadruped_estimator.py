@@ -3,7 +3,9 @@
 Steps with every LOW_STATE (500 Hz). Each lidar-odometry pose is fused once, on arrival, moved
 forward by the estimated velocity over its latency (the pose is stamped with the time it is
 valid for). Each point cloud updates the local obstacle map, published on OBSTACLES as the
-MPCs' p_o of (9d), (10d). Safe behaviour: with a stale or rejected LOW_STATE nothing is
+MPCs' p_o of (9d), (10d). The quadrotor is a cooperating robot, not an obstacle: cloud points
+within ``other_robot_radius_m`` of its position (from its predicted trajectory) are removed
+before mapping, or each robot's MPC would flee the other's own body. Safe behaviour: with a stale or rejected LOW_STATE nothing is
 published (downstream nodes see BASE_STATE go stale and take their own fallbacks).
 """
 
@@ -20,6 +22,7 @@ from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime
 
 LOW_STATE, ODOM, CLOUD = "LOW_STATE", "QUADRUPED_ODOM", "QUADRUPED_CLOUD"
 BASE_STATE, OBSTACLES = "BASE_STATE", "OBSTACLES"
+QUADROTOR_TRAJECTORY = "QUADROTOR_TRAJECTORY"
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,10 @@ class QuadrupedEstimatorNodeParams:
     """Odometry older than this is not fused [s]."""
     cloud_max_age_s: float = 0.5
     """Point clouds older than this are not mapped [s]."""
+    other_robot_radius_m: float = 0.6
+    """Cloud points this close to the quadrotor are the quadrotor, not an obstacle [m]."""
+    other_robot_max_age_s: float = 0.5
+    """An older quadrotor trajectory is not used to mask the cloud [s]."""
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     obstacle_map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
 
@@ -48,6 +55,7 @@ class QuadrupedEstimatorNode(Node):
             Input(LOW_STATE, params.low_state_max_age_s, period_s=params.period_s),
             Input(ODOM, params.odom_max_age_s, history=True),
             Input(CLOUD, params.cloud_max_age_s, history=True),
+            Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s),
         )
         self.estimator = QuadrupedEstimator(params.estimator)
         self.map = ObstacleMap(params.obstacle_map)
@@ -76,6 +84,10 @@ class QuadrupedEstimatorNode(Node):
             cloud = clouds[-1]
             pts = np.asarray(cloud.points, float).reshape(-1, 3)
             stamp = from_utime(cloud.utime)
+            other = inbox.get(QUADROTOR_TRAJECTORY)
+            if other is not None and other.n > 0 and len(pts):
+                p_other, _ = codec.trajectory_from_msg(other).at(stamp)
+                pts = pts[np.linalg.norm(pts - p_other, axis=1) > self.params.other_robot_radius_m]
             obstacles = self.map.update(stamp, pts, np.asarray(cloud.origin, float))
             self.n_clouds += 1
             out[OBSTACLES] = codec.obstacles_to_msg(stamp, obstacles)

@@ -111,7 +111,7 @@ class QuadrupedMpcParams:
     f_max_n: float = 250.0
     """Upper bound on the normal force of a stance foot [N], bounds (50, 500)."""
     separation_r1_m: float = 0.7
-    """Safe x-y distance r_1 between the two robots (9c) [m]."""
+    """Safe distance r_1 between the two robots' centres (9c) [m]."""
     obstacle_r2_m: float = 0.4
     """Safe x-y distance r_2 from the CoM to an obstacle's surface (9d) [m]."""
     max_obstacles: int = 4
@@ -691,7 +691,7 @@ class QuadrupedMpc:
         lower = np.full((n, 1 + n_obs), -_INF)
         p_lin = xs[1:, 3:5]  # CoM x-y at knots 1..N
 
-        def half_space(centres: np.ndarray, radius: float, col: int) -> None:
+        def half_space(centres: np.ndarray, radius, col: int) -> None:
             d = p_lin - centres
             dist = np.linalg.norm(d, axis=1)
             nrm = np.where(dist[:, None] > 1e-6, d / np.maximum(dist, 1e-6)[:, None], [1.0, 0.0])
@@ -699,10 +699,16 @@ class QuadrupedMpc:
             lower[:, col] = radius + np.sum(nrm * centres, axis=1)
 
         if quadrotor_traj is not None:
-            pq = np.array([quadrotor_traj.at(t + k * dt)[0][:2] for k in range(1, n + 1)])
-            if not np.all(np.isfinite(pq)):
+            pq3 = np.array([quadrotor_traj.at(t + k * dt)[0] for k in range(1, n + 1)])
+            if not np.all(np.isfinite(pq3)):
                 return None, lower.ravel()
-            half_space(pq, prm.separation_r1_m, 0)
+            # (9c) is a distance between centres in 3-D; with the height gap dz of the
+            # prediction it holds exactly when the x-y distance is at least
+            # sqrt(r_1^2 - dz^2), and always once dz >= r_1 (the quadrotor overhead).
+            dz = np.abs(pq3[:, 2] - xs[1:, 5])
+            r_xy = np.sqrt(np.maximum(prm.separation_r1_m ** 2 - dz ** 2, 0.0))
+            half_space(pq3[:, :2], r_xy, 0)
+            lower[:, 0] = np.where(dz >= prm.separation_r1_m, -_INF, lower[:, 0])
         obs = [o for o in obstacles]
         for o in obs:
             if not (np.all(np.isfinite(o.center_world)) and math.isfinite(o.radius_m)):

@@ -96,8 +96,9 @@ def _check_constraints(mpc, res, quad, obstacles, tol=2e-3):
     p = plan.x[1:, 3:5]
     ts = plan.t0 + plan.dt * np.arange(1, plan.horizon + 1)
     if quad is not None:
-        pq = np.array([quad.at(t)[0][:2] for t in ts])
-        assert np.all(np.linalg.norm(p - pq, axis=1) >= prm.separation_r1_m - res.max_slack_m - tol)
+        # (9c) between centres in 3-D (the x-y rows are its exact slice at the predicted heights)
+        pq = np.array([quad.at(t)[0] for t in ts])
+        assert np.all(np.linalg.norm(plan.x[1:, 3:6] - pq, axis=1) >= prm.separation_r1_m - res.max_slack_m - tol)
     for o in obstacles:
         d = np.linalg.norm(p - o.center_world[:2], axis=1)
         assert np.all(d >= prm.obstacle_r2_m + o.radius_m - res.max_slack_m - tol)
@@ -138,8 +139,25 @@ def test_separation_keeps_the_quadruped_away_from_the_quadrotor(stand_base):
             assert res.ok, res.status
         plans[name] = res
     _check_constraints(mpc, plans["with"], quad, [])
-    assert plans["with"].plan.x[1:, 3].max() <= 0.74 - prm.separation_r1_m + 1e-3
+    dz = 0.5 - plans["with"].plan.x[1:, 5]
+    r_xy = np.sqrt(prm.separation_r1_m ** 2 - dz ** 2)
+    assert np.all(plans["with"].plan.x[1:, 3] <= 0.74 - r_xy + 1e-3)
     assert plans["without"].plan.x[-1, 3] > 0.74 - prm.separation_r1_m + 0.02  # it would go further
+
+
+def test_separation_ignores_a_quadrotor_high_overhead(stand_base):
+    """(9c) is 3-D: a quadrotor 1.4 m above the CoM does not push the quadruped away."""
+    prm = QuadrupedMpcParams(gait=GaitParams(in_place_cycles=0.0, ramp_cycles=1e-3))
+    n, dt = prm.horizon_n, prm.dt_s
+    quad = PredictedTrajectory(0.0, dt, np.tile([0.3, 0.0, 1.7], (n + 1, 1)), np.zeros((n + 1, 3)))
+    ends = {}
+    for name, q in (("with", quad), ("without", None)):
+        mpc = QuadrupedMpc(prm)
+        for i in range(5):
+            res = mpc.solve(0.02 * i, stand_base(0.02 * i), ZERO, ZERO, MpcCommand((0.5, 0.0), gait="trot"), q, [])
+            assert res.ok, res.status
+        ends[name] = res.plan.x[-1, 3]
+    assert ends["with"] == pytest.approx(ends["without"], abs=1e-6)
 
 
 def test_nan_state_fails_without_reaching_osqp(mpc_factory, stand_base):
