@@ -108,7 +108,7 @@ class QuadrupedMpcNode(Node):
         p_d = np.asarray(goal.formation_offset, float) if goal is not None else None
         ref = self.mission.update(t, com[:2], goal, traj, p_d, float(com[2]), obstacles)
         self.mission_state = ref.state
-        self.p_ref = np.array([ref.p_xy[0], ref.p_xy[1], com[2]])
+        self.p_ref = np.array([ref.p_xy[0], ref.p_xy[1], self.params.mpc.com_height_m])  # z: above flat ground
         err = ref.p_xy - com[:2]
         v_cmd = ref.v_xy + self.params.position_gain_1_s * err
         resting = float(np.linalg.norm(ref.v_xy)) < 1e-6
