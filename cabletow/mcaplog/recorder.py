@@ -48,6 +48,9 @@ def recorder_url(url: str, recv_buf_bytes: int = RECV_BUF_BYTES) -> str:
     return f"{url}{sep}recv_buf_size={recv_buf_bytes}"
 
 
+LCM_SELF_TEST = "LCM_SELF_TEST"
+
+
 class Recorder:
     """Subscribes to every channel of ``lc`` and hands each message to ``writer``.
 
@@ -84,6 +87,8 @@ class Recorder:
         self._closed = False
 
     def _on_message(self, channel: str, data: bytes) -> None:
+        if channel == LCM_SELF_TEST:
+            return  # liblcm's own start-up probe on udpm, not a message of the system
         self.received += 1
         try:
             self.writer.write(channel, data, self._clock_ns())

@@ -40,9 +40,9 @@ class TowMissionParams:
     max_lead_m: float = 0.25
     """The reference point waits while it is this far ahead of the CoM [m] (a snagged payload
     or a push must not leave the robot chasing a point running away from it)."""
-    obstacle_clearance_m: float = 0.75
-    """Distance kept from an obstacle's circle by the path's detour waypoint [m]
-    (the CoM's safe distance plus room for the trailing payload)."""
+    obstacle_clearance_m: float = 0.5
+    """Distance kept from an obstacle's circle by the detour [m] (the CoM's safe distance r_2
+    of (9d) plus room for the trailing payload cutting the corners)."""
 
 
 @dataclass(frozen=True)
@@ -80,34 +80,43 @@ class TowMission:
 
     def plan_path(self, start_xy: np.ndarray, target_xy: np.ndarray,
                   obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> np.ndarray:
-        """Polyline start -> (detour waypoints) -> target, (K, 2) [m]."""
-        pts = [np.asarray(start_xy, float), np.asarray(target_xy, float)]
-        clearance = self.params.obstacle_clearance_m
-        for ob in sorted(obstacles, key=lambda o: float(np.linalg.norm(o.center_world[:2] - start_xy))):
-            c = np.asarray(ob.center_world[:2], float)
-            r = float(ob.radius_m) + clearance
-            for k in range(len(pts) - 1):
-                a, b = pts[k], pts[k + 1]
-                ab = b - a
-                length = float(np.linalg.norm(ab))
-                if length < 1e-9:
-                    continue
-                u = ab / length
-                s = float(np.clip(np.dot(c - a, u), 0.0, length))
-                closest = a + s * u
-                if float(np.linalg.norm(c - closest)) >= r or s <= 0.0 or s >= length:
-                    continue
-                normal = np.array([-u[1], u[0]])
-                side = -1.0 if float(np.dot(c - closest, normal)) > 0 else 1.0
-                if abs(float(np.dot(c - closest, normal))) < 1e-6:
-                    side = -1.0  # dead ahead: pass on the right
-                waypoint = c + side * normal * r
-                # Two waypoints, before and after the obstacle along the path, keep the CoM
-                # (and the payload behind it) clear of the whole obstacle.
-                along = u * r
-                pts[k + 1:k + 1] = [waypoint - along, waypoint + along]
-                break
-        return np.array(pts)
+        """Polyline start -> (two detour waypoints) -> target, (K, 2) [m].
+
+        The obstacles whose inflated circles cut the straight corridor are passed together on
+        one side (the one needing the smaller sideways offset): sideways at 45 degrees before
+        the first, along them at the offset, back to the line at 45 degrees once the CoM has
+        passed the last. The trailing payload follows like a trailer, cutting the corners
+        inwards, which the clearance covers; the last stretch is straight along the line so
+        the payload ends up behind the CoM on it."""
+        start = np.asarray(start_xy, float)
+        target = np.asarray(target_xy, float)
+        d = target - start
+        length = float(np.linalg.norm(d))
+        if length < 1e-6:
+            return np.array([start, target])
+        u = d / length
+        normal = np.array([-u[1], u[0]])
+        along, side, reach = [], [], []
+        for ob in obstacles:
+            rel = np.asarray(ob.center_world[:2], float) - start
+            s_ob, d_ob = float(rel @ u), float(rel @ normal)
+            r = float(ob.radius_m) + self.params.obstacle_clearance_m
+            if abs(d_ob) < r and -r < s_ob < length + r:
+                along.append(s_ob)
+                side.append(d_ob)
+                reach.append(r)
+        if not along:
+            return np.array([start, target])
+        along, side, reach = map(np.asarray, (along, side, reach))
+        left, right = float(np.max(side + reach)), float(np.min(side - reach))
+        offset = left if abs(left) < abs(right) else right
+        s0 = max(float(np.min(along - reach)), abs(offset))
+        s1 = max(float(np.max(along + reach)), s0)
+        s2 = min(s1 + abs(offset), length)
+        pts = [start, start + u * (s0 - abs(offset)), start + u * s0 + normal * offset,
+               start + u * s1 + normal * offset, start + u * s2, target]
+        keep = [pts[0]] + [p for a, p in zip(pts, pts[1:]) if np.linalg.norm(p - a) > 1e-6]
+        return np.array(keep)
 
     # ---------------------------------------------------------------- update
     def update(self, t: float, p_com_xy: np.ndarray, goal, quadrotor_traj: PredictedTrajectory | None,

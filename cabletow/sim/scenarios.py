@@ -7,8 +7,10 @@ disturbances (pushes, wind, added mass), the observers' switch and epsilon, the 
 
 Formation offset sign (paper (10a), term ||p - p^q - p^d||): ``formation.offset`` is
 p^d = p - p^q, the quadruped's CoM minus the quadrotor's position, world [m]. The default
-(0.6, 0, -1.4) puts the quadrotor 1.4 m above the quadruped's CoM and 0.6 m behind it, i.e.
-nearly over the payload, high enough that its 1.5 m cable is taut and carries part of the load.
+(1.5, 0, -1.45) puts the quadrotor 1.45 m above the quadruped's CoM and 1.5 m behind it, i.e.
+about over the trailing payload, high enough that its 1.5 m cable is taut and carries part of
+the load while the quadruped pulls it along. (With the quadrotor much further forward its
+cable drags the payload under it and the quadruped's own cable goes slack.)
 
 Start layout (default cables): A1 trunk at the origin, payload centre at x ≈ -1.15 m (behind,
 quadruped cable at 90 % of its length), quadrotor landed 0.6 m to the right (-y) of the payload.
@@ -72,7 +74,7 @@ class Goal:
 
 @dataclass(frozen=True)
 class Formation:
-    offset: tuple[float, float, float] = (0.6, 0.0, -1.4)
+    offset: tuple[float, float, float] = (1.5, 0.0, -1.45)
     """p^d = p - p^q (quadruped CoM minus quadrotor position), world [m] ((10a))."""
 
 
