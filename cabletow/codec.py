@@ -156,3 +156,38 @@ def obstacles_to_msg(t: float, obstacles: list[T.Obstacle]) -> msgs.obstacle_lis
 
 def obstacles_from_msg(m: msgs.obstacle_list_t) -> list[T.Obstacle]:
     return [T.Obstacle(_a(c), float(r)) for c, r in zip(m.center, m.radius)]
+
+
+# --------------------------------------------------------------------------- quadrotor stack extras
+def quadrotor_command_meta_from_msg(m: msgs.quadrotor_command_t) -> tuple[int, int]:
+    """(request, source) of a command: request 0 none / 1 arm + offboard / 2 land / 3 disarm;
+    source 0 fresh solve / 1 previous solution shifted / 2 hover or ground command."""
+    return int(m.request), int(m.source)
+
+
+def quadrotor_observer_to_msg(v, enabled: bool):
+    """``v``: :class:`cabletow.quadrotor.observer.ObserverEstimate` -> quadrotor_observer_t."""
+    m = msgs.quadrotor_observer_t()
+    m.utime = to_utime(v.t)
+    m.tau_1, m.tau_2, m.p_hat, m.v_hat = map(_l, (v.tau_1, v.tau_2, v.p_hat, v.v_hat))
+    m.enabled, m.valid = bool(enabled), bool(v.valid)
+    return m
+
+
+def quadrotor_observer_from_msg(m: msgs.quadrotor_observer_t):
+    """quadrotor_observer_t -> :class:`cabletow.quadrotor.observer.ObserverEstimate`."""
+    from cabletow.quadrotor.observer import ObserverEstimate
+    return ObserverEstimate(from_utime(m.utime), _a(m.tau_1), _a(m.tau_2), _a(m.p_hat), _a(m.v_hat), bool(m.valid))
+
+
+def mission_goal_to_msg(v: T.MissionGoal) -> msgs.mission_goal_t:
+    m = msgs.mission_goal_t()
+    m.utime = to_utime(v.t)
+    m.payload_goal, m.formation_offset = _l(v.payload_goal_world), _l(v.formation_offset_world)
+    m.speed, m.quadrotor_height, m.phase = float(v.speed_m_s), float(v.quadrotor_height_m), int(v.phase)
+    return m
+
+
+def mission_goal_from_msg(m: msgs.mission_goal_t) -> T.MissionGoal:
+    return T.MissionGoal(from_utime(m.utime), _a(m.payload_goal), float(m.speed), _a(m.formation_offset),
+                         float(m.quadrotor_height), int(m.phase))

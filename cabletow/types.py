@@ -178,3 +178,22 @@ class Obstacle:
     """Centre, world [m] (3,)."""
     radius_m: float
     """Radius of the bounding circle in the x-y plane [m]."""
+
+
+# --------------------------------------------------------------------------- mission
+@dataclass(frozen=True)
+class MissionGoal:
+    """The operator's goal and reference (mission_goal_t), as the quadrotor stack reads it."""
+
+    t: float
+    """Time the goal was issued [s]."""
+    payload_goal_world: np.ndarray
+    """Payload goal position, world [m] (3,)."""
+    speed_m_s: float
+    """Commanded transport speed [m/s]."""
+    formation_offset_world: np.ndarray
+    """p^d of (10a): desired quadruped CoM minus quadrotor position, world [m] (3,)."""
+    quadrotor_height_m: float
+    """Flight height of the quadrotor before it forms up (take-off and hover target) [m]."""
+    phase: int
+    """0 = wait, 1 = go (form up and tow), 2 = stop and land [-]."""

@@ -20,7 +20,8 @@ Outputs:
   every step, stamped ``time_boot_ms`` = the step's time in ms (what the lockstep sim plant
   waits for), from the first autopilot HEARTBEAT on, OFFBOARD requested only after
   ``link.offboard_prestream_s`` of stream.
-  FAULT_EVENT on every fallback transition.
+  FAULT_EVENT on every fallback transition, and ``detected`` when the autopilot denies a
+  command (COMMAND_ACK) or a request is given up after its retries.
 
 Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.stale_command_s``
 while airborne: hover throttle, zero rates), ``land_request`` (still stale after
@@ -37,15 +38,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from cabletow import channels, codec
+from cabletow import channels, codec, msgs
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
 from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams
-from cabletow.runtime.node import Inbox, Input, Node, Outputs
+from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
 
 STATE, COMMAND = "QUADROTOR_STATE", "QUADROTOR_COMMAND"
 assert STATE in channels.CHANNELS and COMMAND in channels.CHANNELS
 
 REQUEST_NONE, REQUEST_FLY, REQUEST_LAND, REQUEST_DISARM = 0, 1, 2, 3
+
+
+def event(t: float, kind: str, process: str, detail: str) -> msgs.fault_event_t:
+    m = msgs.fault_event_t()
+    m.utime = to_utime(t)
+    m.kind, m.process, m.detail, m.spec = kind, process, detail, ""
+    return m
 
 
 def _default_link() -> Px4LinkParams:
@@ -74,6 +82,8 @@ class Px4LinkNodeParams:
 
 class Px4LinkNode(Node):
     name = "px4_link"
+    replayable = False
+    """Its MAVLink input is not on LCM, so an LCM log alone cannot replay it."""
     outputs = (STATE, FAULT_EVENT)
     tunable = ("calibrate", "calibration_duration_s")
 
@@ -92,6 +102,7 @@ class Px4LinkNode(Node):
         self._t_prev: float | None = None
         self._was_link_ok = False
         self._land_requests_seen = 0
+        self._counts: dict[str, int] = {}
         self._landing = False
         if params.calibrate:
             self._start_calibration()
@@ -180,13 +191,26 @@ class Px4LinkNode(Node):
         self.fallback = fallback
 
         result: Outputs = {}
+        detected = self._detections(t, st)
         if out.state is not None:
             main, sub = self.logic.mode
             result[STATE] = codec.quadrotor_state_to_msg(out.state, self.logic.specific_force_flu, main, sub)
-        events = self.events.update(t, fallback, detail)
+        events = detected + self.events.update(t, fallback, detail)
         if events:
             result[FAULT_EVENT] = events
         return result
+
+    def _detections(self, t: float, st: dict) -> list:
+        """FAULT_EVENT ``detected`` for a denied command (COMMAND_ACK) or a request given up."""
+        out = []
+        for key, what in (("command_denied", "autopilot denied a command"),
+                          ("failed_requests", "request given up after retries")):
+            if st[key] > self._counts.get(key, 0):
+                acks = ", ".join(f"{cmd}:{res}" for cmd, res in st["last_ack"].items())
+                text = f"{what} (COMMAND_ACK command:result {acks}; {st['last_statustext']!r})"
+                out.append(event(t, "detected", self.name, text))
+            self._counts[key] = st[key]
+        return out
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         """A step failed: send the hover (or idle) setpoint the logic would use without a

@@ -230,7 +230,8 @@ class QuadrotorMpc:
     desired trajectory (N+1 knots at ``params.dt_s``); ``estimate`` the observer output (None or
     invalid = zero disturbance); ``quadruped_traj`` the quadruped's predicted CoM trajectory
     (None = no formation term and no separation constraint); ``p_d`` (3,) [m] the paper's
-    desired relative position (quadruped minus quadrotor); ``obstacles``.
+    desired relative position (quadruped minus quadrotor); ``obstacles``; ``formation=False``
+    keeps (10c) against ``quadruped_traj`` but drops its formation term (take-off, landing).
     """
 
     def __init__(self, params: QuadrotorMpcParams | None = None) -> None:
@@ -328,8 +329,10 @@ class QuadrotorMpc:
     # ------------------------------------------------------------------ per solve
     def linearise(self, state: QuadrotorState, ref: DesiredTrajectory, estimate: ObserverEstimate | None,
                   quadruped_traj: PredictedTrajectory | None, p_d: np.ndarray,
-                  obstacles: Sequence[Obstacle]) -> LinearisedProblem:
-        """Build the numbers of (10) for this instance (no solver call)."""
+                  obstacles: Sequence[Obstacle], formation: bool = True) -> LinearisedProblem:
+        """Build the numbers of (10) for this instance (no solver call). ``formation=False``
+        keeps the separation constraint (10c) but makes the formation term of (10a) track the
+        reference instead (take-off and landing: keep away from the quadruped, no formation)."""
         prm, N, M, dt = self.params, self.N, self.M, self.params.dt_s
         tau_1 = np.zeros(3)
         tau_2_term = np.zeros(3)
@@ -357,7 +360,8 @@ class QuadrotorMpc:
         sep_rhs = np.full(N, -_BIG)
         if qd_ok:
             pq = sample_positions(quadruped_traj, ts)
-            form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
+            if formation:
+                form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
             d = lin_p[1:] - pq[1:]                                          # (10c), k = 1..N
             nd = np.linalg.norm(d, axis=1, keepdims=True)
             sep_n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), _E3)
@@ -416,7 +420,8 @@ class QuadrotorMpc:
 
     def solve(self, t: float, state: QuadrotorState, ref: DesiredTrajectory,
               estimate: ObserverEstimate | None = None, quadruped_traj: PredictedTrajectory | None = None,
-              p_d: np.ndarray | None = None, obstacles: Sequence[Obstacle] = ()) -> MpcResult:
+              p_d: np.ndarray | None = None, obstacles: Sequence[Obstacle] = (),
+              formation: bool = True) -> MpcResult:
         prm, N = self.params, self.N
         p_d = np.zeros(3) if p_d is None else np.asarray(p_d, dtype=float)
         q_norm = np.linalg.norm(np.asarray(state.quat_wxyz, dtype=float))
@@ -426,7 +431,7 @@ class QuadrotorMpc:
             return self._fail(t, state, "invalid_input:reference")
         if not _finite(p_d):
             return self._fail(t, state, "invalid_input:p_d")
-        lin = self.linearise(state, ref, estimate, quadruped_traj, p_d, obstacles)
+        lin = self.linearise(state, ref, estimate, quadruped_traj, p_d, obstacles, formation)
         self.last_problem = lin
         q, lo, hi, const = self._qp_vectors(lin)
         Ax = self._constraint_values(lin)

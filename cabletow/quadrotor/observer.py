@@ -31,17 +31,15 @@ sample rate. The discrete matrices are cached per dt.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 from scipy.linalg import expm
 
-from cabletow.math.so3 import quat_to_rot
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.types import QuadrotorState
-
-_E3 = np.array([0.0, 0.0, 1.0])
 
 PhiHat = Callable[[float, QuadrotorState, float], np.ndarray]
 """Known/learned model of d tau/dt (Remark 2): (t [s], state, thrust accel [m/s^2]) -> (3,)."""
@@ -118,35 +116,57 @@ def _discretise(a1: float, a2: float, eps: float, dt: float) -> tuple[np.ndarray
     return Ad, Gamma1 - Gamma2, Gamma2
 
 
-@dataclass
 class _Channel:
-    """One 3-axis observer; x = [[y_hat], [tau_hat]] of shape (2, 3)."""
+    """One 3-axis observer: per axis the pair (y_hat, tau_hat), advanced with the exact
+    discretisation of :func:`_discretise`. Plain float arithmetic: the update runs at 100+ Hz
+    and numpy's per-call overhead on 2x3 arrays dominated it (bench ``quadrotor_observer.step``)."""
 
-    a1: float
-    a2: float
-    eps: float
-    x: np.ndarray = field(default_factory=lambda: np.zeros((2, 3)))
-    w_prev: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
-    cache_dt: float = -1.0
-    cache: tuple[np.ndarray, ...] | None = None
+    __slots__ = ("a1", "a2", "eps", "y_hat", "tau_hat", "w_prev", "_cache")
 
-    def reset(self, y: np.ndarray, f: np.ndarray, phi: np.ndarray) -> None:
-        self.x = np.vstack([y, np.zeros(3)])
-        self.w_prev = np.vstack([y, f, phi])
+    def __init__(self, a1: float, a2: float, eps: float) -> None:
+        self.a1, self.a2, self.eps = float(a1), float(a2), float(eps)
+        self.y_hat = [0.0, 0.0, 0.0]
+        self.tau_hat = [0.0, 0.0, 0.0]
+        self.w_prev: tuple[list[float], list[float], list[float]] = ([0.0] * 3, [0.0] * 3, [0.0] * 3)
+        self._cache: dict[float, tuple[float, ...]] = {}
 
-    def step(self, dt: float, y: np.ndarray, f0: np.ndarray, f: np.ndarray, phi: np.ndarray,
+    def reset(self, y: list[float], f: list[float], phi: list[float]) -> None:
+        self.y_hat = list(y)
+        self.tau_hat = [0.0, 0.0, 0.0]
+        self.w_prev = (list(y), list(f), list(phi))
+
+    def _coefficients(self, dt: float) -> tuple[float, ...]:
+        key = round(dt, 9)
+        c = self._cache.get(key)
+        if c is None:
+            Ad, G0, G1 = _discretise(self.a1, self.a2, self.eps, dt)
+            c = tuple(float(v) for v in (*Ad.ravel(), *G0.ravel(), *G1.ravel()))
+            if len(self._cache) > 64:  # irregular sample intervals: keep the cache small
+                self._cache.clear()
+            self._cache[key] = c
+        return c
+
+    def step(self, dt: float, y: list[float], f0: list[float], f: list[float], phi: list[float],
              tau_max: float) -> None:
         """Advance over dt; ``f0``/``f`` = nominal rate at the interval's start/end."""
-        if self.cache is None or abs(dt - self.cache_dt) > 1e-9:
-            self.cache = _discretise(self.a1, self.a2, self.eps, dt)
-            self.cache_dt = dt
-        Ad, G0, G1 = self.cache
-        w0 = self.w_prev.copy()
-        w0[1] = f0
-        w = np.vstack([y, f, phi])
-        self.x = Ad @ self.x + G0 @ w0 + G1 @ w
-        self.x[1] = np.clip(self.x[1], -tau_max, tau_max)
-        self.w_prev = w
+        (a00, a01, a10, a11, g000, g001, g002, g010, g011, g012,
+         g100, g101, g102, g110, g111, g112) = self._coefficients(dt)
+        y0, _, phi0 = self.w_prev
+        yh, th = self.y_hat, self.tau_hat
+        new_y = [0.0, 0.0, 0.0]
+        new_t = [0.0, 0.0, 0.0]
+        for i in range(3):
+            xi, ti = yh[i], th[i]
+            new_y[i] = (a00 * xi + a01 * ti + g000 * y0[i] + g001 * f0[i] + g002 * phi0[i]
+                        + g100 * y[i] + g101 * f[i] + g102 * phi[i])
+            v = (a10 * xi + a11 * ti + g010 * y0[i] + g011 * f0[i] + g012 * phi0[i]
+                 + g110 * y[i] + g111 * f[i] + g112 * phi[i])
+            new_t[i] = tau_max if v > tau_max else (-tau_max if v < -tau_max else v)
+        self.y_hat, self.tau_hat = new_y, new_t
+        self.w_prev = (list(y), list(f), list(phi))
+
+
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class QuadrotorObserver:
@@ -168,7 +188,7 @@ class QuadrotorObserver:
         self._phi_1 = phi_hat_1  # (6a) hat phi_1^q; None = 0 (Remark 2)
         self._phi_2 = phi_hat_2
         self._t_prev: float | None = None
-        self._zb_prev = _E3.copy()
+        self._zb_prev = [0.0, 0.0, 1.0]
         self._last: ObserverEstimate = ObserverEstimate(
             0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
         self.rejected_count = 0
@@ -182,11 +202,11 @@ class QuadrotorObserver:
         self._t_prev = None
         self._last = ObserverEstimate(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), False)
 
-    def _phi(self, fn: PhiHat | None, t: float, state: QuadrotorState, a: float) -> np.ndarray:
+    def _phi(self, fn: PhiHat | None, t: float, state: QuadrotorState, a: float) -> list[float]:
         if fn is None:
-            return np.zeros(3)
+            return [0.0, 0.0, 0.0]
         out = np.asarray(fn(t, state, a), dtype=float).reshape(3)
-        return out if np.all(np.isfinite(out)) else np.zeros(3)
+        return [float(x) for x in out] if np.all(np.isfinite(out)) else [0.0, 0.0, 0.0]
 
     def _reject(self) -> ObserverEstimate:
         self.rejected_count += 1
@@ -196,20 +216,30 @@ class QuadrotorObserver:
 
     def update(self, t: float, state: QuadrotorState, applied_thrust_accel: float) -> ObserverEstimate:
         prm = self.params
-        p = np.asarray(state.p_world, dtype=float)
-        v = np.asarray(state.v_world, dtype=float)
-        q = np.asarray(state.quat_wxyz, dtype=float)
-        a = float(applied_thrust_accel)
-        if not (np.isfinite(t) and np.isfinite(a) and np.all(np.isfinite(p)) and np.all(np.isfinite(v))
-                and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5):
+        try:
+            px, py, pz = (float(x) for x in state.p_world)
+            vx, vy, vz = (float(x) for x in state.v_world)
+            qw, qx, qy, qz = (float(x) for x in state.quat_wxyz)
+            a = float(applied_thrust_accel)
+            t = float(t)
+        except (TypeError, ValueError):
             return self._reject()
+        isf = math.isfinite
+        qn2 = qw * qw + qx * qx + qy * qy + qz * qz
+        if not (isf(t) and isf(a) and isf(px) and isf(py) and isf(pz) and isf(vx) and isf(vy) and isf(vz)
+                and isf(qn2) and qn2 > 0.25):
+            return self._reject()
+        p = [px, py, pz]
+        v = [vx, vy, vz]
         if not prm.enabled:
             self._t_prev = t
-            self._last = ObserverEstimate(t, np.zeros(3), np.zeros(3), p.copy(), v.copy(), True)
+            self._last = ObserverEstimate(t, np.zeros(3), np.zeros(3), np.array(p), np.array(v), True)
             return self._last
-        R = quat_to_rot(q)
-        zb = R @ _E3
-        f_vel = -GRAVITY_M_S2 * _E3 + a * zb  # (2b) nominal, ENU
+        # body z axis in the world, R e3 of the normalised quaternion
+        s = 2.0 / qn2
+        zb = [s * (qx * qz + qw * qy), s * (qy * qz - qw * qx), 1.0 - s * (qx * qx + qy * qy)]
+        g = GRAVITY_M_S2
+        f_vel = [a * zb[0], a * zb[1], a * zb[2] - g]  # (2b) nominal, ENU
         phi1 = self._phi(self._phi_1, t, state, a)
         phi2 = self._phi(self._phi_2, t, state, a)
         if self._t_prev is None:
@@ -223,10 +253,11 @@ class QuadrotorObserver:
             # (6a), (7a): f = delta v^q + v^qd = v^q (measured), first-order hold between samples
             self._pos.step(dt, p, self._pos.w_prev[1], v, phi1, prm.max_tau_1_m_s)
             # same structure on (2b): the thrust a held over the interval, attitude interpolated
-            f_vel0 = -GRAVITY_M_S2 * _E3 + a * self._zb_prev
+            zp = self._zb_prev
+            f_vel0 = [a * zp[0], a * zp[1], a * zp[2] - g]
             self._vel.step(dt, v, f_vel0, f_vel, phi2, prm.max_tau_2_m_s2)
         self._t_prev = t
         self._zb_prev = zb
-        self._last = ObserverEstimate(
-            t, self._pos.x[1].copy(), self._vel.x[1].copy(), self._pos.x[0].copy(), self._vel.x[0].copy(), True)
+        self._last = ObserverEstimate(t, np.array(self._pos.tau_hat), np.array(self._vel.tau_hat),
+                                      np.array(self._pos.y_hat), np.array(self._vel.y_hat), True)
         return self._last

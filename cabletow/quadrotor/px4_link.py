@@ -321,6 +321,22 @@ class Px4LinkLogic:
         """Sample time of the newest telemetry, autopilot clock [s]."""
         return self._tel.sample_time_s
 
+    @property
+    def mode(self) -> tuple[int, int]:
+        """(PX4 main mode, sub mode) of the latest autopilot HEARTBEAT ((0, 0) before one)."""
+        return self._main_mode, self._sub_mode
+
+    @property
+    def specific_force_flu(self) -> np.ndarray:
+        """Specific force of the latest HIGHRES_IMU, body FLU [m/s^2] (zeros before one)."""
+        f = self._tel.specific_force_flu
+        return np.zeros(3) if f is None else f.copy()
+
+    @property
+    def link_ok(self) -> bool:
+        """An autopilot HEARTBEAT arrived within ``link_timeout_s`` at the last step."""
+        return self._link_ok
+
     # ----------------------------------------------------------------- conversions
     def throttle_for_accel(self, thrust_accel_m_s2: float) -> float:
         """Throttle [0..1] for thrust acceleration a^q [m/s^2]: s(u) = s(hover) a^q / g."""

@@ -96,6 +96,27 @@ def _attitude(z_b: np.ndarray, yaw: float) -> np.ndarray:
     return np.column_stack([x_b, y_b, z_b])
 
 
+def _attitudes(f: np.ndarray, thrust: np.ndarray, yaw: np.ndarray, min_thrust: float) -> np.ndarray:
+    """:func:`_attitude` of every knot at once: (n, 3, 3) from thrust vectors f (n, 3)."""
+    n = f.shape[0]
+    z_b = np.where((thrust >= min_thrust)[:, None], f / np.maximum(thrust, 1e-300)[:, None], _E3)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    x_c = np.column_stack([cy, sy, np.zeros(n)])
+    y_b = np.cross(z_b, x_c)
+    ny = np.linalg.norm(y_b, axis=1)
+    ok = ny >= 1e-6
+    y_b = y_b / np.where(ok, ny, 1.0)[:, None]
+    x_b = np.cross(y_b, z_b)
+    if not np.all(ok):  # thrust horizontal along the heading: use the lateral heading axis instead
+        bad = ~ok
+        y_c = np.column_stack([-sy, cy, np.zeros(n)])[bad]
+        xb = np.cross(y_c, z_b[bad])
+        xb /= np.linalg.norm(xb, axis=1, keepdims=True)
+        x_b[bad] = xb
+        y_b[bad] = np.cross(z_b[bad], xb)
+    return np.stack([x_b, y_b, z_b], axis=2)
+
+
 def flat_reference(
     t0: float,
     dt: float,
@@ -124,23 +145,22 @@ def flat_reference(
     yaw_rate = np.broadcast_to(np.asarray(yaw_rate_rad_s, dtype=float), (n1,))
     f = a + GRAVITY_M_S2 * _E3 - tau  # (2b) solved for the thrust vector a R e3
     thrust = np.linalg.norm(f, axis=1)
-    R = np.empty((n1, 3, 3))
-    for k in range(n1):
-        z_b = f[k] / thrust[k] if thrust[k] >= prm.min_thrust_dir_m_s2 else _E3
-        R[k] = _attitude(z_b, float(yaw[k]))
+    R = _attitudes(f, thrust, yaw, prm.min_thrust_dir_m_s2)
     omega = np.zeros((n1, 3))
     if jerk is not None:
-        j = np.asarray(jerk, dtype=float)
-        for k in range(n1):
-            x_b, y_b, z_b = R[k, :, 0], R[k, :, 1], R[k, :, 2]
-            h = (j[k] - (z_b @ j[k]) * z_b) / max(thrust[k], prm.min_thrust_dir_m_s2)
-            wx, wy = -(h @ y_b), h @ x_b
-            # y_b . x_c = 0 for all t  =>  exact yaw-axis rate of this attitude construction
-            x_c = np.array([np.cos(yaw[k]), np.sin(yaw[k]), 0.0])
-            y_c = np.array([-np.sin(yaw[k]), np.cos(yaw[k]), 0.0])
-            den = x_b @ x_c
-            den = den if abs(den) > 1e-3 else np.copysign(1e-3, den)
-            omega[k] = [wx, wy, (wx * (z_b @ x_c) + yaw_rate[k] * (y_b @ y_c)) / den]
+        j = np.broadcast_to(np.asarray(jerk, dtype=float), (n1, 3))
+        x_b, y_b, z_b = R[:, :, 0], R[:, :, 1], R[:, :, 2]
+        zj = np.einsum("ij,ij->i", z_b, j)
+        h = (j - zj[:, None] * z_b) / np.maximum(thrust, prm.min_thrust_dir_m_s2)[:, None]
+        wx = -np.einsum("ij,ij->i", h, y_b)
+        wy = np.einsum("ij,ij->i", h, x_b)
+        # y_b . x_c = 0 for all t  =>  exact yaw-axis rate of this attitude construction
+        cy, sy = np.cos(yaw), np.sin(yaw)
+        den = x_b[:, 0] * cy + x_b[:, 1] * sy
+        den = np.where(np.abs(den) > 1e-3, den, np.copysign(1e-3, den))
+        zx = z_b[:, 0] * cy + z_b[:, 1] * sy            # z_b . x_c
+        yy = -y_b[:, 0] * sy + y_b[:, 1] * cy           # y_b . y_c
+        omega = np.column_stack([wx, wy, (wx * zx + yaw_rate * yy) / den])
     elif n1 > 1:
         for k in range(n1 - 1):
             omega[k] = Log(R[k].T @ R[k + 1]) / dt
