@@ -14,11 +14,18 @@ def main() -> None:
     """cabletow: a quadruped and a quadrotor towing one payload (observer-based distributed MPC)."""
 
 
-@main.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True})
+@main.command(context_settings={"ignore_unknown_options": True, "allow_extra_args": True,
+                                 "help_option_names": []})
 @click.argument("process")
 @click.pass_context
 def run(ctx: click.Context, process: str) -> None:
-    """Run one PROCESS on its own (what the systemd units call). Extra options go to it."""
+    """Run one PROCESS on its own (what the systemd units call). Extra options, --help
+    included, go to it."""
+    if process in ("-h", "--help"):
+        from cabletow import nodes
+        click.echo(ctx.get_help())
+        click.echo(f"\nProcesses: sim_plant, recorder, {', '.join(n for n in nodes.REGISTRY if not n.startswith('toy'))}")
+        return
     try:
         mod = importlib.import_module(f"processes.{process}")
     except ModuleNotFoundError:

@@ -145,7 +145,19 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
 
 
 def nodes_in_log(meta: dict[str, dict[str, str]]) -> list[str]:
-    return sorted(n for n in meta.get(PARAMS_METADATA, {}) if n in nodes.REGISTRY)
+    """Nodes of the log that can be replayed from it (px4_link's MAVLink inputs are not in an
+    LCM log: its node says ``replayable = False``)."""
+    out = []
+    for name in sorted(meta.get(PARAMS_METADATA, {})):
+        if name in nodes.REGISTRY and getattr(_node_class(name), "replayable", True):
+            out.append(name)
+    return out
+
+
+def _node_class(name: str) -> type:
+    import importlib
+    entry = nodes.REGISTRY[name]
+    return getattr(importlib.import_module(entry.module), entry.node_class)
 
 
 def replay(path: str, only: list[str] | None = None) -> Iterator[NodeReplay]:

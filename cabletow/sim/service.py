@@ -213,7 +213,10 @@ class SimPlantService:
             self.controllers(utime)
             while self._handle(0) > 0:
                 pass
-            self.px4.poll(t)
+            if t >= self.mavlink_blocked_until:
+                self.px4.poll(t)
+            else:
+                self.px4.conn.receive()  # link down: what px4_link sent is lost
         elif self.lockstep:
             self._wait_commands(t, utime)
         else:

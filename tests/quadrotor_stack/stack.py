@@ -93,17 +93,6 @@ class QuadrotorRun:
         self.loop = ClosedLoop(sc, [*cfg.extra_nodes, *stack],
                                hooks={"px4_link": (self._pre, self._post)}, keep=KEEP,
                                record=cfg.record, px4_remote=self.conn.local_address)
-        # MAVLink outage both ways (block_mavlink): the service skips its first poll of a tick
-        # while blocked; the in-process runner's second poll is guarded here too.
-        svc = self.loop.service
-        poll = svc.px4.poll
-
-        def guarded_poll(t: float) -> int:
-            if t < svc.mavlink_blocked_until:
-                svc.px4.conn.receive()  # what px4_link sends is lost
-                return 0
-            return poll(t)
-        svc.px4.poll = guarded_poll
 
     def _pre(self, utime: int) -> None:
         n0 = len(self.link._inbound)

@@ -24,8 +24,6 @@ def test_px4_link_process_help_lists_the_autopilot_option(capsys):
         assert opt in text
 
 
-@pytest.mark.xfail(reason="cabletow/cli.py's `run` command consumes --help itself (needs "
-                          "context_settings help_option_names=[] to pass it on)", strict=False)
 def test_cabletow_run_px4_link_help():
     out = subprocess.run([str(pathlib.Path(sys.executable).parent / "cabletow"), "run", "px4_link", "--help"],
                          capture_output=True, text=True, timeout=60, cwd=REPO)
