@@ -17,6 +17,7 @@ import sys
 from cabletow import nodes
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop
+from cabletow.sim.full_stack import ORDER, FullStack
 
 DATA = pathlib.Path(__file__).parent / "data"
 
@@ -27,13 +28,21 @@ GOLDEN: dict[str, dict] = {
         "nodes": {"quadruped_estimator": {}, "quadruped_observer": {},
                   "quadruped_mpc": {"mission": {"formation_timeout_s": 0.3}}, "quadruped_wbc": {}},
     },
+    # Both robots: the quadrotor arms and takes off while the quadruped waits for it.
+    "full_stack_takeoff": {
+        "scenario": "indoor", "seconds": 3.5, "full_stack": True,
+        "nodes": {n: {} for n in ORDER if n != "px4_link"},  # px4_link: MAVLink is not in the log
+    },
 }
 
 
 def record(name: str, path: pathlib.Path) -> pathlib.Path:
     spec = GOLDEN[name]
-    stack = [nodes.build(n, p) for n, p in spec["nodes"].items()]
-    cl = ClosedLoop(S.scenario(spec["scenario"]), stack, record=str(path))
+    if spec.get("full_stack"):
+        cl = FullStack(spec["scenario"], record=str(path))
+    else:
+        stack = [nodes.build(n, p) for n, p in spec["nodes"].items()]
+        cl = ClosedLoop(S.scenario(spec["scenario"]), stack, record=str(path))
     try:
         cl.run(spec["seconds"])
     finally:
