@@ -22,17 +22,13 @@ packets come from (PX4 SITL / MAVSDK style).
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import os
 import sys
 import time
 
-from cabletow import nodes
 from cabletow.nodes.px4_link import Px4LinkNode
 from cabletow.quadrotor.px4_link import MavlinkConnection
-from cabletow.runtime.process import apply_sets, parse_set
-from cabletow.runtime.runner import LcmRunner, lcm_url
+from cabletow.runtime.process import build_node as build_registered_node, node_parser, parse_set
+from cabletow.runtime.runner import LcmRunner
 
 TELEMETRY = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED")
 """Messages whose ``time_boot_ms`` marks the tick's telemetry as complete."""
@@ -107,15 +103,8 @@ def _is_loopback(host: str) -> bool:
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="cabletow run px4_link",
-                                 description="Run px4_link: PX4 telemetry (MAVLink) -> QUADROTOR_STATE (LCM), "
-                                             "QUADROTOR_COMMAND (LCM) -> SET_ATTITUDE_TARGET (MAVLink).")
-    ap.add_argument("--lcm-url", default=lcm_url(), help="LCM provider URL")
-    ap.add_argument("--clock", choices=["sim", "host"], default=os.environ.get("CABLETOW_CLOCK", "sim"),
-                    help="step on SIM_CLOCK ticks (simulation) or the host monotonic clock (robot)")
-    ap.add_argument("--no-lockstep", action="store_true", help="do not wait for inputs each tick")
-    ap.add_argument("--params-json", default=None, help="node parameters as JSON (from a log)")
-    ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    ap = node_parser("px4_link", "Run px4_link: PX4 telemetry (MAVLink) -> QUADROTOR_STATE (LCM), "
+                                 "QUADROTOR_COMMAND (LCM) -> SET_ATTITUDE_TARGET (MAVLink).")
     ap.add_argument("--autopilot", type=_host_port, default=None, metavar="HOST:PORT",
                     help="send MAVLink to this address (default: reply to wherever the autopilot's "
                          "packets come from)")
@@ -129,16 +118,12 @@ def parser() -> argparse.ArgumentParser:
 
 def build_node(args: argparse.Namespace) -> Px4LinkNode:
     """The node from ``--params-json`` and ``--set`` (and the clock's stamping rule)."""
-    name = "px4_link"
-    node = nodes.build(name, json.loads(args.params_json) if args.params_json else None)
     sets = parse_set(args.sets)
     if args.clock == "host" and "link.use_autopilot_time" not in sets:
         # On the robot the other nodes step on this host's clock: stamp the state with it, not
         # with PX4's time since boot (a different clock).
         sets["link.use_autopilot_time"] = "false"
-    if sets:
-        node = nodes.REGISTRY[name].build(dataclasses.asdict(apply_sets(node.params, sets)))
-    return node
+    return build_registered_node("px4_link", args.params_json, sets)
 
 
 def bind_address(args: argparse.Namespace) -> tuple[str, int]:

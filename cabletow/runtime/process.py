@@ -51,18 +51,29 @@ def apply_sets(params, sets: dict[str, str]):
     return params
 
 
-def main(name: str, argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=f"cabletow run {name}", description=f"Run the {name} node over LCM.")
+def node_parser(name: str, description: str | None = None) -> argparse.ArgumentParser:
+    """The options every node process takes (a process with its own link adds to them)."""
+    ap = argparse.ArgumentParser(prog=f"cabletow run {name}", description=description or f"Run the {name} node over LCM.")
     ap.add_argument("--lcm-url", default=lcm_url(), help="LCM provider URL")
     ap.add_argument("--clock", choices=["sim", "host"], default=os.environ.get("CABLETOW_CLOCK", "sim"),
                     help="step on SIM_CLOCK ticks (simulation) or the host monotonic clock (robot)")
     ap.add_argument("--no-lockstep", action="store_true", help="do not wait for inputs each tick")
     ap.add_argument("--params-json", default=None, help="node parameters as JSON (from a log)")
     ap.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    args = ap.parse_args(argv)
-    node = nodes.build(name, json.loads(args.params_json) if args.params_json else None)
-    if args.sets:
-        node = nodes.REGISTRY[name].build(dataclasses.asdict(apply_sets(node.params, parse_set(args.sets))))
+    return ap
+
+
+def build_node(name: str, params_json: str | None, sets: dict[str, str]):
+    """The registered node from ``--params-json`` and ``--set`` overrides."""
+    node = nodes.build(name, json.loads(params_json) if params_json else None)
+    if sets:
+        node = nodes.REGISTRY[name].build(dataclasses.asdict(apply_sets(node.params, sets)))
+    return node
+
+
+def main(name: str, argv: list[str] | None = None) -> int:
+    args = node_parser(name).parse_args(argv)
+    node = build_node(name, args.params_json, parse_set(args.sets))
     runner = LcmRunner(node, args.lcm_url, clock=args.clock, lockstep=not args.no_lockstep)
     runner.install_signal_handlers()
     runner.run()
