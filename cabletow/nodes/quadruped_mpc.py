@@ -54,6 +54,11 @@ class QuadrupedMpcNodeParams:
     """Velocity command = v_ref + this x (p_ref - p) [1/s] (keeps the CoM on the path)."""
     stand_deadband_m: float = 0.04
     """With the reference at rest, position errors below this do not start the trot [m]."""
+    tau_1_rate_limit_rad_s3: float = 100.0
+    """Largest change of the tau_1-hat the MPC uses, per second [rad/s^3]: a restarted
+    observer (or a noise burst) must not jump the plan."""
+    tau_2_rate_limit_m_s3: float = 20.0
+    """Largest change of the tau_2-hat the MPC uses, per second [m/s^3]."""
     gait: str = "auto"
     """"auto": trot while the CoM must move, stand otherwise; "trot": trot also at rest."""
     mpc: QuadrupedMpcParams = field(default_factory=QuadrupedMpcParams)
@@ -85,9 +90,29 @@ class QuadrupedMpcNode(Node):
         self.n_failures = 0
         self.mission_state = "wait"
         self.p_ref = np.zeros(3)
+        self.tau_used = (np.zeros(3), np.zeros(3))
+        """tau_1-hat, tau_2-hat of the last solve (rate-limited) [rad/s^2, m/s^2]."""
+        self._tau_t: float | None = None
 
     def on_params_changed(self) -> None:
         self.mission.params = self.params.mission
+
+    def _observed_tau(self, t: float, obs) -> tuple[np.ndarray, np.ndarray]:
+        """tau_1-hat, tau_2-hat for this solve: the observer's valid estimate (the last valid
+        one while it flags its samples), approached at a bounded rate."""
+        if obs is not None and obs.valid:
+            target_1, target_2 = np.asarray(obs.tau_1, float), np.asarray(obs.tau_2, float)
+        elif obs is None:
+            target_1, target_2 = np.zeros(3), np.zeros(3)  # no observer: the nominal model
+        else:
+            target_1, target_2 = self.tau_used  # flagged: hold
+        dt = self.params.period_s if self._tau_t is None else max(0.0, t - self._tau_t)
+        self._tau_t = t
+        lim_1, lim_2 = self.params.tau_1_rate_limit_rad_s3 * dt, self.params.tau_2_rate_limit_m_s3 * dt
+        tau_1 = self.tau_used[0] + np.clip(target_1 - self.tau_used[0], -lim_1, lim_1)
+        tau_2 = self.tau_used[1] + np.clip(target_2 - self.tau_used[1], -lim_2, lim_2)
+        self.tau_used = (tau_1, tau_2)
+        return tau_1, tau_2
 
     def step(self, t: float, inbox: Inbox) -> Outputs:
         base_msg = inbox.get(BASE_STATE)
@@ -95,8 +120,7 @@ class QuadrupedMpcNode(Node):
             return self.safe_output(t, "no base state")
         base = codec.base_state_from_msg(base_msg)
         obs = inbox.get(OBSERVER)
-        tau_1 = np.zeros(3) if obs is None else np.asarray(obs.tau_1, float)
-        tau_2 = np.zeros(3) if obs is None else np.asarray(obs.tau_2, float)
+        tau_1, tau_2 = self._observed_tau(t, obs)
         traj_msg = inbox.get(QUADROTOR_TRAJECTORY)
         traj = codec.trajectory_from_msg(traj_msg) if traj_msg is not None and traj_msg.n > 0 else None
         obs_msg = inbox.get(OBSTACLES)
@@ -105,8 +129,13 @@ class QuadrupedMpcNode(Node):
 
         x0 = self.mpc.model.state_from_base(base)
         com = x0[3:6]
+        if self.mpc.last_plan is None:
+            # First plan of this process: if it was restarted mid-trot, join the gait in progress
+            # (from the estimated contacts) rather than planning all feet down mid-swing.
+            self.mpc.gait.resume(t, base.contact)
         p_d = np.asarray(goal.formation_offset, float) if goal is not None else None
-        ref = self.mission.update(t, com[:2], goal, traj, p_d, float(com[2]), obstacles)
+        ref = self.mission.update(t, com[:2], goal, traj, p_d, float(com[2]), obstacles,
+                                  v_com_xy=np.asarray(base.v_world[:2], float))
         self.mission_state = ref.state
         self.p_ref = np.array([ref.p_xy[0], ref.p_xy[1], self.params.mpc.com_height_m])  # z: above flat ground
         err = ref.p_xy - com[:2]

@@ -16,7 +16,8 @@ import numpy as np
 from cabletow import codec
 from cabletow.quadruped.kinematics import GRAVITY_M_S2
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
-from cabletow.quadruped.wbc import SafeParams, WbcParams, WholeBodyController, damping_command, stand_command
+from cabletow.quadruped.wbc import (SafeParams, WbcParams, WholeBodyController, damping_command, gravity_torques,
+                                    stand_command)
 from cabletow.runtime.node import Inbox, Input, Node, Outputs
 from cabletow.types import LowCommand
 
@@ -72,6 +73,10 @@ class QuadrupedWbcNode(Node):
         if base_msg is None:
             return self._emit(t, damping_command(t, self.params.safe), None, "damp_no_state")
         base = codec.base_state_from_msg(base_msg)
+        if self.last_command is None:
+            # First command of this process (start-up or a restart mid-gait): hold the joints
+            # where they are and blend from there, so a leg in the air is not slammed down.
+            self._blend_from, self._blend_start = self._hold_here(t, base), t
         if plan_msg is None:
             cmd = stand_command(base, self.params.safe, self.wbc.kin)
             # The stand command carries the weight on all four feet.
@@ -107,6 +112,16 @@ class QuadrupedWbcNode(Node):
         if events:
             out[FAULT_EVENT] = events
         return out
+
+    def _hold_here(self, t: float, base) -> LowCommand:
+        """PD on the measured joint positions with gravity compensation on the feet in contact."""
+        contact = np.asarray(base.contact, bool)
+        tau = gravity_torques(self.wbc.kin, base, contact) if contact.any() else np.zeros(12)
+        if not np.all(np.isfinite(tau)):
+            tau = np.zeros(12)
+        safe = self.params.safe
+        return LowCommand(t, np.clip(tau, -safe.torque_limit_nm, safe.torque_limit_nm), np.asarray(base.q, float).copy(),
+                          np.zeros(12), np.full(12, safe.stand_kp_nm_rad), np.full(12, safe.stand_kd_nm_s_rad))
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         return self._emit(t, damping_command(t, self.params.safe), None, "damp_exception")

@@ -58,6 +58,9 @@ class MissionParams:
     """... and slower than this [m/s]."""
     landed_z_tol_m: float = 0.08
     """Landed when within this height of ground_z_m (or PX4 reports landed) [m]."""
+    resume_min_height_m: float = 0.3
+    """Started (or restarted) while armed, in offboard and this high: join the flight in
+    progress in FOLLOW instead of taking off again [m]."""
     yaw_rad: float = 0.0
     """Fixed heading during the mission [rad]."""
 
@@ -101,7 +104,10 @@ class MissionStateMachine:
         if flying and not (state.armed and state.offboard):
             self.phase = Phase.LANDED
         elif self.phase == Phase.IDLE:
-            if start and state.armed and state.offboard and finite:
+            airborne = finite and p[2] - prm.ground_z_m > prm.resume_min_height_m and not state.landed
+            if start and state.armed and state.offboard and airborne:
+                self.phase = Phase.FOLLOW  # a restarted MPC: the quadrotor is already flying
+            elif start and state.armed and state.offboard and finite:
                 self.phase = Phase.TAKEOFF
                 self._ramp(t, p, p + np.array([0.0, 0.0, prm.takeoff_height_m]), prm.takeoff_speed_m_s)
         elif self.phase == Phase.TAKEOFF:

@@ -80,6 +80,26 @@ class GaitScheduler:
         cycles = math.ceil((t - self.trot_start_s) / period - 1e-9)
         self.trot_stop_s = self.trot_start_s + max(cycles, 1) * period
 
+    def resume(self, t: float, contact: np.ndarray) -> bool:
+        """Join a trot already under way (a restarted MPC): from the measured contact set at t
+        [s], put the legs that are off the ground at mid-swing, walking at full speed. Returns
+        False (nothing changed) when all feet are down or the pattern is not a trot's."""
+        contact = np.asarray(contact, dtype=bool)
+        if contact.all():
+            return False
+        p = self.params
+        offsets = np.asarray(p.phase_offsets)
+        mid_swing = p.duty + 0.5 * (1.0 - p.duty)
+        for group in np.unique(offsets):
+            swinging = np.isclose(offsets, group)
+            if np.array_equal(~contact, swinging):
+                base = (mid_swing - group) % 1.0
+                cycles = math.ceil(p.in_place_cycles + p.ramp_cycles)
+                self.trot_start_s = float(t) - (base + cycles) * p.period_s
+                self.trot_stop_s = None
+                return True
+        return False
+
     def walk_factor(self, t: float) -> float:
         """Fraction [0, 1] of the commanded walking speed allowed at t (trot in place first)."""
         if not self.is_trotting(t):

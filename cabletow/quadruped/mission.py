@@ -121,8 +121,11 @@ class TowMission:
     # ---------------------------------------------------------------- update
     def update(self, t: float, p_com_xy: np.ndarray, goal, quadrotor_traj: PredictedTrajectory | None,
                p_d: np.ndarray | None, p_com_z: float,
-               obstacles: list[Obstacle] | tuple[Obstacle, ...] = ()) -> Reference:
-        """Advance to time t [s]. ``goal``: the latest mission_goal_t (or None)."""
+               obstacles: list[Obstacle] | tuple[Obstacle, ...] = (),
+               v_com_xy: np.ndarray | None = None) -> Reference:
+        """Advance to time t [s]. ``goal``: the latest mission_goal_t (or None); ``v_com_xy``:
+        the measured CoM velocity [m/s], so a tow (re)started while walking (a restarted MPC)
+        begins at the robot's speed instead of braking it to zero."""
         prm = self.params
         p_com_xy = np.asarray(p_com_xy, float)
         dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
@@ -152,6 +155,10 @@ class TowMission:
                 goal_xy = np.array(goal.payload_goal[:2], float)
                 self._path = self.plan_path(start, self.target_xy(goal_xy, start), obstacles)
                 self._s, self._speed = 0.0, 0.0
+                if v_com_xy is not None and len(self._path) > 1:
+                    seg = self._path[1] - self._path[0]
+                    along = float(np.dot(v_com_xy, seg / max(float(np.linalg.norm(seg)), 1e-9)))
+                    self._speed = float(np.clip(along, 0.0, max(float(goal.speed), 0.0)))
                 self.state = "tow"
             else:
                 return self._hold(self._hold_xy)

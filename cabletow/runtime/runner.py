@@ -39,6 +39,17 @@ def remote_channels(env: dict[str, str] | None = None) -> frozenset[str]:
     return frozenset(c.strip() for c in text.split(",") if c.strip())
 
 
+LOCKSTEP_TIMEOUT_ENV = "CABLETOW_LOCKSTEP_TIMEOUT_S"
+LOCKSTEP_TIMEOUT_S = 10.0
+"""Longest wall-clock wait for one step's inputs in lockstep [s]. Generous on purpose: in
+lockstep a late input means a slow machine (or a process being restarted, which the
+supervisor handles), not a lost one; waiting keeps the run identical whatever the load."""
+
+
+def lockstep_timeout_default() -> float:
+    return float(os.environ.get(LOCKSTEP_TIMEOUT_ENV, LOCKSTEP_TIMEOUT_S))
+
+
 def lcm_url() -> str:
     return os.environ.get("LCM_DEFAULT_URL", DEFAULT_LCM_URL)
 
@@ -53,7 +64,7 @@ class LcmRunner:
 
     def __init__(self, node: Node, url: str | None = None, clock: str = "sim",
                  lockstep: bool = True, status_period_s: float = 0.5,
-                 lockstep_timeout_s: float = 2.0,
+                 lockstep_timeout_s: float | None = None,
                  pre_step: Callable[[int], None] | None = None,
                  post_step: Callable[[int], None] | None = None,
                  lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None):
@@ -62,7 +73,7 @@ class LcmRunner:
         self.clock = clock
         self.lockstep = lockstep and clock == "sim"
         self.status_period_us = to_utime(status_period_s)
-        self.lockstep_timeout_s = lockstep_timeout_s
+        self.lockstep_timeout_s = lockstep_timeout_default() if lockstep_timeout_s is None else lockstep_timeout_s
         self.pre_step, self.post_step = pre_step, post_step
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.driver = NodeDriver(node, self.log)

@@ -53,9 +53,9 @@ class ClosedLoop:
         self.service.controllers = self._step_nodes
         self.drivers = [NodeDriver(n) for n in nodes]
         self.hooks = hooks or {}
+        self._subs: dict[str, list] = {}
         for d in self.drivers:
-            for spec in d.node.inputs:
-                self.lc.subscribe(spec.channel, d.on_message).set_queue_capacity(100_000)
+            self._subscribe(d)
         self.keep = set(keep)
         self.log: dict[str, list] = collections.defaultdict(list)
         """Decoded messages of the ``keep`` channels, in publish order."""
@@ -77,6 +77,27 @@ class ClosedLoop:
 
     def _record(self, channel: str, data: bytes) -> None:
         self.log[channel].append(wire.decode(data, channels.type_of(channel)))
+
+    def _subscribe(self, d: NodeDriver) -> None:
+        subs = []
+        for spec in d.node.inputs:
+            sub = self.lc.subscribe(spec.channel, d.on_message)
+            sub.set_queue_capacity(100_000)
+            subs.append(sub)
+        self._subs[d.node.name] = subs
+
+    def restart(self, name: str) -> Node:
+        """Replace node ``name`` by a fresh instance with the same parameters, as a supervisor
+        restarting its process does (in lockstep the plant waits for it: no sim time passes).
+        The new node has no state and hears only what is published from now on."""
+        from cabletow.nodes import build, params_to_dict
+        i = next(k for k, d in enumerate(self.drivers) if d.node.name == name)
+        for sub in self._subs.pop(name):
+            self.lc.unsubscribe(sub)
+        fresh = NodeDriver(build(name, params_to_dict(self.drivers[i].node.params)))
+        self.drivers[i] = fresh
+        self._subscribe(fresh)
+        return fresh.node
 
     def _write(self, channel: str, data: bytes) -> None:
         self.writer.write(channel, data, time.time_ns())

@@ -49,7 +49,7 @@ class ServiceParams:
     """Ground truth rate [s]."""
     goal_period_s: float = 1.0
     """Mission goal republish period [s]."""
-    lockstep_timeout_s: float = 2.0
+    lockstep_timeout_s: float = 10.0
     """Longest wall-clock wait for a tick's commands before stepping without them [s]."""
     transport_speed_m_s: float = 0.3
     """Commanded transport speed in the mission goal [m/s]."""

@@ -73,3 +73,16 @@ def test_path_passes_a_wall_on_one_side_and_ends_straight():
     # the last stretch lies on the start-target line and is longer than the payload's standoff
     assert abs(path[-2][1]) < 1e-9 and np.linalg.norm(path[-1] - path[-2]) >= m.params.payload_standoff_m
     assert np.allclose(m.plan_path(start, target, []), [start, target])
+
+
+def test_gait_resumes_a_trot_in_progress_from_the_contacts():
+    from cabletow.quadruped.gait import GaitScheduler
+    g = GaitScheduler()
+    swing_fr_rl = np.array([False, True, True, False])
+    assert g.resume(5.0, swing_fr_rl)
+    assert np.array_equal(g.contact(5.0), swing_fr_rl) and g.walk_factor(5.0) == 1.0
+    assert np.allclose(g.swing_phase(5.0)[[0, 3]], 0.5)  # mid-swing
+    g2 = GaitScheduler()
+    assert g2.resume(5.0, ~swing_fr_rl) and np.array_equal(g2.contact(5.0), ~swing_fr_rl)
+    assert not GaitScheduler().resume(5.0, np.ones(4, bool))
+    assert not GaitScheduler().resume(5.0, np.array([False, False, True, True]))  # not a trot's
