@@ -31,6 +31,7 @@ class Reject(enum.Enum):
     TRAILING = "trailing"
     ARRAY_SIZE = "array_size"
     NONFINITE = "nonfinite"
+    OUT_OF_RANGE = "out_of_range"
     MALFORMED = "malformed"
 
 
@@ -94,10 +95,17 @@ def _walk_check(msg: object, cls: type, finite: bool = True) -> None:
             _check_scalar(value, tname, name, finite)
 
 
+MAX_ABS_VALUE = 1e7
+"""No float field of any cabletow message is larger in magnitude (positions, forces, gains,
+times are all far below): a larger one is a garbled exponent, rejected as ``out_of_range``."""
+
+
 def _check_scalar(value: object, tname: str, name: str, finite: bool = True) -> None:
     if tname in ("double", "float"):
         if finite and not math.isfinite(value):  # type: ignore[arg-type]
             raise DecodeError(Reject.NONFINITE, f"field {name} = {value}")
+        if finite and abs(value) > MAX_ABS_VALUE:  # type: ignore[arg-type]
+            raise DecodeError(Reject.OUT_OF_RANGE, f"field {name} = {value}")
     elif tname.startswith("cabletow.msgs."):
         _walk_check(value, type(value), finite)
 

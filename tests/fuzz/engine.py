@@ -32,9 +32,13 @@ INT_RANGES = {
 INT_SIZES = {"int8_t": 1, "byte": 1, "boolean": 1, "int16_t": 2, "int32_t": 4, "int64_t": 8}
 INT_FORMATS = {"int8_t": ">b", "byte": ">B", "int16_t": ">h", "int32_t": ">i", "int64_t": ">q"}
 
-FINITE_SPECIAL = [0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
-                  -1.7976931348623157e308, 1e-300, 123456789.125]
-FLOAT32_SPECIAL = [0.0, -0.0, 1.401298464324817e-45, 3.4028234663852886e38, -3.4028234663852886e38]
+FINITE_SPECIAL = [0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1e-300, 123456.125,
+                  wire.MAX_ABS_VALUE, -wire.MAX_ABS_VALUE]
+"""Unusual but valid doubles (within wire.MAX_ABS_VALUE)."""
+FLOAT32_SPECIAL = [0.0, -0.0, 1.401298464324817e-45, 9999999.0, -9999999.0]
+OUT_OF_RANGE_DOUBLE = [1.7976931348623157e308, -1.7976931348623157e308, 123456789.125, 1.0000001e7]
+"""Finite doubles no cabletow message carries: rejected as out_of_range."""
+OUT_OF_RANGE_FLOAT = [3.4028234663852886e38, -3.4028234663852886e38, 1.1e7]
 NONFINITE_DOUBLE = [
     struct.pack(">d", math.nan), struct.pack(">d", math.inf), struct.pack(">d", -math.inf),
     bytes.fromhex("7ff0000000000001"),  # signalling NaN
@@ -243,7 +247,7 @@ class Mutator:
     OPS = {  # name: weight
         "bitflip": 12, "byteset": 8, "interesting": 6, "truncate": 8, "trailing": 5,
         "insert": 5, "delete": 5, "duplicate": 3, "size_field": 10, "strlen": 6,
-        "nonfinite": 8, "finite_special": 3, "fingerprint": 5, "wrong_type": 3, "splice": 4,
+        "nonfinite": 8, "finite_special": 3, "out_of_range": 3, "fingerprint": 5, "wrong_type": 3, "splice": 4,
         "random_body": 3, "havoc": 10, "valid": 2,
     }
     HAVOC_OPS = ("bitflip", "byteset", "interesting", "truncate", "trailing", "insert", "delete",
@@ -325,7 +329,7 @@ class Mutator:
             i = rnd.randrange(8, n)
             j = min(n, i + rnd.randint(1, 64))
             return Mutant(b[:j] + b[i:j] + b[j:], op, ANY)
-        if op in ("size_field", "strlen", "nonfinite", "finite_special"):
+        if op in ("size_field", "strlen", "nonfinite", "finite_special", "out_of_range"):
             return self._field_op(op, b, cls, orig)
         if op == "fingerprint":
             how = rnd.randrange(3)
@@ -402,6 +406,16 @@ class Mutator:
                 else:
                     a[off:off + 4] = struct.pack(">f", rnd.choice(FLOAT32_SPECIAL))
             return Mutant(bytes(a), op, ACCEPT if fresh else ANY)
+        if op == "out_of_range":
+            slots = [(o, 8) for o in lay.doubles] + [(o, 4) for o in lay.floats]
+            if not slots:
+                return self._apply("bitflip", b, cls, orig)
+            off, w = rnd.choice(slots)
+            if w == 8:
+                a[off:off + 8] = struct.pack(">d", rnd.choice(OUT_OF_RANGE_DOUBLE))
+            else:
+                a[off:off + 4] = struct.pack(">f", rnd.choice(OUT_OF_RANGE_FLOAT))
+            return Mutant(bytes(a), op, wire.Reject.OUT_OF_RANGE if fresh else ANY)
         raise AssertionError(op)
 
 

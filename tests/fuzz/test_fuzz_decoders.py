@@ -201,10 +201,11 @@ def test_fuzz_wire_decode(pool) -> None:
             assert meets(m.expect, r), f"expected {m.expect}, got {r}"
             if msg is not None:
                 engine.assert_valid(msg, cls)
-            # check_finite=False relaxes finiteness only
+            # check_finite=False relaxes the value checks (finite, in range) only
             loose, lmsg = outcome(m.data, cls, check_finite=False)
-            if r == "accepted" or r is wire.Reject.NONFINITE:
-                assert loose == "accepted" or (r is wire.Reject.NONFINITE and loose is wire.Reject.ARRAY_SIZE), loose
+            value_rejects = (wire.Reject.NONFINITE, wire.Reject.OUT_OF_RANGE)
+            if r == "accepted" or r in value_rejects:
+                assert loose == "accepted" or (r in value_rejects and loose is wire.Reject.ARRAY_SIZE), loose
                 if lmsg is not None:
                     engine.assert_valid(lmsg, cls, finite=False)
             else:
