@@ -91,6 +91,8 @@ class LcmRunner:
         self.remote = remote_channels()
         self._delayed: list[tuple[float, int, str, bytes]] = []
         self._now_utime = 0
+        self._last_outputs: list[tuple[str, bytes]] = []
+        self._last_step_utime = -1
         for spec in node.inputs:
             sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
@@ -124,6 +126,12 @@ class LcmRunner:
             tick = wire.decode(data, msgs.sim_clock_t)
         except wire.DecodeError:
             self.clock_errors += 1
+            return
+        if int(tick.utime) == self._last_step_utime and self._last_outputs:
+            # The plant repeats a tick while it waits (someone restarted and missed it):
+            # say again what this node said at that tick, so the newcomer can step.
+            for ch, payload in self._last_outputs:
+                self.lc.publish(ch, payload)
             return
         if self.ticks and tick.utime <= self.ticks[-1]:
             return
@@ -245,7 +253,9 @@ class LcmRunner:
         start = time.perf_counter()
         if self.pre_step:
             self.pre_step(utime)
-        for channel, data in self.driver.step(utime):
+        self._last_outputs = self.driver.step(utime)
+        self._last_step_utime = utime
+        for channel, data in self._last_outputs:
             self.lc.publish(channel, data)
         if self.post_step:
             self.post_step(utime)

@@ -51,6 +51,8 @@ class ServiceParams:
     """Mission goal republish period [s]."""
     lockstep_timeout_s: float = 10.0
     """Longest wall-clock wait for a tick's commands before stepping without them [s]."""
+    tick_repeat_s: float = 0.5
+    """While waiting that long, SIM_CLOCK of the tick is repeated this often (wall) [s]."""
     transport_speed_m_s: float = 0.3
     """Commanded transport speed in the mission goal [m/s]."""
     quadrotor_height_m: float = 1.4
@@ -232,6 +234,7 @@ class SimPlantService:
 
     def _wait_commands(self, t: float, utime: int) -> None:
         deadline = time.monotonic() + self.params.lockstep_timeout_s
+        next_repeat = time.monotonic() + self.params.tick_repeat_s
         want_px4 = self._due(t, self.params.px4_link_period_s) and t >= self.mavlink_blocked_until
         while True:
             need_cmd = "LOW_CMD" not in self.dead and self.cmd_utime < utime
@@ -246,6 +249,13 @@ class SimPlantService:
                     self.dead.add("MAVLINK")
                 self.counters["lockstep_timeouts"] += 1
                 return
+            if time.monotonic() >= next_repeat:
+                # Still waiting: repeat the tick, so that a process started since (a restart)
+                # hears it and the others repeat their outputs of it (see LcmRunner._on_clock).
+                clock = msgs.sim_clock_t()
+                clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(self.params.tick_s), True
+                self.publish("SIM_CLOCK", clock)
+                next_repeat = time.monotonic() + self.params.tick_repeat_s
             if need_cmd:
                 self._handle(max(1, min(20, int(remaining * 1000))))
             if need_px4:
