@@ -127,13 +127,12 @@ class LcmRunner:
         except wire.DecodeError:
             self.clock_errors += 1
             return
-        if int(tick.utime) == self._last_step_utime and self._last_outputs:
-            # The plant repeats a tick while it waits (someone restarted and missed it):
-            # say again what this node said at that tick, so the newcomer can step.
+        newest = self.ticks[-1] if self.ticks else self._last_step_utime
+        if int(tick.utime) <= newest:
+            # The plant repeats a tick while it waits (a process restarted and missed it):
+            # say again the newest thing this node said, so the newcomer can step.
             for ch, payload in self._last_outputs:
                 self.lc.publish(ch, payload)
-            return
-        if self.ticks and tick.utime <= self.ticks[-1]:
             return
         self.ticks.append(int(tick.utime))
 

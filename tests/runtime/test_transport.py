@@ -45,7 +45,8 @@ from cabletow.runtime.driver import NodeDriver
 from tests.runtime.test_transport import burst, drain
 capacity = int(sys.argv[1])
 url = "udpm://239.255.76.67:7667?ttl=0"
-rx, tx = lcm.LCM(url), lcm.LCM(url)
+# A big kernel buffer on the receiver: the test is about LCM's queue, not the kernel's.
+rx, tx = lcm.LCM(url + "&recv_buf_size=4194304"), lcm.LCM(url)
 driver = NodeDriver(ToyFilter())
 sub = rx.subscribe(SIGNAL, driver.on_message)
 if capacity:
