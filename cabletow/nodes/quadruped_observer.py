@@ -76,9 +76,16 @@ class QuadrupedObserverNode(Node):
         force_world, _ = codec.contact_forces_from_msg(grf_msg)
         rot = quat_to_rot(np.asarray(base.quat_wxyz, float) / np.linalg.norm(base.quat_wxyz))
         est = self.observer.step(base, np.asarray(force_world).reshape(4, 3) @ rot)  # R^T f per foot
+        if not est.ok:
+            # A bad sample got through (or the estimate ran away): restart both observers from
+            # the next sample, keeping the last good estimate, and say so.
+            good = self.last
+            self.observer.obs_1.reset(tau0=None if good is None else good.tau_1)
+            self.observer.obs_2.reset(tau0=None if good is None else good.tau_2)
+            return self._hold(t, "estimate_out_of_bounds", "observer restarted from the last good estimate")
         self.last = est
-        self.fallback = "" if est.ok else "estimate_out_of_bounds"
-        return self._outputs(t, est, est.ok)
+        self.fallback = ""
+        return self._outputs(t, est, True)
 
     def _hold(self, t: float, fallback: str, detail: str) -> Outputs:
         self.fallback = fallback

@@ -16,6 +16,7 @@ import struct
 from dataclasses import dataclass
 
 from cabletow import msgs
+from cabletow.runtime import plausibility
 
 SOURCES_DIR = pathlib.Path(msgs.__file__).resolve().parent / "lcm"
 
@@ -175,6 +176,10 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
         raise DecodeError(Reject.TRAILING, f"{len(data) - buf.tell()} bytes after {cls.__name__}")
     # check_finite=False skips only the finiteness test: sizes are still checked in full
     _walk_check(msg, cls, check_finite)
+    if check_finite:
+        bad = plausibility.violation(msg)
+        if bad is not None:
+            raise DecodeError(Reject.OUT_OF_RANGE, bad)
     return msg
 
 

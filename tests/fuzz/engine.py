@@ -20,7 +20,7 @@ import struct
 from dataclasses import dataclass, field
 
 from cabletow import channels, msgs
-from cabletow.runtime import wire
+from cabletow.runtime import plausibility, wire
 
 INT_RANGES = {
     "int8_t": (-(2**7), 2**7 - 1),
@@ -95,8 +95,32 @@ def _array(shape: list[int], tname: str, rnd: random.Random, size: int):
     return [_array(shape[1:], tname, rnd, size) for _ in range(shape[0])]
 
 
+def _make_plausible(m) -> None:
+    """Bring a random message inside cabletow.runtime.plausibility's bounds (a valid sample)."""
+    name = type(m).__name__
+    for field in plausibility.UNIT_QUATERNIONS.get(name, ()):
+        q = getattr(m, field)
+        norm = math.sqrt(sum(x * x for x in q))
+        setattr(m, field, [x / norm for x in q] if norm > 1e-6 else [1.0, 0.0, 0.0, 0.0])
+    for field, (lo, hi) in plausibility.BOUNDS.get(name, {}).items():
+        setattr(m, field, _clip(getattr(m, field), lo, hi))
+
+
+def _clip(value, lo: float, hi: float):
+    if isinstance(value, list):
+        return [_clip(v, lo, hi) for v in value]
+    return min(max(value, lo), hi)
+
+
 def build(cls: type, rnd: random.Random, size: int):
-    """A random instance of ``cls``; every variable-length array gets ``size`` (or fewer) rows."""
+    """A random (plausible) instance of ``cls``; every variable-length array gets ``size`` (or
+    fewer) rows."""
+    m = _build(cls, rnd, size)
+    _make_plausible(m)
+    return m
+
+
+def _build(cls: type, rnd: random.Random, size: int):
     m = cls()
     sizes = {f: size if rnd.random() < 0.7 else rnd.randint(0, size) for f in size_fields(cls)}
     for name, tname, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
@@ -405,7 +429,8 @@ class Mutator:
                     a[off:off + 8] = struct.pack(">d", rnd.choice(FINITE_SPECIAL))
                 else:
                     a[off:off + 4] = struct.pack(">f", rnd.choice(FLOAT32_SPECIAL))
-            return Mutant(bytes(a), op, ACCEPT if fresh else ANY)
+            constrained = cls.__name__ in plausibility.BOUNDS or cls.__name__ in plausibility.UNIT_QUATERNIONS
+            return Mutant(bytes(a), op, ACCEPT if fresh and not constrained else ANY)
         if op == "out_of_range":
             slots = [(o, 8) for o in lay.doubles] + [(o, 4) for o in lay.floats]
             if not slots:

@@ -64,7 +64,7 @@ def test_exception_in_step_uses_safe_output_and_loop_survives() -> None:
     dut = make()
     dut.on_message(SIGNAL, signal(0, 0, 1.0))
     dut.step(0)
-    dut.on_message(SIGNAL, signal(10_000, 1, 1.0, p2=1e6))  # makes ToyFilter.step raise
+    dut.on_message(SIGNAL, signal(10_000, 1, 1.0, p2=5e3))  # plausible, but makes ToyFilter.step raise
     out = dut.step(10_000)
     assert dut.counters.exceptions == 1
     assert filtered_value(out) == 0.5  # safe output: held value

@@ -17,8 +17,12 @@ def sample_low_state() -> msgs.low_state_t:
 
 
 def test_round_trip_every_registered_type() -> None:
+    from cabletow.runtime import plausibility
     for mt in wire.registry().values():
-        data = mt.cls().encode()
+        m = mt.cls()
+        for field in plausibility.UNIT_QUATERNIONS.get(mt.cls.__name__, ()):
+            setattr(m, field, [1.0, 0.0, 0.0, 0.0])  # a default message holds no rotation
+        data = m.encode()
         assert isinstance(wire.decode(data, mt.cls), mt.cls)
         assert wire.decode(data).__class__ is mt.cls  # lookup by fingerprint
 
@@ -72,3 +76,20 @@ def test_variable_arrays_round_trip_and_oversized_count_is_truncated() -> None:
     bad = data[:idx] + (2**30).to_bytes(4, "big") + data[idx + 4:]
     with pytest.raises(wire.DecodeError):
         wire.decode(bad, msgs.point_cloud_t)
+
+
+def test_implausible_values_are_rejected_as_out_of_range() -> None:
+    from cabletow import msgs
+    m = msgs.base_state_t()
+    m.quat = [1.0, 0.0, 0.0, 0.0]
+    assert wire.decode(m.encode(), msgs.base_state_t)
+    m.v = [3000.0, 0.0, 0.0]  # a flipped exponent byte
+    with pytest.raises(wire.DecodeError) as err:
+        wire.decode(m.encode(), msgs.base_state_t)
+    assert err.value.reason is wire.Reject.OUT_OF_RANGE and "field v" in str(err.value)
+    m.v = [0.3, 0.0, 0.0]
+    m.quat = [1.0, 0.0, 0.5, 0.0]  # not a rotation
+    with pytest.raises(wire.DecodeError) as err:
+        wire.decode(m.encode(), msgs.base_state_t)
+    assert err.value.reason is wire.Reject.OUT_OF_RANGE
+    assert wire.decode(m.encode(), msgs.base_state_t, check_finite=False)  # replay/log tools read it
