@@ -17,8 +17,8 @@ def test_node_reproduces_its_recorded_outputs(log: str, node: str) -> None:
     path = DATA / f"{log}.mcap"
     assert path.exists(), f"missing golden log {path}: run python -m tests.replay.golden"
     (result,) = replay(str(path), [node])
+    assert not result.mismatches, "\n".join(str(m) for m in result.mismatches[:3])
     assert result.compared > 50, f"{node}: only {result.compared} outputs compared"
-    assert result.ok, "\n".join(str(m) for m in result.mismatches[:3])
 
 
 def test_a_one_line_controller_change_fails_with_a_readable_diff(monkeypatch) -> None:
