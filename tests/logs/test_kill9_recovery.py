@@ -187,7 +187,7 @@ def test_kill_9_recorder_and_publisher_then_recover(tmp_path) -> None:
 
     recorded: dict[tuple[str, int], int] = {}
     for topic, data, log_time in got:
-        msg = wire.decode(data, channels.type_of(topic))
+        msg = wire.decode(data, channels.type_of(topic), check_finite=False)  # structure, not physics
         key = (topic, int(msg.seq))
         assert key in sent_at, f"recorded a message that was never sent: {key}"
         assert data == payload(topic, key[1], int(msg.utime)), key  # byte for byte

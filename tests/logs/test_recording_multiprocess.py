@@ -129,11 +129,11 @@ def test_kill_9_leaves_recoverable_part_losing_at_most_1s(tmp_path):
     rep = tools.recover(part, tmp_path / "fixed.mcap")
     got = list(iter_lcm_messages(tmp_path / "fixed.mcap"))
     assert rep.messages == len(got) > 0
-    seqs = [wire.decode(m.data).seq for m in got if m.channel != helpers.UNKNOWN_PAYLOAD_CHANNEL]
+    seqs = [wire.decode(m.data, check_finite=False).seq for m in got if m.channel != helpers.UNKNOWN_PAYLOAD_CHANNEL]
     assert seqs == sorted(seqs)
     assert [(m.channel, m.data[:8]) for m in got][:3] == [
         (c, d[:8]) for c, d in (helpers.payload(i) for i in range(3))]
-    last_utime = max(wire.decode(m.data).utime for m in got
+    last_utime = max(wire.decode(m.data, check_finite=False).utime for m in got
                      if m.channel != helpers.UNKNOWN_PAYLOAD_CHANNEL)
     assert last_utime >= r["kill_us"] - 1_000_000, (r["kill_us"] - last_utime) / 1e6
 
