@@ -93,6 +93,8 @@ class LcmRunner:
         self._now_utime = 0
         self._last_outputs: list[tuple[str, bytes]] = []
         self._last_step_utime = -1
+        self._newest_tick = -1
+        """Newest SIM_CLOCK tick heard [us]; an older or equal one is a repeat."""
         for spec in node.inputs:
             sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
@@ -127,13 +129,13 @@ class LcmRunner:
         except wire.DecodeError:
             self.clock_errors += 1
             return
-        newest = self.ticks[-1] if self.ticks else self._last_step_utime
-        if int(tick.utime) <= newest:
+        if int(tick.utime) <= self._newest_tick:
             # The plant repeats a tick while it waits (a process restarted and missed it):
             # say again the newest thing this node said, so the newcomer can step.
             for ch, payload in self._last_outputs:
                 self.lc.publish(ch, payload)
             return
+        self._newest_tick = int(tick.utime)
         self.ticks.append(int(tick.utime))
 
     def _on_param(self, channel: str, data: bytes) -> None:
