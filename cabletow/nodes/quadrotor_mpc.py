@@ -303,6 +303,8 @@ class QuadrotorMpcNode(Node):
             return self._without_state(t, "non-finite quadrotor state")
         self.last_state = state
         goal = self.goal
+        if goal is None and self.mission.phase == Phase.IDLE and self._airborne(state):
+            return self._hover_until_goal(t, state)
         start = goal is not None and goal.phase == 1
         done = (goal is not None and goal.phase == 2) or self._check_arrived(t)
         if self.mission.phase == Phase.IDLE and start:
@@ -316,6 +318,23 @@ class QuadrotorMpcNode(Node):
         if out.reference == ReferenceMode.NONE:
             return self._ground(t, state, request)
         return self._fly(t, state, out, request)
+
+    def _airborne(self, state: QuadrotorState) -> bool:
+        return bool(state.armed and state.offboard and not state.landed
+                    and state.p_world[2] - self.mission.params.ground_z_m > self.mission.params.resume_min_height_m)
+
+    def _hover_until_goal(self, t: float, state: QuadrotorState) -> Outputs:
+        """A (re)started MPC in the air before the first mission goal (sent at 1 Hz): hold
+        altitude, carrying the observed pull, until the mission says what to do."""
+        cmd = self.mpc.hover_command(t, state)
+        est = self._usable_estimate()
+        if est is not None:
+            cmd = QuadrotorCommand(t, float(np.clip(cmd.thrust_accel - est.tau_2[2], self.mpc.u_min[0], self.mpc.u_max[0])),
+                                   cmd.body_rates)
+        self.source = SOURCE_HOVER
+        self.fallback = "hover_until_goal"
+        pred = _constant_velocity(t, self.params.mpc.dt_s, self.params.mpc.horizon, state.p_world, np.zeros(3))
+        return self._outputs(t, cmd, REQUEST_FLY, pred, "in flight without a mission goal yet")
 
     def _on_phase_change(self, old: Phase, new: Phase) -> None:
         if new == Phase.FOLLOW:

@@ -46,6 +46,10 @@ lockstep a late input means a slow machine (or a process being restarted, which 
 supervisor handles), not a lost one; waiting keeps the run identical whatever the load."""
 
 
+LAG_WAIT_S = 1.0
+"""Longest wall-clock wait for a ``lag`` input in lockstep [s] (see ``_wait_inputs``)."""
+
+
 def lockstep_timeout_default() -> float:
     return float(os.environ.get(LOCKSTEP_TIMEOUT_ENV, LOCKSTEP_TIMEOUT_S))
 
@@ -218,9 +222,16 @@ class LcmRunner:
             self._step(utime)
 
     def _wait_inputs(self, utime: int) -> None:
-        deadline = time.monotonic() + self.lockstep_timeout_s
+        start = time.monotonic()
+        deadline = start + self.lockstep_timeout_s
+        lag_channels = {i.channel for i in self.node.inputs if i.lag}
         while not self.stop_event.is_set():
             excused = self.dead | self.remote | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
+            if lag_channels and time.monotonic() - start > LAG_WAIT_S:
+                # A lag input comes from a node that first needs this node's previous output; a
+                # producer that has just been restarted never made it and waits for us: stop
+                # waiting for it (this step only; the node treats it as stale).
+                excused = excused | lag_channels
             missing = self.driver.missing(utime, excused)
             if not missing:
                 return
@@ -231,7 +242,7 @@ class LcmRunner:
                 self.log(f"{self.node.name}: lockstep wait timed out at t={utime / 1e6:.3f}s "
                          f"for {', '.join(missing)}; stepping without them")
                 return
-            self._handle(max(1, int(remaining * 1000)))
+            self._handle(max(1, min(int(remaining * 1000), 100)))
 
     def _run_host(self) -> None:
         period_us = to_utime(self.node.period_s)
