@@ -46,6 +46,10 @@ lockstep a late input means a slow machine (or a process being restarted, which 
 supervisor handles), not a lost one; waiting keeps the run identical whatever the load."""
 
 
+CLOCK_JUMP_US = 10_000_000
+"""A SIM_CLOCK tick further ahead of the newest than this is garbled, not time [us]."""
+CLOCK_RESTART_US = 1_000_000
+"""A tick further behind the newest than this starts a new timeline (plant restarted) [us]."""
 LAG_WAIT_S = 1.0
 """Longest wall-clock wait for a ``lag`` input in lockstep [s] (see ``_wait_inputs``)."""
 
@@ -133,13 +137,21 @@ class LcmRunner:
         except wire.DecodeError:
             self.clock_errors += 1
             return
-        if int(tick.utime) <= self._newest_tick:
+        utime = int(tick.utime)
+        newest = self._newest_tick
+        if newest >= 0 and utime == newest:
             # The plant repeats a tick while it waits (a process restarted and missed it):
             # say again the newest thing this node said, so the newcomer can step.
             for ch, payload in self._last_outputs:
                 self.lc.publish(ch, payload)
             return
-        self._newest_tick = int(tick.utime)
+        if newest >= 0 and newest - CLOCK_RESTART_US < utime < newest:
+            return  # an old tick (out of order): nothing to do
+        if newest >= 0 and utime > newest + CLOCK_JUMP_US:
+            self.clock_errors += 1  # no plant jumps that far ahead: a garbled clock
+            return
+        # (a tick far behind the newest: the plant was restarted; follow its new timeline)
+        self._newest_tick = utime
         self.ticks.append(int(tick.utime))
 
     def _on_param(self, channel: str, data: bytes) -> None:
