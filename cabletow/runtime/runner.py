@@ -239,12 +239,17 @@ class LcmRunner:
         lag_channels = {i.channel for i in self.node.inputs if i.lag}
         while not self.stop_event.is_set():
             excused = self.dead | self.remote | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
-            if lag_channels and time.monotonic() - start > LAG_WAIT_S:
-                # A lag input comes from a node that first needs this node's previous output; a
-                # producer that has just been restarted never made it and waits for us: stop
-                # waiting for it (this step only; the node treats it as stale).
-                excused = excused | lag_channels
             missing = self.driver.missing(utime, excused)
+            late_lag = [c for c in missing if c in lag_channels]
+            if late_lag and time.monotonic() - start > LAG_WAIT_S:
+                # A lag input comes from a node that first needs this node's previous output; a
+                # producer that has just been restarted (or does not exist) never made it and
+                # may be waiting for us: stop waiting for it until it is heard again.
+                self.dead.update(late_lag)
+                self.driver.counters.lockstep_timeouts += 1
+                self.log(f"{self.node.name}: no {', '.join(late_lag)} after {LAG_WAIT_S:g}s at "
+                         f"t={utime / 1e6:.3f}s; stepping without it until it is heard")
+                continue
             if not missing:
                 return
             remaining = deadline - time.monotonic()
