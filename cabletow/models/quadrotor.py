@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-GRAVITY_M_S2 = 9.81
+from cabletow.models.physics import GRAVITY_M_S2  # noqa: F401 (re-exported)
 """|g| [m/s^2], the paper's g = [0, 0, 9.81]."""
 
 

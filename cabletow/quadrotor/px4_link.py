@@ -751,7 +751,7 @@ def bench_px4_link_step(n: int = 5000) -> dict:
         inbound = [
             stamped(mavlink.MAVLink_attitude_quaternion_message(ms, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0)),
             stamped(mavlink.MAVLink_local_position_ned_message(ms, 0.0, 0.0, -1.5, 0.0, 0.0, 0.0)),
-            stamped(mavlink.MAVLink_highres_imu_message(ms * 1000, 0.0, 0.0, -9.81, 0.01, 0.0, 0.0,
+            stamped(mavlink.MAVLink_highres_imu_message(ms * 1000, 0.0, 0.0, -GRAVITY_M_S2, 0.01, 0.0, 0.0,
                                                         0, 0, 0, 0, 0, 0, 0, 63)),
         ]
         if k % 100 == 0:

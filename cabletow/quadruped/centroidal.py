@@ -35,11 +35,12 @@ import numpy as np
 import pinocchio as pin
 
 from cabletow.models import a1
+from cabletow.models.physics import GRAVITY_M_S2
 from cabletow.types import BaseState
 
 NX = 24
 NU = 24
-GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
+GRAVITY_WORLD = np.array([0.0, 0.0, -GRAVITY_M_S2])
 """Gravitational acceleration, world ENU [m/s^2]."""
 
 # Slices into x and u.
@@ -55,7 +56,7 @@ class CentroidalParams:
 
     include_transport_term: bool = False
     """Add ``-omega x v`` to (1d) (exact body-frame kinematics) [-]. Default: the paper's form."""
-    gravity_m_s2: float = 9.81
+    gravity_m_s2: float = GRAVITY_M_S2
     """Magnitude of gravity [m/s^2], bounds (9.7, 9.9)."""
 
 

@@ -15,10 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from cabletow.models import a1
+from cabletow.models.physics import GRAVITY_M_S2  # noqa: F401 (re-exported)
 from cabletow.types import BaseState
-
-GRAVITY_M_S2 = 9.81
-"""Standard gravity [m/s^2] (pinocchio's model uses its own 9.81 default)."""
 
 
 @functools.cache

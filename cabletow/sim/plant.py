@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from cabletow.models import a1
+from cabletow.models.physics import GRAVITY_M_S2
 from cabletow.sim import world as W
 from cabletow.types import LowCommand, LowState, QuadrotorState
 
@@ -729,7 +730,7 @@ def bench_sim_step(n_steps: int = 2000, seed: int = 0) -> dict:
     wp = W.WorldParams(terrain="blocks", walls=(W.Wall(),))
     plant = Plant(wp, seed)
     qm = wp.quadrotor
-    plant.apply_quadrotor_wrench(qm.mass_kg * 9.81, np.zeros(3))
+    plant.apply_quadrotor_wrench(qm.mass_kg * GRAVITY_M_S2, np.zeros(3))
     times = np.zeros(n_steps)
     cpu = np.zeros(n_steps)
     for i in range(n_steps):
