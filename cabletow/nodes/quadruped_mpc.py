@@ -24,10 +24,9 @@ import numpy as np
 from cabletow import codec
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
 from cabletow.quadruped.mission import TowMission, TowMissionParams
-from cabletow.quadruped.mpc import MpcCommand, QuadrupedMpc, QuadrupedMpcParams, stand_plan
-from cabletow.quadruped.centroidal import P, TH, V, base_from_state, rot_zyx
+from cabletow.quadruped.mpc import MpcCommand, QuadrupedMpc, QuadrupedMpcParams, predicted_com, stand_plan
+from cabletow.quadruped.centroidal import base_from_state
 from cabletow.runtime.node import Inbox, Input, Node, Outputs
-from cabletow.types import PredictedTrajectory
 
 BASE_STATE, OBSERVER, OBSTACLES, GOAL = "BASE_STATE", "QUADRUPED_OBSERVER", "OBSTACLES", "MISSION_GOAL"
 QUADROTOR_TRAJECTORY, PLAN, TRAJECTORY = "QUADROTOR_TRAJECTORY", "QUADRUPED_PLAN", "QUADRUPED_TRAJECTORY"
@@ -162,7 +161,7 @@ class QuadrupedMpcNode(Node):
                 self.mpc.consecutive_failures <= self.params.mpc.max_shift_failures
             source = SOURCE_SHIFTED if shifted else SOURCE_STAND
             self.fallback = "shifted_plan" if shifted else "stand_plan"
-            pred = _predicted_com(plan)
+            pred = predicted_com(plan)
         return self._outputs(t, plan, source, pred, res.status if not res.ok else "")
 
     def _outputs(self, t: float, plan, source: int, pred, detail: str) -> Outputs:
@@ -181,16 +180,10 @@ class QuadrupedMpcNode(Node):
             return {}  # never had a state: nothing sensible to stand on
         base = base_from_state(self.mpc.model, last.x[0], np.zeros(12), t)
         plan = stand_plan(base, t, self.mpc.model, self.params.mpc.horizon_n, self.params.mpc.dt_s)
-        return self._outputs(t, plan, SOURCE_STAND, _predicted_com(plan), reason)
+        return self._outputs(t, plan, SOURCE_STAND, predicted_com(plan), reason)
 
     def status_values(self) -> dict[str, float]:
         return {"solve_ms": self.solve_ms, "iterations": float(self.iterations),
                 "failures": float(self.n_failures),
                 "mission_state": float(("wait", "form_up", "tow", "arrived").index(self.mission_state)),
                 "p_ref_x_m": float(self.p_ref[0]), "p_ref_y_m": float(self.p_ref[1])}
-
-
-def _predicted_com(plan) -> PredictedTrajectory:
-    """The CoM trajectory of a (fallback) plan, in the exchange's form."""
-    v = np.stack([rot_zyx(x[TH]) @ x[V] for x in plan.x])
-    return PredictedTrajectory(t0=plan.t0, dt=plan.dt, p_world=plan.x[:, P].copy(), v_world=v)

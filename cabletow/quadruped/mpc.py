@@ -206,6 +206,12 @@ def plan_force_world(plan: QuadrupedPlan, k: int) -> np.ndarray:
     return plan.u[k, :12].reshape(4, 3) @ rot.T
 
 
+def predicted_com(plan: QuadrupedPlan) -> PredictedTrajectory:
+    """The plan's CoM trajectory (world positions and velocities), as sent to the quadrotor."""
+    v_world = np.stack([rot_zyx(x[TH]) @ x[V] for x in plan.x])
+    return PredictedTrajectory(t0=plan.t0, dt=plan.dt, p_world=plan.x[:, P].copy(), v_world=v_world)
+
+
 def shifted_plan(plan: QuadrupedPlan, t: float) -> QuadrupedPlan:
     """The plan re-based to start at t [s]: knots shifted by round((t - t0)/dt), last knot
     repeated (with zero joint velocity and the last contact set)."""
@@ -672,8 +678,7 @@ class QuadrupedMpc:
         plan = QuadrupedPlan(t0=float(t), dt=dt, x=xsol, u=usol, contact=contact.copy(),
                              foot_pos_world=foot_ref_pos, foot_vel_world=foot_ref_vel)
         self.last_plan = plan
-        v_world = np.stack([rot_zyx(xsol[k, TH]) @ xsol[k, V] for k in range(n + 1)])
-        pred = PredictedTrajectory(t0=float(t), dt=dt, p_world=xsol[:, P].copy(), v_world=v_world)
+        pred = predicted_com(plan)
         max_slack = float(np.max(z[self.nxv + self.nuv:], initial=0.0))
         return MpcResult(True, status, plan, pred, iters, residual, cost, max_slack)
 
