@@ -28,6 +28,8 @@ CHANNELS: dict[str, type] = {
     "QUADROTOR_OBSERVER": msgs.quadrotor_observer_t,
     "QUADROTOR_COMMAND": msgs.quadrotor_command_t,
     "QUADROTOR_TRAJECTORY": msgs.predicted_trajectory_t,
+    "PX4_MAVLINK_RX": msgs.mavlink_frames_t,   # px4_link's MAVLink traffic, for the log and replay
+    "PX4_MAVLINK_TX": msgs.mavlink_frames_t,
     # mission and operations
     "MISSION_GOAL": msgs.mission_goal_t,
     "PARAM_REQUEST": msgs.param_request_t,

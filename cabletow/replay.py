@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
-from cabletow import channels, nodes
+from cabletow import channels, msgs, nodes
 from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
@@ -66,9 +66,16 @@ def field_diff(a: bytes, b: bytes, channel: str) -> str:
     except wire.DecodeError as exc:
         return f"  (undecodable: {exc})"
     lines = []
+    if cls is msgs.mavlink_frames_t:  # show the MAVLink messages that differ, not raw bytes
+        from cabletow.quadrotor.px4_link import describe_frames
+        fa, fb = describe_frames(bytes(ma.data)), describe_frames(bytes(mb.data))
+        lines += [f"  frame {i}: replayed {a} != recorded {b}"
+                  for i, (a, b) in enumerate(zip(fa, fb)) if a != b]
+        if len(fa) != len(fb):
+            lines.append(f"  replayed {len(fa)} frames, recorded {len(fb)}")
     for name in cls.__slots__:
         va, vb = getattr(ma, name), getattr(mb, name)
-        if _norm(va) != _norm(vb):
+        if repr(_norm(va)) != repr(_norm(vb)):  # repr: -0.0 and 0.0 differ in the bytes too
             lines.append(f"  {name}: replayed {_short(va)} != recorded {_short(vb)}")
     return "\n".join(lines) or "  (same fields, different encoding)"
 
@@ -97,6 +104,7 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
     result = NodeReplay(name)
     inputs = set(driver.inputs)
     outputs = set(node.outputs)
+    boundary = set(getattr(node, "boundary_inputs", ()))
     # (kind, utime, channel, data) in log order; kind "in" = an input, "out" = a recorded output.
     events: list[tuple[str, int, str, bytes]] = []
     for channel, data in log:
@@ -127,6 +135,9 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
                     break
                 continue
             driver.on_message(channel, data)
+        for channel, data in recorded[utime]:
+            if channel in boundary:  # what the node got outside LCM this step (px4_link's MAVLink)
+                node.replay_feed(channel, wire.decode(data, channels.type_of(channel), check_finite=False))
         produced = driver.step(utime)
         result.steps += 1
         for (ch_a, data_a), (ch_b, data_b) in zip(produced, recorded[utime]):
@@ -145,8 +156,8 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
 
 
 def nodes_in_log(meta: dict[str, dict[str, str]]) -> list[str]:
-    """Nodes of the log that can be replayed from it (px4_link's MAVLink inputs are not in an
-    LCM log: its node says ``replayable = False``)."""
+    """Nodes of the log that can be replayed from it (a node whose inputs are not all in the
+    log says ``replayable = False``)."""
     out = []
     for name in sorted(meta.get(PARAMS_METADATA, {})):
         if name in nodes.REGISTRY and getattr(_node_class(name), "replayable", True):

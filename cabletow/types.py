@@ -77,6 +77,16 @@ class BaseState:
     contact: np.ndarray
     """Estimated foot contact (4,) bool, Unitree order."""
 
+    def extrapolated(self, t: float) -> "BaseState":
+        """This state carried to time ``t`` [s] at its present velocities: what an estimator
+        publishes for a tick whose sensor sample was lost (a few ms; contacts held)."""
+        from cabletow.math.so3 import Exp, quat_to_rot, rot_to_quat
+
+        dt = float(t) - self.t
+        rot = quat_to_rot(np.asarray(self.quat_wxyz, dtype=float)) @ Exp(np.asarray(self.omega_body) * dt)
+        return BaseState(float(t), rot_to_quat(rot), self.p_world + self.v_world * dt, self.v_world.copy(),
+                         self.omega_body.copy(), self.q + self.dq * dt, self.dq.copy(), self.contact.copy())
+
 
 @dataclass(frozen=True)
 class QuadrupedPlan:

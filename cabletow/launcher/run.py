@@ -136,7 +136,7 @@ class Launcher:
         self.progress.write(f"cabletow sim: {text}")
 
     def _publish_fault(self, m: msgs.fault_event_t) -> None:
-        self.lc.publish("FAULT_EVENT", m.encode())
+        self.lc.publish("FAULT_EVENT", wire.encode(m))
 
     def _on_clock(self, channel: str, data: bytes) -> None:
         try:

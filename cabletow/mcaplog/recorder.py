@@ -27,6 +27,7 @@ from collections.abc import Callable
 
 import lcm
 
+from cabletow.runtime import wire
 from cabletow.runtime.netns import in_private_netns
 from cabletow.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, McapLcmWriter
 
@@ -228,7 +229,7 @@ def _publish_paced(url: str, rate_hz: float, n: int, channel: str = "BASE_STATE"
     for i in range(n):
         msg.seq = i
         msg.utime = i
-        lc.publish(channel, msg.encode())
+        lc.publish(channel, wire.encode(msg))
         if i % 20 == 19:
             target = t0 + (i + 1) * period
             while True:
@@ -334,7 +335,7 @@ def bench_recorder_memq(n: int = 100_000) -> dict:
     from cabletow import msgs
 
     lc = lcm.LCM("memq://")
-    data = msgs.base_state_t().encode()
+    data = wire.encode(msgs.base_state_t())
     with tempfile.TemporaryDirectory() as d:
         rec = Recorder(lc, McapLcmWriter(os.path.join(d, "m.mcap")), queue_capacity=n + 10)
         for _ in range(n):

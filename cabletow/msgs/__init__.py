@@ -12,6 +12,7 @@ from .fault_event_t import fault_event_t as fault_event_t
 from .ground_truth_t import ground_truth_t as ground_truth_t
 from .low_cmd_t import low_cmd_t as low_cmd_t
 from .low_state_t import low_state_t as low_state_t
+from .mavlink_frames_t import mavlink_frames_t as mavlink_frames_t
 from .mission_goal_t import mission_goal_t as mission_goal_t
 from .node_status_t import node_status_t as node_status_t
 from .obstacle_list_t import obstacle_list_t as obstacle_list_t

@@ -10,11 +10,11 @@ import struct
 class base_state_t(object):
     """ Estimated floating-base state of the A1, channel BASE_STATE (500 Hz, quadruped_estimator). """
 
-    __slots__ = ["utime", "seq", "quat", "rpy", "p", "v", "omega", "q", "dq", "contact"]
+    __slots__ = ["utime", "seq", "quat", "rpy", "p", "v", "omega", "q", "dq", "contact", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean", "int32_t"]
 
-    __dimensions__ = [None, None, [4], [3], [3], [3], [3], [12], [12], [4]]
+    __dimensions__ = [None, None, [4], [3], [3], [3], [3], [12], [12], [4], None]
 
     def __init__(self):
         self.utime = 0
@@ -73,6 +73,12 @@ class base_state_t(object):
         LCM Type: boolean[4]
         """
 
+        self.crc = 0
+        """
+        estimated foot contact, FR, FL, RR, RL [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -90,6 +96,7 @@ class base_state_t(object):
         buf.write(struct.pack('>12d', *self.q[:12]))
         buf.write(struct.pack('>12d', *self.dq[:12]))
         buf.write(struct.pack('>4b', *self.contact[:4]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -113,12 +120,13 @@ class base_state_t(object):
         self.q = struct.unpack('>12d', buf.read(96))
         self.dq = struct.unpack('>12d', buf.read(96))
         self.contact = [bool(x) for x in struct.unpack('>4b', buf.read(4))]
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if base_state_t in parents: return 0
-        tmphash = (0xb25e79aa2f0c35a6) & 0xffffffffffffffff
+        tmphash = (0x7e26c201e36afa51) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class contact_forces_t(object):
     (500 Hz, quadruped_wbc): the f_i that the quadruped observer's (7b), (7c) need.
     """
 
-    __slots__ = ["utime", "seq", "force", "contact"]
+    __slots__ = ["utime", "seq", "force", "contact", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "double", "boolean", "int32_t"]
 
-    __dimensions__ = [None, None, [12], [4]]
+    __dimensions__ = [None, None, [12], [4], None]
 
     def __init__(self):
         self.utime = 0
@@ -40,6 +40,12 @@ class contact_forces_t(object):
         LCM Type: boolean[4]
         """
 
+        self.crc = 0
+        """
+        feet in stance for this solve, FR, FL, RR, RL [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -51,6 +57,7 @@ class contact_forces_t(object):
         buf.write(struct.pack(">qq", self.utime, self.seq))
         buf.write(struct.pack('>12d', *self.force[:12]))
         buf.write(struct.pack('>4b', *self.contact[:4]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -68,12 +75,13 @@ class contact_forces_t(object):
         self.utime, self.seq = struct.unpack(">qq", buf.read(16))
         self.force = struct.unpack('>12d', buf.read(96))
         self.contact = [bool(x) for x in struct.unpack('>4b', buf.read(4))]
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if contact_forces_t in parents: return 0
-        tmphash = (0xa172f3f2c9e8b24d) & 0xffffffffffffffff
+        tmphash = (0x980927a7c7ad6ee7) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

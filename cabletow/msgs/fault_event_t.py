@@ -10,11 +10,11 @@ import struct
 class fault_event_t(object):
     """ An injected fault or the stack's reaction to one, channel FAULT_EVENT (launcher and nodes). """
 
-    __slots__ = ["utime", "seq", "spec", "kind", "process", "detail"]
+    __slots__ = ["utime", "seq", "spec", "kind", "process", "detail", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "string", "string", "string"]
+    __typenames__ = ["int64_t", "int64_t", "string", "string", "string", "string", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -49,6 +49,12 @@ class fault_event_t(object):
         LCM Type: string
         """
 
+        self.crc = 0
+        """
+        human-readable description [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -74,6 +80,7 @@ class fault_event_t(object):
         buf.write(struct.pack('>I', len(__detail_encoded)+1))
         buf.write(__detail_encoded)
         buf.write(b"\0")
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -97,12 +104,13 @@ class fault_event_t(object):
         self.process = buf.read(__process_len)[:-1].decode('utf-8', 'replace')
         __detail_len = struct.unpack('>I', buf.read(4))[0]
         self.detail = buf.read(__detail_len)[:-1].decode('utf-8', 'replace')
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if fault_event_t in parents: return 0
-        tmphash = (0xc3f5bd96effbd51c) & 0xffffffffffffffff
+        tmphash = (0x71c2c3e141b3094e) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -15,11 +15,11 @@ class ground_truth_t(object):
     controllers never subscribe to it.
     """
 
-    __slots__ = ["utime", "seq", "n_bodies", "bodies", "n_cables", "cables", "foot_contact", "push_force", "wind_force", "payload_mass", "quadruped_fell", "quadrotor_crashed"]
+    __slots__ = ["utime", "seq", "n_bodies", "bodies", "n_cables", "cables", "foot_contact", "push_force", "wind_force", "payload_mass", "quadruped_fell", "quadrotor_crashed", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "cabletow.msgs.body_pose_t", "int32_t", "cabletow.msgs.cable_state_t", "boolean", "double", "double", "double", "boolean", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "int32_t", "cabletow.msgs.body_pose_t", "int32_t", "cabletow.msgs.cable_state_t", "boolean", "double", "double", "double", "boolean", "boolean", "int32_t"]
 
-    __dimensions__ = [None, None, None, ["n_bodies"], None, ["n_cables"], [4], [3], [3], None, None, None]
+    __dimensions__ = [None, None, None, ["n_bodies"], None, ["n_cables"], [4], [3], [3], None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -82,6 +82,12 @@ class ground_truth_t(object):
         LCM Type: boolean
         """
 
+        self.crc = 0
+        """
+        quadrotor hit something hard or flipped [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -101,7 +107,7 @@ class ground_truth_t(object):
         buf.write(struct.pack('>4b', *self.foot_contact[:4]))
         buf.write(struct.pack('>3d', *self.push_force[:3]))
         buf.write(struct.pack('>3d', *self.wind_force[:3]))
-        buf.write(struct.pack(">dbb", self.payload_mass, self.quadruped_fell, self.quadrotor_crashed))
+        buf.write(struct.pack(">dbbi", self.payload_mass, self.quadruped_fell, self.quadrotor_crashed, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -130,13 +136,14 @@ class ground_truth_t(object):
         self.payload_mass = struct.unpack(">d", buf.read(8))[0]
         self.quadruped_fell = bool(struct.unpack('b', buf.read(1))[0])
         self.quadrotor_crashed = bool(struct.unpack('b', buf.read(1))[0])
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if ground_truth_t in parents: return 0
         newparents = parents + [ground_truth_t]
-        tmphash = (0x8f3be6037a2228b3+ cabletow.msgs.body_pose_t._get_hash_recursive(newparents)+ cabletow.msgs.cable_state_t._get_hash_recursive(newparents)) & 0xffffffffffffffff
+        tmphash = (0x5240db755cda45f7+ cabletow.msgs.body_pose_t._get_hash_recursive(newparents)+ cabletow.msgs.cable_state_t._get_hash_recursive(newparents)) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

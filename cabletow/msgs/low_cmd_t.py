@@ -14,11 +14,11 @@ class low_cmd_t(object):
     clamped to the motor limits. Joint order: Unitree (FR, FL, RR, RL; hip, thigh, calf).
     """
 
-    __slots__ = ["utime", "seq", "tau_ff", "q_des", "dq_des", "kp", "kd"]
+    __slots__ = ["utime", "seq", "tau_ff", "q_des", "dq_des", "kp", "kd", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "int32_t"]
 
-    __dimensions__ = [None, None, [12], [12], [12], [12], [12]]
+    __dimensions__ = [None, None, [12], [12], [12], [12], [12], None]
 
     def __init__(self):
         self.utime = 0
@@ -59,6 +59,12 @@ class low_cmd_t(object):
         LCM Type: double[12]
         """
 
+        self.crc = 0
+        """
+        velocity gain [N.m.s/rad]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -73,6 +79,7 @@ class low_cmd_t(object):
         buf.write(struct.pack('>12d', *self.dq_des[:12]))
         buf.write(struct.pack('>12d', *self.kp[:12]))
         buf.write(struct.pack('>12d', *self.kd[:12]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -93,12 +100,13 @@ class low_cmd_t(object):
         self.dq_des = struct.unpack('>12d', buf.read(96))
         self.kp = struct.unpack('>12d', buf.read(96))
         self.kd = struct.unpack('>12d', buf.read(96))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if low_cmd_t in parents: return 0
-        tmphash = (0x55adb9be20aa4aeb) & 0xffffffffffffffff
+        tmphash = (0xbd284bd6509e588a) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

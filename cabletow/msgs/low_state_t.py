@@ -14,11 +14,11 @@ class low_state_t(object):
     each (hip, thigh, calf).
     """
 
-    __slots__ = ["utime", "seq", "imu_quat", "imu_gyro", "imu_accel", "q", "dq", "tau_est", "foot_force", "motor_mode"]
+    __slots__ = ["utime", "seq", "imu_quat", "imu_gyro", "imu_accel", "q", "dq", "tau_est", "foot_force", "motor_mode", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "int8_t", "int32_t"]
 
-    __dimensions__ = [None, None, [4], [3], [3], [12], [12], [12], [4], None]
+    __dimensions__ = [None, None, [4], [3], [3], [12], [12], [12], [4], None, None]
 
     def __init__(self):
         self.utime = 0
@@ -77,6 +77,12 @@ class low_state_t(object):
         LCM Type: int8_t
         """
 
+        self.crc = 0
+        """
+        0 = commanded (tau_ff + PD), 1 = damping (command timeout) [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -93,7 +99,7 @@ class low_state_t(object):
         buf.write(struct.pack('>12d', *self.dq[:12]))
         buf.write(struct.pack('>12d', *self.tau_est[:12]))
         buf.write(struct.pack('>4d', *self.foot_force[:4]))
-        buf.write(struct.pack(">b", self.motor_mode))
+        buf.write(struct.pack(">bi", self.motor_mode, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -116,13 +122,13 @@ class low_state_t(object):
         self.dq = struct.unpack('>12d', buf.read(96))
         self.tau_est = struct.unpack('>12d', buf.read(96))
         self.foot_force = struct.unpack('>4d', buf.read(32))
-        self.motor_mode = struct.unpack(">b", buf.read(1))[0]
+        self.motor_mode, self.crc = struct.unpack(">bi", buf.read(5))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if low_state_t in parents: return 0
-        tmphash = (0xe19f083c7f1ca3de) & 0xffffffffffffffff
+        tmphash = (0xa24a48c1159ad3f4) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class mission_goal_t(object):
     mission/launcher): where the payload should go and how the pair should travel.
     """
 
-    __slots__ = ["utime", "seq", "payload_goal", "speed", "formation_offset", "quadrotor_height", "phase"]
+    __slots__ = ["utime", "seq", "payload_goal", "speed", "formation_offset", "quadrotor_height", "phase", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "int8_t", "int32_t"]
 
-    __dimensions__ = [None, None, [3], None, [3], None, None]
+    __dimensions__ = [None, None, [3], None, [3], None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -58,6 +58,12 @@ class mission_goal_t(object):
         LCM Type: int8_t
         """
 
+        self.crc = 0
+        """
+        0 = wait, 1 = go (form up and tow), 2 = stop and land [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -70,7 +76,7 @@ class mission_goal_t(object):
         buf.write(struct.pack('>3d', *self.payload_goal[:3]))
         buf.write(struct.pack(">d", self.speed))
         buf.write(struct.pack('>3d', *self.formation_offset[:3]))
-        buf.write(struct.pack(">db", self.quadrotor_height, self.phase))
+        buf.write(struct.pack(">dbi", self.quadrotor_height, self.phase, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -89,13 +95,13 @@ class mission_goal_t(object):
         self.payload_goal = struct.unpack('>3d', buf.read(24))
         self.speed = struct.unpack(">d", buf.read(8))[0]
         self.formation_offset = struct.unpack('>3d', buf.read(24))
-        self.quadrotor_height, self.phase = struct.unpack(">db", buf.read(9))
+        self.quadrotor_height, self.phase, self.crc = struct.unpack(">dbi", buf.read(13))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if mission_goal_t in parents: return 0
-        tmphash = (0x39255faba1f66a55) & 0xffffffffffffffff
+        tmphash = (0x839a1f1e71fcfe79) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class node_status_t(object):
     what lcm-spy and the log show about why a node did what it did.
     """
 
-    __slots__ = ["utime", "seq", "process", "pid", "state", "fallback", "steps", "rate_hz", "step_p50_ms", "step_p99_ms", "step_max_ms", "deadline_misses", "received", "decode_errors", "nonfinite", "stale", "seq_gaps", "lockstep_timeouts", "exceptions", "fallbacks", "n_values", "keys", "values"]
+    __slots__ = ["utime", "seq", "process", "pid", "state", "fallback", "steps", "rate_hz", "step_p50_ms", "step_p99_ms", "step_max_ms", "deadline_misses", "received", "decode_errors", "nonfinite", "stale", "seq_gaps", "lockstep_timeouts", "exceptions", "fallbacks", "n_values", "keys", "values", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "int32_t", "int8_t", "string", "int64_t", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int32_t", "string", "double"]
+    __typenames__ = ["int64_t", "int64_t", "string", "int32_t", "int8_t", "string", "int64_t", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int32_t", "string", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, ["n_values"], ["n_values"]]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, ["n_values"], ["n_values"], None]
 
     def __init__(self):
         self.utime = 0
@@ -154,6 +154,12 @@ class node_status_t(object):
         LCM Type: double[n_values]
         """
 
+        self.crc = 0
+        """
+        their values [unit in the key's name]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -179,6 +185,7 @@ class node_status_t(object):
             buf.write(__keys_encoded)
             buf.write(b"\0")
         buf.write(struct.pack('>%dd' % self.n_values, *self.values[:self.n_values]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -205,12 +212,13 @@ class node_status_t(object):
             __keys_len = struct.unpack('>I', buf.read(4))[0]
             self.keys.append(buf.read(__keys_len)[:-1].decode('utf-8', 'replace'))
         self.values = struct.unpack('>%dd' % self.n_values, buf.read(self.n_values * 8))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if node_status_t in parents: return 0
-        tmphash = (0x8d9d6791b716c4b5) & 0xffffffffffffffff
+        tmphash = (0x3b07f78e7ce581d0) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

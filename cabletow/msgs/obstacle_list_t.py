@@ -10,11 +10,11 @@ import struct
 class obstacle_list_t(object):
     """ Local obstacle map p_o of (9d), (10d), channel OBSTACLES (10 Hz, quadruped_estimator). """
 
-    __slots__ = ["utime", "seq", "n", "center", "radius"]
+    __slots__ = ["utime", "seq", "n", "center", "radius", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int32_t", "double", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, ["n", 3], ["n"]]
+    __dimensions__ = [None, None, None, ["n", 3], ["n"], None]
 
     def __init__(self):
         self.utime = 0
@@ -43,6 +43,12 @@ class obstacle_list_t(object):
         LCM Type: double[n]
         """
 
+        self.crc = 0
+        """
+        radius of each obstacle's bounding circle in x-y [m]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -55,6 +61,7 @@ class obstacle_list_t(object):
         for i0 in range(self.n):
             buf.write(struct.pack('>3d', *self.center[i0][:3]))
         buf.write(struct.pack('>%dd' % self.n, *self.radius[:self.n]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -74,12 +81,13 @@ class obstacle_list_t(object):
         for i0 in range(self.n):
             self.center.append(struct.unpack('>3d', buf.read(24)))
         self.radius = struct.unpack('>%dd' % self.n, buf.read(self.n * 8))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if obstacle_list_t in parents: return 0
-        tmphash = (0x8bc1d0e75760e4c0) & 0xffffffffffffffff
+        tmphash = (0x29c80d97f1be4ab2) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class odometry_pose_t(object):
     QUADROTOR_ODOM (~50 Hz).
     """
 
-    __slots__ = ["utime", "seq", "robot", "p", "quat", "position_std"]
+    __slots__ = ["utime", "seq", "robot", "p", "quat", "position_std", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int8_t", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int8_t", "double", "double", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, [3], [4], None]
+    __dimensions__ = [None, None, None, [3], [4], None, None]
 
     def __init__(self):
         self.utime = 0
@@ -52,6 +52,12 @@ class odometry_pose_t(object):
         LCM Type: double
         """
 
+        self.crc = 0
+        """
+        1-sigma position noise [m]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -63,7 +69,7 @@ class odometry_pose_t(object):
         buf.write(struct.pack(">qqb", self.utime, self.seq, self.robot))
         buf.write(struct.pack('>3d', *self.p[:3]))
         buf.write(struct.pack('>4d', *self.quat[:4]))
-        buf.write(struct.pack(">d", self.position_std))
+        buf.write(struct.pack(">di", self.position_std, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -81,13 +87,13 @@ class odometry_pose_t(object):
         self.utime, self.seq, self.robot = struct.unpack(">qqb", buf.read(17))
         self.p = struct.unpack('>3d', buf.read(24))
         self.quat = struct.unpack('>4d', buf.read(32))
-        self.position_std = struct.unpack(">d", buf.read(8))[0]
+        self.position_std, self.crc = struct.unpack(">di", buf.read(12))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if odometry_pose_t in parents: return 0
-        tmphash = (0xb34ac91e773af142) & 0xffffffffffffffff
+        tmphash = (0x225011609865d9eb) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

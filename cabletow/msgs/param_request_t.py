@@ -10,11 +10,11 @@ import struct
 class param_request_t(object):
     """ Live parameter tuning request (MIT Cheetah control-parameter style), channel PARAM_REQUEST. """
 
-    __slots__ = ["utime", "seq", "process", "action", "name", "value"]
+    __slots__ = ["utime", "seq", "process", "action", "name", "value", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "int8_t", "string", "double"]
+    __typenames__ = ["int64_t", "int64_t", "string", "int8_t", "string", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -49,6 +49,12 @@ class param_request_t(object):
         LCM Type: double
         """
 
+        self.crc = 0
+        """
+        new value for set [unit of the parameter]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -67,7 +73,7 @@ class param_request_t(object):
         buf.write(struct.pack('>I', len(__name_encoded)+1))
         buf.write(__name_encoded)
         buf.write(b"\0")
-        buf.write(struct.pack(">d", self.value))
+        buf.write(struct.pack(">di", self.value, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -88,13 +94,13 @@ class param_request_t(object):
         self.action = struct.unpack(">b", buf.read(1))[0]
         __name_len = struct.unpack('>I', buf.read(4))[0]
         self.name = buf.read(__name_len)[:-1].decode('utf-8', 'replace')
-        self.value = struct.unpack(">d", buf.read(8))[0]
+        self.value, self.crc = struct.unpack(">di", buf.read(12))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if param_request_t in parents: return 0
-        tmphash = (0xc86ae4cd4ccfcd45) & 0xffffffffffffffff
+        tmphash = (0xf72cea0cb42a05d9) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

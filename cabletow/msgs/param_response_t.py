@@ -10,11 +10,11 @@ import struct
 class param_response_t(object):
     """ Live parameter tuning response, channel PARAM_RESPONSE. """
 
-    __slots__ = ["utime", "seq", "process", "ok", "error", "n", "names", "values", "min_values", "max_values"]
+    __slots__ = ["utime", "seq", "process", "ok", "error", "n", "names", "values", "min_values", "max_values", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "boolean", "string", "int32_t", "string", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "string", "boolean", "string", "int32_t", "string", "double", "double", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, ["n"], ["n"], ["n"], ["n"]]
+    __dimensions__ = [None, None, None, None, None, None, ["n"], ["n"], ["n"], ["n"], None]
 
     def __init__(self):
         self.utime = 0
@@ -73,6 +73,12 @@ class param_response_t(object):
         LCM Type: double[n]
         """
 
+        self.crc = 0
+        """
+        upper bounds [unit of each parameter]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -100,6 +106,7 @@ class param_response_t(object):
         buf.write(struct.pack('>%dd' % self.n, *self.values[:self.n]))
         buf.write(struct.pack('>%dd' % self.n, *self.min_values[:self.n]))
         buf.write(struct.pack('>%dd' % self.n, *self.max_values[:self.n]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -128,12 +135,13 @@ class param_response_t(object):
         self.values = struct.unpack('>%dd' % self.n, buf.read(self.n * 8))
         self.min_values = struct.unpack('>%dd' % self.n, buf.read(self.n * 8))
         self.max_values = struct.unpack('>%dd' % self.n, buf.read(self.n * 8))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if param_response_t in parents: return 0
-        tmphash = (0x6b045655ac4b33c7) & 0xffffffffffffffff
+        tmphash = (0x2d2b0380a6626e41) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class point_cloud_t(object):
     standing in for the robots' solid-state lidars).
     """
 
-    __slots__ = ["utime", "seq", "robot", "origin", "n", "points"]
+    __slots__ = ["utime", "seq", "robot", "origin", "n", "points", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int8_t", "double", "int32_t", "float"]
+    __typenames__ = ["int64_t", "int64_t", "int8_t", "double", "int32_t", "float", "int32_t"]
 
-    __dimensions__ = [None, None, None, [3], None, ["n", 3]]
+    __dimensions__ = [None, None, None, [3], None, ["n", 3], None]
 
     def __init__(self):
         self.utime = 0
@@ -52,6 +52,12 @@ class point_cloud_t(object):
         LCM Type: float[n][3]
         """
 
+        self.crc = 0
+        """
+        hit points, world ENU (registered, as LIO outputs them) [m]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -65,6 +71,7 @@ class point_cloud_t(object):
         buf.write(struct.pack(">i", self.n))
         for i0 in range(self.n):
             buf.write(struct.pack('>3f', *self.points[i0][:3]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -85,12 +92,13 @@ class point_cloud_t(object):
         self.points = []
         for i0 in range(self.n):
             self.points.append(struct.unpack('>3f', buf.read(12)))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if point_cloud_t in parents: return 0
-        tmphash = (0xb4b1238323c4b36d) & 0xffffffffffffffff
+        tmphash = (0xf3076758ce4ba181) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

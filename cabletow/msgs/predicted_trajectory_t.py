@@ -13,11 +13,11 @@ class predicted_trajectory_t(object):
     Channels QUADRUPED_TRAJECTORY (predicted CoM) and QUADROTOR_TRAJECTORY (body centre).
     """
 
-    __slots__ = ["utime", "seq", "robot", "t0_utime", "dt", "n", "p", "v"]
+    __slots__ = ["utime", "seq", "robot", "t0_utime", "dt", "n", "p", "v", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int8_t", "int64_t", "double", "int32_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int8_t", "int64_t", "double", "int32_t", "double", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, ["n", 3], ["n", 3]]
+    __dimensions__ = [None, None, None, None, None, None, ["n", 3], ["n", 3], None]
 
     def __init__(self):
         self.utime = 0
@@ -64,6 +64,12 @@ class predicted_trajectory_t(object):
         LCM Type: double[n][3]
         """
 
+        self.crc = 0
+        """
+        velocities, world ENU [m/s]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -77,6 +83,7 @@ class predicted_trajectory_t(object):
             buf.write(struct.pack('>3d', *self.p[i0][:3]))
         for i0 in range(self.n):
             buf.write(struct.pack('>3d', *self.v[i0][:3]))
+        buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -98,12 +105,13 @@ class predicted_trajectory_t(object):
         self.v = []
         for i0 in range(self.n):
             self.v.append(struct.unpack('>3d', buf.read(24)))
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if predicted_trajectory_t in parents: return 0
-        tmphash = (0x6eb195c8a8aa182d) & 0xffffffffffffffff
+        tmphash = (0xec3dcf0cc02f1793) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

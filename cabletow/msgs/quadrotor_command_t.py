@@ -13,11 +13,11 @@ class quadrotor_command_t(object):
     px4_link), plus the mission's requests to the autopilot.
     """
 
-    __slots__ = ["utime", "seq", "thrust_accel", "body_rates", "request", "source"]
+    __slots__ = ["utime", "seq", "thrust_accel", "body_rates", "request", "source", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "int8_t", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "int8_t", "int8_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, [3], None, None]
+    __dimensions__ = [None, None, None, [3], None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -52,6 +52,12 @@ class quadrotor_command_t(object):
         LCM Type: int8_t
         """
 
+        self.crc = 0
+        """
+        0 = fresh solve, 1 = previous solution shifted, 2 = hover [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -62,7 +68,7 @@ class quadrotor_command_t(object):
     def _encode_one(self, buf):
         buf.write(struct.pack(">qqd", self.utime, self.seq, self.thrust_accel))
         buf.write(struct.pack('>3d', *self.body_rates[:3]))
-        buf.write(struct.pack(">bb", self.request, self.source))
+        buf.write(struct.pack(">bbi", self.request, self.source, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -79,13 +85,13 @@ class quadrotor_command_t(object):
         self = quadrotor_command_t()
         self.utime, self.seq, self.thrust_accel = struct.unpack(">qqd", buf.read(24))
         self.body_rates = struct.unpack('>3d', buf.read(24))
-        self.request, self.source = struct.unpack(">bb", buf.read(2))
+        self.request, self.source, self.crc = struct.unpack(">bbi", buf.read(6))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadrotor_command_t in parents: return 0
-        tmphash = (0xb5c33f84bf17d0f7) & 0xffffffffffffffff
+        tmphash = (0x38f07aefe9bab20f) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class quadrotor_observer_t(object):
     tau_1^q of (2a) by (6a)/(7a), and the same structure on (2b) for tau_2^q.
     """
 
-    __slots__ = ["utime", "seq", "tau_1", "tau_2", "p_hat", "v_hat", "enabled", "valid"]
+    __slots__ = ["utime", "seq", "tau_1", "tau_2", "p_hat", "v_hat", "enabled", "valid", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "boolean", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "boolean", "boolean", "int32_t"]
 
-    __dimensions__ = [None, None, [3], [3], [3], [3], None, None]
+    __dimensions__ = [None, None, [3], [3], [3], [3], None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -64,6 +64,12 @@ class quadrotor_observer_t(object):
         LCM Type: boolean
         """
 
+        self.crc = 0
+        """
+        false: inputs were stale/non-finite, estimate held [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -77,7 +83,7 @@ class quadrotor_observer_t(object):
         buf.write(struct.pack('>3d', *self.tau_2[:3]))
         buf.write(struct.pack('>3d', *self.p_hat[:3]))
         buf.write(struct.pack('>3d', *self.v_hat[:3]))
-        buf.write(struct.pack(">bb", self.enabled, self.valid))
+        buf.write(struct.pack(">bbi", self.enabled, self.valid, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -99,12 +105,13 @@ class quadrotor_observer_t(object):
         self.v_hat = struct.unpack('>3d', buf.read(24))
         self.enabled = bool(struct.unpack('b', buf.read(1))[0])
         self.valid = bool(struct.unpack('b', buf.read(1))[0])
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadrotor_observer_t in parents: return 0
-        tmphash = (0x2a9ab6310177f9f3) & 0xffffffffffffffff
+        tmphash = (0x579e7282feab7314) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class quadruped_observer_t(object):
     tau_1 of (1c) by (6b)/(7b) and tau_2 of (1d) by (6c)/(7c).
     """
 
-    __slots__ = ["utime", "seq", "tau_1", "tau_2", "force_world", "omega_hat", "v_hat", "enabled", "valid"]
+    __slots__ = ["utime", "seq", "tau_1", "tau_2", "force_world", "omega_hat", "v_hat", "enabled", "valid", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "boolean", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "boolean", "boolean", "int32_t"]
 
-    __dimensions__ = [None, None, [3], [3], [3], [3], [3], None, None]
+    __dimensions__ = [None, None, [3], [3], [3], [3], [3], None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -70,6 +70,12 @@ class quadruped_observer_t(object):
         LCM Type: boolean
         """
 
+        self.crc = 0
+        """
+        false: inputs were stale/non-finite, estimate held [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -84,7 +90,7 @@ class quadruped_observer_t(object):
         buf.write(struct.pack('>3d', *self.force_world[:3]))
         buf.write(struct.pack('>3d', *self.omega_hat[:3]))
         buf.write(struct.pack('>3d', *self.v_hat[:3]))
-        buf.write(struct.pack(">bb", self.enabled, self.valid))
+        buf.write(struct.pack(">bbi", self.enabled, self.valid, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -107,12 +113,13 @@ class quadruped_observer_t(object):
         self.v_hat = struct.unpack('>3d', buf.read(24))
         self.enabled = bool(struct.unpack('b', buf.read(1))[0])
         self.valid = bool(struct.unpack('b', buf.read(1))[0])
+        self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadruped_observer_t in parents: return 0
-        tmphash = (0xd6e8e397709fda0c) & 0xffffffffffffffff
+        tmphash = (0x57475bd20f07f5b5) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -17,11 +17,11 @@ class quadruped_plan_t(object):
     joint velocities [rad/s].
     """
 
-    __slots__ = ["utime", "seq", "t0_utime", "dt", "n", "x", "x_final", "u", "contact", "foot_pos", "foot_vel", "p_ref", "source"]
+    __slots__ = ["utime", "seq", "t0_utime", "dt", "n", "x", "x_final", "u", "contact", "foot_pos", "foot_vel", "p_ref", "source", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "int32_t", "double", "double", "double", "boolean", "double", "double", "double", "int8_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "int32_t", "double", "double", "double", "boolean", "double", "double", "double", "int8_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, ["n", 24], [24], ["n", 24], ["n", 4], ["n", 12], ["n", 12], [3], None]
+    __dimensions__ = [None, None, None, None, None, ["n", 24], [24], ["n", 24], ["n", 4], ["n", 12], ["n", 12], [3], None, None]
 
     def __init__(self):
         self.utime = 0
@@ -98,6 +98,12 @@ class quadruped_plan_t(object):
         LCM Type: int8_t
         """
 
+        self.crc = 0
+        """
+        0 = fresh solve, 1 = previous plan shifted, 2 = safe stand [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -119,7 +125,7 @@ class quadruped_plan_t(object):
         for i0 in range(self.n):
             buf.write(struct.pack('>12d', *self.foot_vel[i0][:12]))
         buf.write(struct.pack('>3d', *self.p_ref[:3]))
-        buf.write(struct.pack(">b", self.source))
+        buf.write(struct.pack(">bi", self.source, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -152,13 +158,13 @@ class quadruped_plan_t(object):
         for i0 in range(self.n):
             self.foot_vel.append(struct.unpack('>12d', buf.read(96)))
         self.p_ref = struct.unpack('>3d', buf.read(24))
-        self.source = struct.unpack(">b", buf.read(1))[0]
+        self.source, self.crc = struct.unpack(">bi", buf.read(5))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadruped_plan_t in parents: return 0
-        tmphash = (0x8b08c15ee15b6969) & 0xffffffffffffffff
+        tmphash = (0xb34146fe8f764192) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class sim_clock_t(object):
     the time master in simulation.
     """
 
-    __slots__ = ["utime", "seq", "tick_us", "lockstep", "realtime_factor"]
+    __slots__ = ["utime", "seq", "tick_us", "lockstep", "realtime_factor", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "boolean", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "boolean", "double", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -46,6 +46,12 @@ class sim_clock_t(object):
         LCM Type: double
         """
 
+        self.crc = 0
+        """
+        sim time / wall time over the last second [-]
+        LCM Type: int32_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -54,7 +60,7 @@ class sim_clock_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqbd", self.utime, self.seq, self.tick_us, self.lockstep, self.realtime_factor))
+        buf.write(struct.pack(">qqqbdi", self.utime, self.seq, self.tick_us, self.lockstep, self.realtime_factor, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -71,13 +77,13 @@ class sim_clock_t(object):
         self = sim_clock_t()
         self.utime, self.seq, self.tick_us = struct.unpack(">qqq", buf.read(24))
         self.lockstep = bool(struct.unpack('b', buf.read(1))[0])
-        self.realtime_factor = struct.unpack(">d", buf.read(8))[0]
+        self.realtime_factor, self.crc = struct.unpack(">di", buf.read(12))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_clock_t in parents: return 0
-        tmphash = (0x1df06f9ac3c6f527) & 0xffffffffffffffff
+        tmphash = (0xdb82da51ac3a5b00) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -22,6 +22,11 @@ Outputs:
   ``link.offboard_prestream_s`` of stream.
   FAULT_EVENT on every fallback transition, and ``detected`` when the autopilot denies a
   command (COMMAND_ACK) or a request is given up after its retries.
+  PX4_MAVLINK_RX / PX4_MAVLINK_TX: the raw MAVLink frames received before / sent after the
+  step. They put the MAVLink side into the log: the replay feeds the recorded RX frames back
+  (``boundary_inputs``) and compares the state and the TX frames, so px4_link's conversions
+  (NED/FRD <-> ENU/FLU, thrust <-> throttle, mode logic) are regression-tested like every node.
+  The node packs its own frames (its ids, its sequence numbers): what it logs is what is sent.
 
 Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.stale_command_s``
 while airborne: hover throttle, zero rates), ``land_request`` (still stale after
@@ -40,11 +45,12 @@ from dataclasses import dataclass, field, replace
 
 from cabletow import channels, codec, msgs
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
-from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams
+from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams, mavlink_codec, parse_frames
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
 
 STATE, COMMAND = "QUADROTOR_STATE", "QUADROTOR_COMMAND"
-assert STATE in channels.CHANNELS and COMMAND in channels.CHANNELS
+MAVLINK_RX, MAVLINK_TX = "PX4_MAVLINK_RX", "PX4_MAVLINK_TX"
+assert all(c in channels.CHANNELS for c in (STATE, COMMAND, MAVLINK_RX, MAVLINK_TX))
 
 REQUEST_NONE, REQUEST_FLY, REQUEST_LAND, REQUEST_DISARM = 0, 1, 2, 3
 
@@ -53,6 +59,13 @@ def event(t: float, kind: str, process: str, detail: str) -> msgs.fault_event_t:
     m = msgs.fault_event_t()
     m.utime = to_utime(t)
     m.kind, m.process, m.detail, m.spec = kind, process, detail, ""
+    return m
+
+
+def frames_msg(frames: list[bytes]) -> msgs.mavlink_frames_t:
+    m = msgs.mavlink_frames_t()
+    m.data = b"".join(frames)
+    m.n_bytes, m.n_frames = len(m.data), len(frames)
     return m
 
 
@@ -82,9 +95,9 @@ class Px4LinkNodeParams:
 
 class Px4LinkNode(Node):
     name = "px4_link"
-    replayable = False
-    """Its MAVLink input is not on LCM, so an LCM log alone cannot replay it."""
-    outputs = (STATE, FAULT_EVENT)
+    outputs = (STATE, FAULT_EVENT, MAVLINK_RX, MAVLINK_TX)
+    boundary_inputs = (MAVLINK_RX,)
+    """Outputs that record an input from outside LCM: replay hands them back (replay_feed)."""
     tunable = ("calibrate", "calibration_duration_s")
 
     def __init__(self, params: Px4LinkNodeParams = Px4LinkNodeParams()):
@@ -95,7 +108,10 @@ class Px4LinkNode(Node):
         self.logic = Px4LinkLogic(params.link)
         self.events = FallbackEvents(self.name)
         self._inbound: list = []
-        self._outbound: list = []
+        self._outbound: list[bytes] = []
+        link = params.link
+        self._codec = mavlink_codec(link.system_id, link.component_id)
+        """Packs what this node sends; parses recorded frames in a replay."""
         self.last_output: LinkOutput | None = None
         self.calibrated_s = 0.0
         self._calibration_active = False
@@ -112,10 +128,20 @@ class Px4LinkNode(Node):
         """MAVLink messages received by the shell since the last step (any order)."""
         self._inbound.extend(messages)
 
-    def take_outbound(self) -> list:
-        """The MAVLink messages the last step produced, for the shell to send (then cleared)."""
+    def take_outbound(self) -> list[bytes]:
+        """The MAVLink frames the last step produced, packed, for the shell to send (then cleared)."""
         out, self._outbound = self._outbound, []
         return out
+
+    def replay_feed(self, channel: str, msg: msgs.mavlink_frames_t) -> None:
+        """Replay: the frames a recorded step received, in place of the shell's socket."""
+        if channel == MAVLINK_RX:
+            self.feed(parse_frames(self._codec, bytes(msg.data))[0])
+
+    def _send(self, messages: list) -> list[bytes]:
+        frames = [m.pack(self._codec) for m in messages]
+        self._outbound.extend(frames)
+        return frames
 
     # ------------------------------------------------------------------ calibration
     def _start_calibration(self) -> None:
@@ -169,7 +195,7 @@ class Px4LinkNode(Node):
             for m in out.messages:
                 if m.get_type() == "SET_ATTITUDE_TARGET":
                     m.time_boot_ms = ms
-        self._outbound.extend(out.messages)
+        sent = self._send(out.messages)
         st = out.status
         self._advance_calibration(t, st)
         self._t_prev = t
@@ -191,6 +217,10 @@ class Px4LinkNode(Node):
         self.fallback = fallback
 
         result: Outputs = {}
+        if inbound:
+            result[MAVLINK_RX] = frames_msg([m.get_msgbuf() for m in inbound])
+        if sent:
+            result[MAVLINK_TX] = frames_msg(sent)
         detected = self._detections(t, st)
         if out.state is not None:
             main, sub = self.logic.mode
@@ -224,7 +254,7 @@ class Px4LinkNode(Node):
         for m in out.messages:
             if m.get_type() == "SET_ATTITUDE_TARGET":
                 m.time_boot_ms = ms
-        self._outbound.extend(out.messages)
+        self._send(out.messages)
         events = self.events.update(t, self.fallback, reason)
         return {FAULT_EVENT: events} if events else {}
 

@@ -128,6 +128,9 @@ class QuadrotorObserverNode(Node):
         if state_msg is None:
             return self._hold(t, "hold_estimate", "no fresh quadrotor state")
         state = codec.quadrotor_state_from_msg(state_msg)
+        if self.last is not None and self.last.valid and state.t <= self.last.t:
+            # No new state this tick (lost on the way): nothing to observe, the estimate stands.
+            return self._outputs(t, self.last)
         self.in_air = bool(state.armed and not state.landed)
         if self.params.reset_on_ground and not self.in_air:
             self.observer.reset()

@@ -5,8 +5,13 @@ forward by the estimated velocity over its latency (the pose is stamped with the
 valid for). Each point cloud updates the local obstacle map, published on OBSTACLES as the
 MPCs' p_o of (9d), (10d). The quadrotor is a cooperating robot, not an obstacle: cloud points
 within ``other_robot_radius_m`` of its position (from its predicted trajectory) are removed
-before mapping, or each robot's MPC would flee the other's own body. Safe behaviour: with a stale or rejected LOW_STATE nothing is
-published (downstream nodes see BASE_STATE go stale and take their own fallbacks).
+before mapping, or each robot's MPC would flee the other's own body.
+
+A tick whose LOW_STATE was lost (or rejected) still gets a BASE_STATE: the last estimate carried
+forward at its velocities, for up to ``low_state_max_age_s``; consumers then never see a hole
+or a repeated stamp in a 500 Hz stream for one lost packet. Safe behaviour: with LOW_STATE
+stale beyond that, nothing is published (downstream nodes see BASE_STATE go stale and take
+their own fallbacks).
 """
 
 from __future__ import annotations
@@ -30,7 +35,8 @@ class QuadrupedEstimatorNodeParams:
     period_s: float = 0.002
     """Step period = LOW_STATE period [s]."""
     low_state_max_age_s: float = 0.01
-    """Older LOW_STATE is stale: publish nothing [s]."""
+    """Older LOW_STATE is stale: publish nothing; until then lost samples are bridged by
+    extrapolating the last estimate [s]."""
     odom_max_age_s: float = 0.5
     """Odometry older than this is not fused [s]."""
     cloud_max_age_s: float = 0.5
@@ -61,16 +67,21 @@ class QuadrupedEstimatorNode(Node):
         self.map = ObstacleMap(params.obstacle_map)
         self.n_odom_fused = 0
         self.n_clouds = 0
+        self.n_extrapolated = 0
+        self._low_state_utime: int | None = None
 
     def step(self, t: float, inbox: Inbox) -> Outputs:
         ls_msg = inbox.get(LOW_STATE)
         if ls_msg is None:
             self.fallback = "no_low_state"
             return {}
+        if ls_msg.utime == self._low_state_utime:  # this tick's sample was lost: bridge it
+            return self._extrapolated(t)
+        self._low_state_utime = ls_msg.utime
         base = self.estimator.update_low_state(codec.low_state_from_msg(ls_msg))
         if not self.estimator.last_ok:
             self.fallback = "rejected_low_state"
-            return {}
+            return self._extrapolated(t)
         self.fallback = ""
         for odom in inbox.all(ODOM):
             stamp = from_utime(odom.utime)
@@ -93,10 +104,19 @@ class QuadrupedEstimatorNode(Node):
             out[OBSTACLES] = codec.obstacles_to_msg(stamp, obstacles)
         return out
 
+    def _extrapolated(self, t: float) -> Outputs:
+        last = self.estimator.estimate
+        if last is None or not 0.0 < t - last.t <= self.params.low_state_max_age_s:
+            return {}
+        self.n_extrapolated += 1
+        base = last.extrapolated(t)
+        return {BASE_STATE: codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))}
+
     def safe_output(self, t: float, reason: str) -> Outputs:
         return {}
 
     def status_values(self) -> dict[str, float]:
         return {"odom_fused": float(self.n_odom_fused), "clouds": float(self.n_clouds),
                 "rejected_samples": float(self.estimator.n_rejected),
+                "extrapolated_samples": float(self.n_extrapolated),
                 "ground_z_m": float(self.estimator.ground_z_m)}

@@ -70,6 +70,9 @@ class QuadrupedObserverNode(Node):
         if base_msg is None:
             return self._hold(t, "hold_estimate", "no base state")
         base = codec.base_state_from_msg(base_msg)
+        if self.last is not None and base.t <= self.last.t:
+            # No new state this tick (lost on the way): nothing to observe, keep the estimate.
+            return self._outputs(t, self.last, True)
         if grf_msg is None:
             # Before the WBC's first tick (or with it gone) the forces are unknown.
             return self._hold(t, "hold_estimate", "no contact forces")

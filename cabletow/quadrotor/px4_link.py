@@ -639,6 +639,29 @@ class Px4LinkLogic:
 
 
 # --------------------------------------------------------------------------- I/O shell
+def mavlink_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
+    """A pymavlink encoder/parser with our ids, tolerant of garbage (robust parsing)."""
+    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+    codec.robust_parsing = True
+    return codec
+
+
+def parse_frames(parser: mavlink.MAVLink, data: bytes) -> tuple[list, int]:
+    """(messages, number of bad frames) in ``data`` (one datagram, or frames back to back)."""
+    try:
+        decoded = parser.parse_buffer(data) or []
+    except Exception:  # noqa: BLE001 - pymavlink raises various errors on garbage
+        return [], 1
+    good = [m for m in decoded if m.get_type() != "BAD_DATA"]
+    return good, len(decoded) - len(good)
+
+
+def describe_frames(data: bytes) -> list[str]:
+    """One line per MAVLink message in ``data``: type and fields without the header (for diffs)."""
+    msgs, _ = parse_frames(mavlink_codec(0, 0), data)
+    return [f"{m.get_type()}{ {k: v for k, v in m.to_dict().items() if k != 'mavpackettype'} }" for m in msgs]
+
+
 class MavlinkConnection:
     """Non-blocking MAVLink-over-UDP endpoint (pymavlink codec on a plain socket).
 
@@ -655,9 +678,8 @@ class MavlinkConnection:
         self.sock.setblocking(False)
         self.remote = remote
         self.follow_sender = follow_sender and remote is None
-        self._encoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._decoder = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._decoder.robust_parsing = True
+        self._encoder = mavlink_codec(system_id, component_id)
+        self._decoder = mavlink_codec(system_id, component_id)
         self.rx_packets = 0
         self.tx_packets = 0
         self.decode_errors = 0
@@ -688,26 +710,20 @@ class MavlinkConnection:
             self.rx_packets += 1
             if self.follow_sender:
                 self.remote = addr
-            try:
-                decoded = self._decoder.parse_buffer(data) or []
-            except Exception:  # noqa: BLE001 - pymavlink raises various errors on garbage
-                self.decode_errors += 1
-                continue
-            for m in decoded:
-                if m.get_type() == "BAD_DATA":
-                    self.decode_errors += 1
-                else:
-                    msgs.append(m)
+            good, bad = parse_frames(self._decoder, data)
+            msgs += good
+            self.decode_errors += bad
         return msgs
 
     def send(self, msgs: list) -> int:
-        """Pack and send ``msgs`` to the remote; returns how many went out."""
+        """Send ``msgs`` to the remote: packed frames (bytes) as they are, pymavlink messages
+        packed with this endpoint's ids; returns how many went out."""
         if self.remote is None:
             return 0
         n = 0
         for m in msgs:
             try:
-                self.sock.sendto(m.pack(self._encoder), self.remote)
+                self.sock.sendto(m if isinstance(m, bytes) else m.pack(self._encoder), self.remote)
                 n += 1
             except Exception:  # noqa: BLE001 - a failed send is counted, never raised
                 self.send_errors += 1

@@ -9,6 +9,7 @@ from __future__ import annotations
 import lcm
 
 from cabletow import msgs
+from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import Node, to_utime
 
@@ -37,7 +38,7 @@ class Composition:
         clock = msgs.sim_clock_t()
         clock.utime, clock.seq, clock.tick_us, clock.lockstep = utime, self._seq, self.tick_us, True
         self._seq += 1
-        self.publish("SIM_CLOCK", clock.encode())
+        self.publish("SIM_CLOCK", wire.encode(clock))
         for d in self.drivers:
             if d.due(utime):
                 for channel, data in d.step(utime):

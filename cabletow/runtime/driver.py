@@ -193,7 +193,7 @@ class NodeDriver:
                     msg.utime = utime
                 msg.seq = self.out_seq[channel]
                 self.out_seq[channel] += 1
-                out.append((channel, msg.encode()))
+                out.append((channel, wire.encode(msg)))
         return out
 
     # -- status ----------------------------------------------------------------------------------

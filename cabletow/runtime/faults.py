@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,8 +115,12 @@ class TransportFaults:
         digest = hashlib.blake2b(data[:64] + channel.encode(), digest_size=8, key=str(self.seed).encode()).digest()
         return np.random.default_rng(int.from_bytes(digest, "little"))
 
-    def delayed_channels(self, t: float) -> set[str]:
-        return {f.target for f in self.faults if f.kind in ("delay", "drop") and f.active(t)}
+    def delayed_channels(self, t: float, channels: Iterable[str]) -> set[str]:
+        """Those of ``channels`` that an active delay fault holds back at ``t``: a lockstep
+        runner does not wait for them (they come later by design). A dropped message the
+        runner sees dropped (``apply`` returns nothing) and stops waiting for."""
+        active = [f for f in self.faults if f.kind == "delay" and f.active(t)]
+        return {c for c in channels if any(f.matches(c) for f in active)}
 
     def apply(self, channel: str, data: bytes, t: float) -> list[tuple[float, bytes]]:
         """Return [(deliver_at_s, payload)] for one received payload (empty = dropped)."""
@@ -163,7 +168,7 @@ def nan_fill(channel: str, data: bytes) -> bytes:
     except wire.DecodeError:
         return data
     _fill(msg)
-    return msg.encode()
+    return wire.encode(msg)
 
 
 def _fill(msg: object) -> None:

@@ -98,6 +98,9 @@ class LcmRunner:
         self.faults = TransportFaults.from_env()
         self.remote = remote_channels()
         self._delayed: list[tuple[float, int, str, bytes]] = []
+        self._lost_at: dict[str, int] = {}
+        """Input channel -> tick [us] at which a message of it was last lost here: dropped by the
+        fault injector or rejected at decode (garbled). Lockstep does not wait for it then."""
         self._now_utime = 0
         self._last_outputs: list[tuple[str, bytes]] = []
         self._last_step_utime = -1
@@ -114,7 +117,10 @@ class LcmRunner:
     def _on_input(self, channel: str, data: bytes) -> None:
         if self.faults:
             t = self._now_utime / 1e6
-            for deliver_at, payload in self.faults.apply(channel, data, t):
+            out = self.faults.apply(channel, data, t)
+            if not out:
+                self._lost_at[channel] = self._now_utime
+            for deliver_at, payload in out:
                 if deliver_at <= t:
                     self._deliver(channel, payload)
                 else:
@@ -125,6 +131,8 @@ class LcmRunner:
     def _deliver(self, channel: str, data: bytes) -> None:
         if self.driver.on_message(channel, data) is not None:
             self.dead.discard(channel)
+        else:
+            self._lost_at[channel] = self._now_utime
 
     def _release_delayed(self, utime: int) -> None:
         while self._delayed and self._delayed[0][0] <= utime / 1e6:
@@ -183,7 +191,7 @@ class LcmRunner:
             resp.ok = False
             resp.error = str(exc)
         resp.utime = self.ticks[-1] if self.ticks else 0
-        self.lc.publish("PARAM_RESPONSE", resp.encode())
+        self.lc.publish("PARAM_RESPONSE", wire.encode(resp))
 
     def _handle(self, timeout_ms: int) -> int:
         """lc.handle_timeout that survives a signal interrupting the wait (EINTR)."""
@@ -238,7 +246,11 @@ class LcmRunner:
         deadline = start + self.lockstep_timeout_s
         lag_channels = {i.channel for i in self.node.inputs if i.lag}
         while not self.stop_event.is_set():
-            excused = self.dead | self.remote | (self.faults.delayed_channels(utime / 1e6) if self.faults else set())
+            held = self.faults.delayed_channels(utime / 1e6, self.driver.inputs) if self.faults else set()
+            # an input whose message for this tick was dropped or garbled will not come: as on a
+            # lossy link, step without it (deterministic: the loss is seen, not timed out)
+            lost = {c for c, u in self._lost_at.items() if u >= utime}
+            excused = self.dead | self.remote | held | lost
             missing = self.driver.missing(utime, excused)
             late_lag = [c for c in missing if c in lag_channels]
             if late_lag and time.monotonic() - start > LAG_WAIT_S:
@@ -304,7 +316,7 @@ class LcmRunner:
             status.state = 0
         status.seq = self._status_seq
         self._status_seq += 1
-        self.lc.publish(channels.status_channel(self.node.name), status.encode())
+        self.lc.publish(channels.status_channel(self.node.name), wire.encode(status))
         self._timings_ms = []
         self._last_status_utime = utime
         self._steps_at_status, self._wall_at_status = steps, wall

@@ -2,7 +2,13 @@
 
 Every byte string that arrives from LCM, a log or a fuzzer goes through :func:`decode`, which
 rejects (with a typed reason, never a crash) wrong fingerprints, truncated messages, trailing
-garbage, out-of-range array sizes and non-finite numbers.
+garbage, out-of-range array sizes, a wrong checksum and non-finite numbers.
+
+Every message type published on its own ends with ``int32_t crc``: a CRC-32 of all the bytes
+before it (fingerprint included), as Unitree's LowCmd/LowState and every MAVLink frame carry
+one. LCM itself has none, and a payload garbled on the way (the UDP checksum is recomputed by
+whatever re-sends it, and is optional on IPv4) mostly still decodes to plausible numbers; the
+CRC turns such a payload into a counted rejection. Publishers encode with :func:`encode`.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import io
 import math
 import pathlib
 import struct
+import zlib
 from dataclasses import dataclass
 
 from cabletow import msgs
@@ -34,6 +41,7 @@ class Reject(enum.Enum):
     NONFINITE = "nonfinite"
     OUT_OF_RANGE = "out_of_range"
     MALFORMED = "malformed"
+    CHECKSUM = "checksum"
 
 
 class DecodeError(ValueError):
@@ -76,6 +84,37 @@ def registry() -> dict[str, MessageType]:
 @functools.cache
 def by_fingerprint() -> dict[bytes, MessageType]:
     return {t.fingerprint: t for t in registry().values()}
+
+
+CRC_FIELD = "crc"
+"""Name of the last field of every sealed type (see the module docstring)."""
+_CRC = struct.Struct(">I")
+
+
+def sealed(cls: type) -> bool:
+    """True when ``cls`` ends with the ``int32_t crc`` field (every top-level message type)."""
+    return bool(cls.__slots__) and cls.__slots__[-1] == CRC_FIELD and cls.__typenames__[-1] == "int32_t"
+
+
+def encode(msg: object) -> bytes:
+    """LCM-encode ``msg`` and set its trailing ``crc`` (the one way publishers encode)."""
+    data = msg.encode()  # type: ignore[attr-defined]
+    return seal(data) if sealed(type(msg)) else data
+
+
+def seal(data: bytes) -> bytes:
+    """``data`` (an encoded sealed message) with its last four bytes set to the CRC-32 of the
+    rest. Also what a test uses to play a sender that encodes bad values correctly."""
+    out = bytearray(data)
+    if len(out) >= _CRC.size:
+        _CRC.pack_into(out, len(out) - _CRC.size, zlib.crc32(memoryview(out)[:-_CRC.size]))
+    return bytes(out)
+
+
+def checksum_ok(data: bytes) -> bool:
+    """True when the last four bytes of ``data`` are the CRC-32 of the rest."""
+    return len(data) >= _CRC.size and \
+        _CRC.unpack_from(data, len(data) - _CRC.size)[0] == zlib.crc32(memoryview(data)[:-_CRC.size])
 
 
 def message_type(cls: type) -> MessageType:
@@ -174,6 +213,8 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
         raise DecodeError(Reject.MALFORMED, f"{cls.__name__}: {type(exc).__name__}: {exc}") from None
     if buf.tell() != len(data):
         raise DecodeError(Reject.TRAILING, f"{len(data) - buf.tell()} bytes after {cls.__name__}")
+    if sealed(cls) and not checksum_ok(data):
+        raise DecodeError(Reject.CHECKSUM, f"{cls.__name__}: crc does not match its bytes")
     # check_finite=False skips only the finiteness test: sizes are still checked in full
     _walk_check(msg, cls, check_finite)
     if check_finite:

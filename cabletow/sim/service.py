@@ -123,7 +123,7 @@ class SimPlantService:
     def publish(self, channel: str, msg) -> None:
         msg.seq = self.seq[channel]
         self.seq[channel] += 1
-        self.lc.publish(channel, msg.encode())
+        self.lc.publish(channel, wire.encode(msg))
 
     def _publish_fault(self, f, utime: int) -> None:
         m = msgs.fault_event_t()

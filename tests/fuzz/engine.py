@@ -145,7 +145,7 @@ def sample_pool(seed: int, per_type: int = 6) -> dict[type, list[bytes]]:
     for mt in sorted(wire.registry().values(), key=lambda t: t.name):
         top = MAX_ROWS.get(mt.cls.__name__, 24)
         sizes = [0, 1, 2, top // 4 + 1, top // 2 + 1, top][:per_type]
-        pool[mt.cls] = [build(mt.cls, rnd, s).encode() for s in sizes]
+        pool[mt.cls] = [wire.encode(build(mt.cls, rnd, s)) for s in sizes]
     return pool
 
 
@@ -213,7 +213,7 @@ def assert_valid(msg, cls: type, finite: bool = True) -> None:
     if finite:
         assert wire.is_finite(msg)
     _check_structure(msg, cls, finite)
-    again = wire.decode(msg.encode(), cls, check_finite=finite)  # re-encodes, and that decodes
+    again = wire.decode(wire.encode(msg), cls, check_finite=finite)  # re-encodes, and that decodes
     assert type(again) is cls
 
 
@@ -384,6 +384,12 @@ class Mutator:
             return Mutant(cls._get_packed_fingerprint() + body, op, ANY)
         raise AssertionError(op)
 
+    @staticmethod
+    def _sender(a: bytearray, cls: type) -> bytes:
+        """A field op plays a sender that encodes a bad value correctly, CRC included, so the
+        checks behind the CRC (sizes, finiteness, ranges) are what must catch it."""
+        return wire.seal(bytes(a)) if wire.sealed(cls) else bytes(a)
+
     def _field_op(self, op: str, b: bytes, cls: type, orig: bytes) -> Mutant:
         rnd = self.rnd
         lay = self.layout(orig, cls)
@@ -399,9 +405,9 @@ class Mutator:
             new = max(-(2**31), min(2**31 - 1, new))
             a[off:off + 4] = struct.pack(">i", new)
             if not fresh or new == old:
-                return Mutant(bytes(a), op, ANY)
+                return Mutant(self._sender(a, cls), op, ANY)
             # negative: rejected (array_size or the parse fails); more rows than bytes: truncated
-            return Mutant(bytes(a), op, REJECT if new < 0 or new > len(b) else ANY)
+            return Mutant(self._sender(a, cls), op, REJECT if new < 0 or new > len(b) else ANY)
         if op == "strlen":
             if not lay.strlens:
                 return self._apply("bitflip", b, cls, orig)
@@ -409,8 +415,8 @@ class Mutator:
             new = rnd.choice(INTERESTING_U32 + [old + 1, max(0, old - 1), rnd.randrange(2**32)])
             a[off:off + 4] = struct.pack(">I", new)
             if not fresh or new == old:
-                return Mutant(bytes(a), op, ANY)
-            return Mutant(bytes(a), op, wire.Reject.TRUNCATED if off + 4 + new > len(b) else ANY)
+                return Mutant(self._sender(a, cls), op, ANY)
+            return Mutant(self._sender(a, cls), op, wire.Reject.TRUNCATED if off + 4 + new > len(b) else ANY)
         if op == "nonfinite":
             slots = [(o, 8) for o in lay.doubles] + [(o, 4) for o in lay.floats]
             if not slots:
@@ -418,7 +424,7 @@ class Mutator:
             for _ in range(rnd.randint(1, 3)):
                 off, w = rnd.choice(slots)
                 a[off:off + w] = rnd.choice(NONFINITE_DOUBLE if w == 8 else NONFINITE_FLOAT)
-            return Mutant(bytes(a), op, wire.Reject.NONFINITE if fresh else ANY)
+            return Mutant(self._sender(a, cls), op, wire.Reject.NONFINITE if fresh else ANY)
         if op == "finite_special":
             slots = [(o, 8) for o in lay.doubles] + [(o, 4) for o in lay.floats]
             if not slots:
@@ -430,7 +436,7 @@ class Mutator:
                 else:
                     a[off:off + 4] = struct.pack(">f", rnd.choice(FLOAT32_SPECIAL))
             constrained = cls.__name__ in plausibility.BOUNDS or cls.__name__ in plausibility.UNIT_QUATERNIONS
-            return Mutant(bytes(a), op, ACCEPT if fresh and not constrained else ANY)
+            return Mutant(self._sender(a, cls), op, ACCEPT if fresh and not constrained else ANY)
         if op == "out_of_range":
             slots = [(o, 8) for o in lay.doubles] + [(o, 4) for o in lay.floats]
             if not slots:
@@ -440,7 +446,7 @@ class Mutator:
                 a[off:off + 8] = struct.pack(">d", rnd.choice(OUT_OF_RANGE_DOUBLE))
             else:
                 a[off:off + 4] = struct.pack(">f", rnd.choice(OUT_OF_RANGE_FLOAT))
-            return Mutant(bytes(a), op, wire.Reject.OUT_OF_RANGE if fresh else ANY)
+            return Mutant(self._sender(a, cls), op, wire.Reject.OUT_OF_RANGE if fresh else ANY)
         raise AssertionError(op)
 
 

@@ -155,12 +155,20 @@ def test_single_mutations_of_every_type_give_the_exact_reject(pool) -> None:
         step = max(1, len(data) // 1500)
         cases += [(data[:cut], wire.Reject.TRUNCATED) for cut in range(0, len(data), step)]
         cases += [(data + b"\x00", wire.Reject.TRAILING), (data + data, wire.Reject.TRAILING)]
+        # a sender that encodes NaN seals it correctly: the finiteness check must catch it ...
+        seal = wire.seal if wire.sealed(cls) else bytes
         for off in lay.doubles[:400]:
-            cases += [(data[:off] + bad + data[off + 8:], wire.Reject.NONFINITE)
+            cases += [(seal(data[:off] + bad + data[off + 8:]), wire.Reject.NONFINITE)
                       for bad in engine.NONFINITE_DOUBLE[:3]]
         for off in lay.floats[:400]:
-            cases += [(data[:off] + bad + data[off + 4:], wire.Reject.NONFINITE)
+            cases += [(seal(data[:off] + bad + data[off + 4:]), wire.Reject.NONFINITE)
                       for bad in engine.NONFINITE_FLOAT[:3]]
+        # ... while one flipped bit of a number on the way (still a plausible number) is the CRC's
+        if wire.sealed(cls):
+            for off in lay.doubles[:400]:
+                flipped = bytearray(data)
+                flipped[off + 7] ^= 0x01  # lowest mantissa bit: the value barely changes
+                cases.append((bytes(flipped), wire.Reject.CHECKSUM))
         for off, _ in lay.sizes:
             for bad in (-1, -(2**31), len(data) + 1, 2**31 - 1):
                 cases.append((data[:off] + bad.to_bytes(4, "big", signed=True) + data[off + 4:], REJECT))
@@ -307,7 +315,7 @@ def test_fuzz_node_driver_counts_every_rejection(pool) -> None:
                 dut.step(utime if rnd.random() < 0.9 else rnd.randint(-(2**40), 2**62))
                 steps += 1
                 status = dut.status_message(utime, os.getpid(), [0.1, 0.2], 100.0)
-                engine.assert_valid(wire.decode(status.encode(), msgs.node_status_t), msgs.node_status_t)
+                engine.assert_valid(wire.decode(wire.encode(status), msgs.node_status_t), msgs.node_status_t)
         except Exception as exc:
             raise AssertionError(fail_context("driver", i, cls, m.op, m.data)) from exc
     elapsed = time.perf_counter() - t0
@@ -337,7 +345,7 @@ def _param_requests(rnd: random.Random, n: int) -> list[bytes]:
         # "no.such" is the known runner bug below: it is fed, and tallied, not hidden
         q.name = rnd.choice(["gain", "gain", "", "nope", "gain.x", "no.such", "ümlaut"])
         q.value = rnd.choice([0.5, 3.0, -1.0, 11.0, 1e300])
-        out.append(q.encode())
+        out.append(wire.encode(q))
     return out
 
 
@@ -351,7 +359,7 @@ def known_param_bug_present() -> bool:
     runner = LcmRunner(FuzzSink(["LOW_STATE"]), lc=lcm.LCM("memq://"), log=lambda s: None)
     q = msgs.param_request_t()
     q.process, q.action, q.name, q.value = "*", 2, "no.such", 0.5
-    runner.lc.publish("PARAM_REQUEST", q.encode())
+    runner.lc.publish("PARAM_REQUEST", wire.encode(q))
     try:
         while runner.lc.handle_timeout(0) > 0:
             pass
@@ -441,7 +449,7 @@ def _run_runner_fuzz(pool, n: int, seed: str, with_faults: bool) -> dict:
             tick = msgs.sim_clock_t()
             tick.utime, tick.seq, tick.tick_us = tick_utime, tick_seq, 2000
             tick_seq += 1
-            channel, data, cls, op = "SIM_CLOCK", tick.encode(), msgs.sim_clock_t, "valid"
+            channel, data, cls, op = "SIM_CLOCK", wire.encode(tick), msgs.sim_clock_t, "valid"
         elif r < 0.13:
             channel = "PARAM_REQUEST"
             cls, data = msgs.param_request_t, rnd.choice(params)

@@ -35,7 +35,7 @@ def _reason(data: bytes, cls: type, **kw) -> wire.Reject:
 def _fault_event() -> bytes:
     m = msgs.fault_event_t()
     m.spec, m.kind, m.process, m.detail = "kill:quadruped_mpc@8", "injected", "launcher", "hello world"
-    return m.encode()
+    return wire.encode(m)
 
 
 @pytest.mark.parametrize("cut", [1, 2, 5, 11])
@@ -48,14 +48,15 @@ def test_payload_cut_inside_the_last_string_is_truncated(cut: int) -> None:
 @pytest.mark.parametrize("length", [13, 2**31, 2**32 - 1])
 def test_string_length_past_the_payload_is_truncated(length: int) -> None:
     data = _fault_event()
-    off = len(data) - len(b"hello world") - 1 - 4  # length prefix of the last string
+    off = len(data) - 4 - len(b"hello world") - 1 - 4  # length prefix of the last string (before crc)
     assert struct.unpack(">I", data[off:off + 4])[0] == 12
     bad = data[:off] + struct.pack(">I", length) + data[off + 4:]
     assert _reason(bad, msgs.fault_event_t) is wire.Reject.TRUNCATED
 
 
 def _with_size(data: bytes, off: int, value: int) -> bytes:
-    return data[:off] + struct.pack(">i", value) + data[off + 4:]
+    """A sender's bad size field, correctly sealed: the size check must catch it."""
+    return wire.seal(data[:off] + struct.pack(">i", value) + data[off + 4:])
 
 
 # (message, offset of its first array-size field in the encoding)
@@ -72,7 +73,7 @@ NEGATIVE_SIZE_CASES = {
 @pytest.mark.parametrize("value", [-1, -(2**31)])
 def test_negative_array_size_is_rejected(name: str, value: int) -> None:
     msg, off = NEGATIVE_SIZE_CASES[name]
-    data = msg.encode()
+    data = wire.encode(msg)
     assert struct.unpack(">i", data[off:off + 4])[0] == 0
     bad = _with_size(data, off, value)
     assert _reason(bad, type(msg)) is wire.Reject.ARRAY_SIZE
@@ -80,7 +81,7 @@ def test_negative_array_size_is_rejected(name: str, value: int) -> None:
 
 
 def test_ground_truth_negative_cable_count_is_rejected() -> None:
-    data = msgs.ground_truth_t().encode()
+    data = wire.encode(msgs.ground_truth_t())
     off = 8 + 8 + 8 + 4  # n_cables follows n_bodies when there are no bodies
     assert _reason(_with_size(data, off, -1), msgs.ground_truth_t) is wire.Reject.ARRAY_SIZE
 
@@ -88,7 +89,7 @@ def test_ground_truth_negative_cable_count_is_rejected() -> None:
 def test_check_finite_false_still_checks_array_sizes() -> None:
     cloud = msgs.point_cloud_t()
     cloud.origin = [math.nan, 0.0, 0.0]
-    data = cloud.encode()
+    data = wire.encode(cloud)
     assert wire.decode(data, msgs.point_cloud_t, check_finite=False).n == 0  # NaN allowed ...
     bad = _with_size(data, 8 + 17 + 24, -1)
     assert _reason(bad, msgs.point_cloud_t) is wire.Reject.NONFINITE
@@ -98,7 +99,7 @@ def test_check_finite_false_still_checks_array_sizes() -> None:
 def _signal(seq: int) -> bytes:
     m = msgs.odometry_pose_t()
     m.seq, m.quat = seq, [1.0, 0.0, 0.0, 0.0]
-    return m.encode()
+    return wire.encode(m)
 
 
 def test_status_saturates_seq_gaps_instead_of_failing_to_encode() -> None:
@@ -106,7 +107,7 @@ def test_status_saturates_seq_gaps_instead_of_failing_to_encode() -> None:
     for seq in (-(2**63), 2**63 - 1, -(2**63), 2**63 - 1):
         assert dut.on_message(SIGNAL, _signal(seq)) is not None
     assert dut.counters.seq_gaps > INT64_MAX  # the in-process counter keeps the exact sum
-    status = wire.decode(dut.status_message(0, 1, [], 0.0).encode(), msgs.node_status_t)
+    status = wire.decode(wire.encode(dut.status_message(0, 1, [], 0.0)), msgs.node_status_t)
     assert status.seq_gaps == INT64_MAX
 
 

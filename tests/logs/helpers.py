@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from cabletow.runtime.netns import in_private_netns
+from cabletow.runtime import wire
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -48,16 +49,16 @@ def payload(i: int, utime: int | None = None) -> tuple[str, bytes]:
         m = msgs.base_state_t()
         m.seq, m.utime = i, utime if utime is not None else i
         m.p = [0.001 * i, 0.0, 0.3]
-        return "BASE_STATE", m.encode()
+        return "BASE_STATE", wire.encode(m)
     if k == 2:
         m = msgs.sim_clock_t()
         m.seq, m.utime, m.tick_us = i, utime if utime is not None else i, 2000
-        return "SIM_CLOCK", m.encode()
+        return "SIM_CLOCK", wire.encode(m)
     if k == 3:
         m = msgs.node_status_t()
         m.seq, m.utime, m.process = i, utime if utime is not None else i, "quadruped_mpc"
         m.n_values, m.keys, m.values = 1, ["iterations"], [float(i % 17)]
-        return "STATUS_QUADRUPED_MPC", m.encode()
+        return "STATUS_QUADRUPED_MPC", wire.encode(m)
     # a payload of a type nobody registered: must still be recorded
     return UNKNOWN_PAYLOAD_CHANNEL, b"\x01\x02\x03\x04\x05\x06\x07\x08" + i.to_bytes(4, "little")
 

@@ -59,7 +59,7 @@ def payload(channel: str, seq: int, utime: int) -> bytes:
     elif cls is msgs.node_status_t:
         m.process, m.steps = "kill9_publisher", seq
         m.n_values, m.keys, m.values = 1, ["seq"], [float(seq)]
-    return m.encode()
+    return wire.encode(m)
 
 
 # -- the processes (run inside the namespace) ----------------------------------------------

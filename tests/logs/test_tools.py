@@ -72,7 +72,7 @@ def test_diff_equal_and_copy(log, tmp_path):
 def test_diff_reports_first_changed_field(log, tmp_path):
     m = msgs.base_state_t()
     m.seq, m.utime, m.p = 105, 105, [0.105, 0.0, 0.4]
-    b = write_log(tmp_path / "b.mcap", change={105: ("BASE_STATE", m.encode())})
+    b = write_log(tmp_path / "b.mcap", change={105: ("BASE_STATE", wire.encode(m))})
     res = tools.diff(log, b)
     assert not res.equal and res.index == 105
     assert "BASE_STATE" in res.message and "field p" in res.message and "0.4" in res.message
@@ -90,7 +90,7 @@ def test_diff_missing_message_and_channels(log, tmp_path):
 def test_export_json_opens_with_mcap_reader(log, tmp_path):
     nan = msgs.base_state_t()
     nan.seq, nan.v = 7, [math.nan, 1.0, 2.0]
-    src = write_log(tmp_path / "n.mcap", change={0: ("BASE_STATE", nan.encode())})
+    src = write_log(tmp_path / "n.mcap", change={0: ("BASE_STATE", wire.encode(nan))})
     rep = tools.export_json(src, tmp_path / "j.mcap")
     unknown = sum(1 for i in range(N) if helpers.payload(i)[0] == helpers.UNKNOWN_PAYLOAD_CHANNEL)
     assert rep.skipped == unknown and rep.messages == N - unknown

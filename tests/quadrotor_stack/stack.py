@@ -15,7 +15,7 @@ from cabletow import codec, msgs
 from cabletow.nodes.px4_link import Px4LinkNode, Px4LinkNodeParams
 from cabletow.nodes.quadrotor_mpc import QuadrotorMpcNode, QuadrotorMpcNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNode, QuadrotorObserverNodeParams
-from cabletow.quadrotor.px4_link import MavlinkConnection
+from cabletow.quadrotor.px4_link import MavlinkConnection, mavlink_codec, parse_frames
 from cabletow.runtime.node import Inbox, Node, Outputs
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop
@@ -88,6 +88,7 @@ class QuadrotorRun:
         self.shell = MavlinkShell(self.link, self.conn, lockstep=True, wait_timeout_s=0.5,
                                   log=lambda s: None)
         self.sent: list[tuple[float, object]] = []
+        self._parser = mavlink_codec(0, 0)
         self.received: list[tuple[float, object]] = []
         stack = [self.link] + ([self.observer] if cfg.with_observer else []) + ([self.mpc] if cfg.with_mpc else [])
         self.loop = ClosedLoop(sc, [*cfg.extra_nodes, *stack],
@@ -102,8 +103,8 @@ class QuadrotorRun:
 
     def _post(self, utime: int) -> None:
         t = utime / 1e6
-        out = self.link._outbound[:]
-        self.sent += [(t, m) for m in out]
+        # the node packs its own frames: parse them back to see what it sent
+        self.sent += [(t, m) for frame in self.link._outbound for m in parse_frames(self._parser, frame)[0]]
         self.shell.post_step(utime)
 
     # ------------------------------------------------------------------ running

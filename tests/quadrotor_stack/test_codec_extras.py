@@ -11,7 +11,7 @@ from cabletow.types import MissionGoal, QuadrotorCommand
 
 
 def through_wire(m):
-    return wire.decode(m.encode(), type(m))
+    return wire.decode(wire.encode(m), type(m))
 
 
 def test_mission_goal_round_trip():

@@ -14,7 +14,7 @@ from cabletow.nodes.px4_link import Px4LinkNode
 from cabletow.nodes.quadrotor_mpc import QuadrotorMpcNode, QuadrotorMpcNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNode, QuadrotorObserverNodeParams
 from cabletow.quadrotor.mpc import QuadrotorMpcParams
-from cabletow.quadrotor.px4_link import MODE_OFFBOARD, encode_custom_mode
+from cabletow.quadrotor.px4_link import MODE_OFFBOARD, encode_custom_mode, mavlink_codec, parse_frames
 from cabletow.runtime import wire
 from cabletow.runtime.node import Inbox, to_utime
 from cabletow.runtime.process import apply_sets
@@ -292,10 +292,16 @@ def autopilot(t, armed=True, mode=MODE_OFFBOARD, in_air=True, heartbeat=True):
     return [_stamp(m) for m in out]
 
 
+def sent(dut) -> list:
+    """What the node handed the shell to send, parsed back (it packs its own frames)."""
+    parser = mavlink_codec(1, 1)
+    return [m for frame in dut.take_outbound() for m in parse_frames(parser, frame)[0]]
+
+
 def link_step(dut, t, command=None, mav=()):
     dut.feed(list(mav))
     out = dut.step(t, inbox(QUADROTOR_COMMAND=command))
-    return out, dut.take_outbound()
+    return out, sent(dut)
 
 
 def test_px4_link_sends_nothing_before_a_heartbeat_then_streams_stamped_setpoints():
@@ -376,7 +382,7 @@ def test_px4_link_safe_output_sends_a_hover_setpoint():
     dut = Px4LinkNode()
     link_step(dut, 0.0, command_msg(0.0), autopilot(0.0))
     out = dut.safe_output(0.01, "boom")
-    tx = dut.take_outbound()
+    tx = sent(dut)
     sp = [m for m in tx if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert sp and sp[0].time_boot_ms == 10 and dut.fallback == "hover_setpoint"
     assert out["FAULT_EVENT"][0].kind == "fallback"
@@ -406,3 +412,17 @@ def test_mpc_drops_obstacles_that_are_the_quadrotor_itself():
     dut.step(t, mpc_inbox(t, state_msg(t, (0, 0, 1.4)), OBSTACLES=ghost))
     assert len(dut.obstacles) == 1 and dut.obstacles[0].center_world[1] == 2.0
     assert dut.status_values()["obstacles_self_filtered"] == 1.0
+
+
+def test_observer_keeps_its_valid_estimate_through_a_lost_state_sample():
+    """A state lost on the way leaves last tick's sample in the inbox: nothing new to observe,
+    but the estimate still stands (valid), so the MPC does not drop to the nominal model."""
+    dut = QuadrotorObserverNode()
+    for k in range(50):
+        t = 0.01 * k
+        out = dut.step(t, inbox(QUADROTOR_STATE=state_msg(t), QUADROTOR_COMMAND=command_msg(t - 0.01)))
+    before = out["QUADROTOR_OBSERVER"]
+    out = dut.step(0.5, inbox(QUADROTOR_STATE=state_msg(0.49), QUADROTOR_COMMAND=command_msg(0.49)))
+    m = out["QUADROTOR_OBSERVER"]
+    assert m.valid and dut.fallback == "" and list(m.tau_2) == list(before.tau_2)
+    assert "FAULT_EVENT" not in out

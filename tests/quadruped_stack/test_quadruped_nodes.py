@@ -14,6 +14,7 @@ from cabletow.quadruped.wbc import standing_plan
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import Inbox, to_utime
 from cabletow.types import BaseState
+from cabletow.runtime import wire
 
 
 def stand_base(t: float = 0.0) -> BaseState:
@@ -116,12 +117,12 @@ def test_mpc_nan_state_never_publishes_garbage():
     node = build("quadruped_mpc")
     drv = NodeDriver(node)
     good = base_msg(0.0)
-    drv.on_message("MISSION_GOAL", goal_msg().encode())
-    drv.on_message("BASE_STATE", good.encode())
+    drv.on_message("MISSION_GOAL", wire.encode(goal_msg()))
+    drv.on_message("BASE_STATE", wire.encode(good))
     assert any(c == "QUADRUPED_PLAN" for c, _ in drv.step(0))
     bad = base_msg(0.03)
     bad.p = [math.nan, 0.0, 0.3]
-    assert drv.on_message("BASE_STATE", bad.encode()) is None  # rejected at decode
+    assert drv.on_message("BASE_STATE", wire.encode(bad)) is None  # rejected at decode
     assert drv.counters.nonfinite == 1
     out = dict(drv.step(to_utime(0.03)))
     plan = msgs.quadruped_plan_t.decode(out["QUADRUPED_PLAN"])
@@ -139,3 +140,42 @@ def test_registered_and_rebuildable_from_params(name):
     node = build(name)
     again = build(name, params_to_dict(node.params))
     assert again.params == node.params and again.name == name
+
+
+def test_observer_keeps_its_estimate_through_a_lost_state_sample():
+    """A BASE_STATE lost on the way leaves the previous one in the inbox: the observer must
+    neither restart nor flag (it did, and restarted every time 5 % of messages were garbled)."""
+    node = build("quadruped_observer")
+    grf = codec.contact_forces_to_msg(0.0, np.tile([0.0, 0.0, 12.0 * 9.81 / 4], (4, 1)), np.ones(4, bool))
+    for k in range(20):
+        out = node.step(0.002 * k, Inbox({"BASE_STATE": base_msg(0.002 * k), "QUADRUPED_GRF": grf}, {}))
+    held = list(out["QUADRUPED_OBSERVER"].tau_2)
+    out = node.step(0.040, Inbox({"BASE_STATE": base_msg(0.038), "QUADRUPED_GRF": grf}, {}))
+    assert node.fallback == "" and out["QUADRUPED_OBSERVER"].valid and "FAULT_EVENT" not in out
+    assert list(out["QUADRUPED_OBSERVER"].tau_2) == held
+
+
+def _low_state_msg(t: float) -> msgs.low_state_t:
+    m = msgs.low_state_t()
+    m.utime = to_utime(t)
+    m.imu_quat, m.imu_gyro, m.imu_accel = [1.0, 0, 0, 0], [0.0, 0.0, 0.1], [0.0, 0.0, 9.81]
+    m.q, m.dq = list(a1.STAND_JOINT_POSITIONS_RAD), [0.0] * 12
+    m.tau_est, m.foot_force = [0.0] * 12, [30.0] * 4
+    return m
+
+
+def test_estimator_bridges_a_lost_low_state_then_goes_silent_when_it_is_stale():
+    node = build("quadruped_estimator")
+    for k in range(10):
+        out = node.step(0.002 * k, Inbox({"LOW_STATE": _low_state_msg(0.002 * k)}, {}))
+    last = out["BASE_STATE"]
+    # the 0.020 s sample was lost: the 0.018 s one is still in the inbox
+    out = node.step(0.020, Inbox({"LOW_STATE": _low_state_msg(0.018)}, {}))
+    bridged = out["BASE_STATE"]
+    assert bridged.utime == to_utime(0.020) and bridged.utime > last.utime
+    dt = 0.002
+    assert np.allclose(bridged.p, np.asarray(last.p) + np.asarray(last.v) * dt)
+    assert node.status_values()["extrapolated_samples"] == 1
+    # beyond low_state_max_age_s without a new sample: nothing (consumers take their fallbacks)
+    assert node.step(0.018 + node.params.low_state_max_age_s + 0.002,
+                     Inbox({"LOW_STATE": _low_state_msg(0.018)}, {})) == {}

@@ -31,7 +31,7 @@ GOLDEN: dict[str, dict] = {
     # Both robots: the quadrotor arms and takes off while the quadruped waits for it.
     "full_stack_takeoff": {
         "scenario": "indoor", "seconds": 3.5, "full_stack": True,
-        "nodes": {n: {} for n in ORDER if n != "px4_link"},  # px4_link: MAVLink is not in the log
+        "nodes": {n: {} for n in ORDER},  # px4_link too: its MAVLink traffic is logged (PX4_MAVLINK_*)
     },
 }
 

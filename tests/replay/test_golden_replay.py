@@ -34,3 +34,25 @@ def test_a_one_line_controller_change_fails_with_a_readable_diff(monkeypatch) ->
     assert not result.ok
     text = str(result.mismatches[0])
     assert "LOW_CMD" in text and "tau_ff" in text
+
+
+@pytest.mark.parametrize("change,channel,field", [
+    ("frames", "QUADROTOR_STATE", "omega"),       # telemetry NED/FRD -> ENU/FLU
+    ("throttle", "PX4_MAVLINK_TX", "SET_ATTITUDE_TARGET"),  # setpoint a^q -> normalised thrust
+])
+def test_a_changed_px4_link_conversion_fails_the_replay(monkeypatch, change, channel, field) -> None:
+    """px4_link's MAVLink side is in the log (PX4_MAVLINK_RX/TX), so its conversions are
+    guarded too: a forgotten sign in FRD <-> FLU, or 0.1 % more throttle, fails with a diff."""
+    from cabletow import frames
+    from cabletow.quadrotor.px4_link import Px4LinkLogic
+
+    if change == "frames":
+        original = frames.flu_to_frd
+        monkeypatch.setattr(frames, "flu_to_frd", lambda v: original(v) * [1.0, -1.0, 1.0])
+    else:
+        original = Px4LinkLogic.throttle_for_accel
+        monkeypatch.setattr(Px4LinkLogic, "throttle_for_accel", lambda self, a: original(self, a) * 1.001)
+    (result,) = replay(str(DATA / "full_stack_takeoff.mcap"), ["px4_link"])
+    assert not result.ok
+    text = str(result.mismatches[0])
+    assert channel in text and field in text, text

@@ -36,6 +36,7 @@ import numpy as np
 
 from cabletow import msgs
 from cabletow.mcaplog.writer import McapLcmWriter
+from cabletow.runtime import wire
 
 WALL_BASE_NS = 1_700_000_000_000_000_000
 DURATION_S = 10.0
@@ -167,7 +168,7 @@ def events(fell_at: float | None = None) -> list[tuple[int, str, bytes]]:
     out: list[tuple[int, str, bytes]] = []
 
     def add(t: float, ch: str, m: object) -> None:
-        out.append((us(t), ch, m.encode()))  # type: ignore[attr-defined]
+        out.append((us(t), ch, wire.encode(m)))  # type: ignore[attr-defined]
 
     n_gt = int(round(DURATION_S * 100))
     for k in range(n_gt + 1):
@@ -178,12 +179,12 @@ def events(fell_at: float | None = None) -> list[tuple[int, str, bytes]]:
         o.utime, o.seq = us(t) + 4000, k
         truth = F_QR / QR_MASS if towing(t) else np.zeros(3)
         o.tau_2 = [float(x) for x in truth + [0.3, 0.4, 0.0]]
-        out.append((o.utime, "QUADROTOR_OBSERVER", o.encode()))
+        out.append((o.utime, "QUADROTOR_OBSERVER", wire.encode(o)))
         # BASE_STATE: seq gap 50..52 (not published), seq 80 garbled in the log
         if k not in (50, 51, 52):
             b = msgs.base_state_t()
             b.utime, b.seq = us(t), k
-            data = b.encode()
+            data = wire.encode(b)
             if k == 80:
                 data = data[:40]
             out.append((us(t), "BASE_STATE", data))
@@ -208,9 +209,9 @@ def events(fell_at: float | None = None) -> list[tuple[int, str, bytes]]:
         p.u, p.contact, p.foot_pos, p.foot_vel = [[0.0] * 24], [[True] * 4], [[0.0] * 12], [[0.0] * 12]
         offset = 0.5 if t0 < TOW_START_S - 1e-9 else 0.05
         p.p_ref = [float(c[0]), float(c[1] + offset), float(c[2])]
-        out.append((k * 30000, "QUADRUPED_PLAN", p.encode()))
+        out.append((k * 30000, "QUADRUPED_PLAN", wire.encode(p)))
         if not (6.0 + 1e-9 < t0 < 6.5):
-            out.append((k * 30000, "QUADRUPED_TRAJECTORY", _traj(t0, seq_traj, 0).encode()))
+            out.append((k * 30000, "QUADRUPED_TRAJECTORY", wire.encode(_traj(t0, seq_traj, 0))))
             seq_traj += 1
     for k, tg in enumerate([float(i) for i in range(10)] + [9.5]):
         g = msgs.mission_goal_t()

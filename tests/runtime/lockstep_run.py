@@ -12,6 +12,7 @@ import lcm
 from cabletow import msgs
 from cabletow.nodes.toy import FILTERED
 from cabletow.runtime.runner import DEFAULT_LCM_URL
+from cabletow.runtime import wire
 
 TICK_US = 10_000
 
@@ -31,7 +32,7 @@ def main(n_ticks: int) -> None:
     for k in range(n_ticks):
         tick = msgs.sim_clock_t()
         tick.utime, tick.seq, tick.tick_us, tick.lockstep = k * TICK_US, k, TICK_US, True
-        lc.publish("SIM_CLOCK", tick.encode())
+        lc.publish("SIM_CLOCK", wire.encode(tick))
         wait_until = time.monotonic() + 5
         while k * TICK_US not in outputs and time.monotonic() < wait_until:
             lc.handle_timeout(50)

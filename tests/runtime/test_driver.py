@@ -6,6 +6,7 @@ from cabletow import msgs
 from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, ToyFilter
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import to_utime
+from cabletow.runtime import wire
 
 
 def signal(utime: int, seq: int, value: float = 1.0, p2: float = 0.0) -> bytes:
@@ -13,7 +14,7 @@ def signal(utime: int, seq: int, value: float = 1.0, p2: float = 0.0) -> bytes:
     m.utime, m.seq = utime, seq
     m.p = [value, 0.0, p2]
     m.quat = [1.0, 0.0, 0.0, 0.0]
-    return m.encode()
+    return wire.encode(m)
 
 
 def filtered_value(out) -> float:
@@ -38,7 +39,7 @@ def test_decode_errors_are_counted_and_dropped() -> None:
     dut = make()
     dut.on_message(SIGNAL, b"garbage")
     dut.on_message(SIGNAL, signal(0, 0)[:-2])
-    dut.on_message(SIGNAL, msgs.low_cmd_t().encode())
+    dut.on_message(SIGNAL, wire.encode(msgs.low_cmd_t()))
     assert dut.counters.decode_errors == 3
     assert filtered_value(dut.step(0)) == 0.0  # nothing valid arrived: output held
     assert dut.node.fallback == "hold"

@@ -11,7 +11,7 @@ from cabletow.runtime import faults, wire
 def payload(seq: int) -> bytes:
     m = msgs.odometry_pose_t()
     m.utime, m.seq, m.quat, m.p = seq * 1000, seq, [1.0, 0, 0, 0], [1.0, 2.0, 3.0]
-    return m.encode()
+    return wire.encode(m)
 
 
 @pytest.mark.parametrize("spec,kind,t0,t1", [
@@ -45,16 +45,18 @@ def test_drop_fraction_and_determinism() -> None:
     assert all(dut.apply("X", payload(i), 11.0) for i in range(100))  # outside the window
 
 
-def test_corrupt_makes_undecodable_or_changed_payloads() -> None:
+def test_every_corrupted_payload_is_rejected() -> None:
+    """Garbled bytes never reach a node: structure checks or the CRC catch every one, even
+    the flips that leave a plausible message (what made the quadruped fall before the CRC)."""
     dut = faults.TransportFaults([faults.parse("corrupt:X:1.0@0-1")])
-    bad = 0
-    for i in range(200):
+    reasons: dict[wire.Reject, int] = {}
+    for i in range(500):
         (_, data), = dut.apply("X", payload(i), 0.5)
-        try:
+        assert data != payload(i)
+        with pytest.raises(wire.DecodeError) as err:
             wire.decode(data, msgs.odometry_pose_t)
-        except wire.DecodeError:
-            bad += 1
-    assert bad > 100
+        reasons[err.value.reason] = reasons.get(err.value.reason, 0) + 1
+    assert reasons.get(wire.Reject.CHECKSUM, 0) > 50
 
 
 def test_delay_and_nan() -> None:
@@ -64,10 +66,19 @@ def test_delay_and_nan() -> None:
     (_, data), = dut.apply("Y", payload(0), 2.05)
     m = wire.decode(data, msgs.odometry_pose_t, check_finite=False)
     assert all(math.isnan(v) for v in m.p)
-    assert dut.delayed_channels(0.5) == {"X"}
+    assert dut.delayed_channels(0.5, ["X", "Y"]) == {"X"}
 
 
 def test_env_round_trip() -> None:
     env = {faults.ENV: faults.to_env([faults.parse("drop:X:0.5@0-1"), faults.parse("kill:a@1")], seed=3)}
     dut = faults.TransportFaults.from_env(env)
     assert [f.kind for f in dut.faults] == ["drop"] and dut.seed == 3
+
+
+def test_a_wildcard_delay_excuses_every_channel_it_holds_back() -> None:
+    """`delay:*` holds back every input: a lockstep runner must not wait for any of them
+    (before, '*' matched no channel name and every tick waited out its time-out)."""
+    dut = faults.TransportFaults([faults.parse("delay:*:20@1-2"), faults.parse("delay:B:20@3-4")])
+    assert dut.delayed_channels(1.5, ["A", "B"]) == {"A", "B"}
+    assert dut.delayed_channels(3.5, ["A", "B"]) == {"B"}
+    assert dut.delayed_channels(2.5, ["A", "B"]) == set()

@@ -5,6 +5,7 @@ import lcm
 from cabletow import msgs
 from cabletow.nodes.toy import FilterParams, ToyFilter
 from cabletow.runtime.runner import LcmRunner
+from cabletow.runtime import wire
 
 
 def ask(dut: LcmRunner, action: int, name: str = "", value: float = 0.0, process: str = "toy_filter"):
@@ -12,7 +13,7 @@ def ask(dut: LcmRunner, action: int, name: str = "", value: float = 0.0, process
     dut.lc.subscribe("PARAM_RESPONSE", lambda c, d: replies.append(msgs.param_response_t.decode(d)))
     req = msgs.param_request_t()
     req.seq, req.process, req.action, req.name, req.value = 7, process, action, name, value
-    dut.lc.publish("PARAM_REQUEST", req.encode())
+    dut.lc.publish("PARAM_REQUEST", wire.encode(req))
     while dut.lc.handle_timeout(0) > 0:
         pass
     return replies

@@ -11,7 +11,7 @@ from cabletow import msgs
 from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, SourceParams, ToyFilter, ToySource
 from cabletow.runtime.compose import Composition
 from cabletow.runtime.driver import NodeDriver
-from cabletow.runtime import netns
+from cabletow.runtime import netns, wire
 from cabletow.runtime.runner import QUEUE_CAPACITY, LcmRunner
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
@@ -21,7 +21,7 @@ def burst(lc: lcm.LCM, n: int) -> None:
     for seq in range(n):
         m = msgs.odometry_pose_t()
         m.utime, m.seq, m.quat = seq, seq, [1.0, 0.0, 0.0, 0.0]
-        lc.publish(SIGNAL, m.encode())
+        lc.publish(SIGNAL, wire.encode(m))
 
 
 def drain(lc: lcm.LCM) -> None:

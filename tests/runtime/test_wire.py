@@ -22,7 +22,7 @@ def test_round_trip_every_registered_type() -> None:
         m = mt.cls()
         for field in plausibility.UNIT_QUATERNIONS.get(mt.cls.__name__, ()):
             setattr(m, field, [1.0, 0.0, 0.0, 0.0])  # a default message holds no rotation
-        data = m.encode()
+        data = wire.encode(m)
         assert isinstance(wire.decode(data, mt.cls), mt.cls)
         assert wire.decode(data).__class__ is mt.cls  # lookup by fingerprint
 
@@ -35,12 +35,12 @@ def test_round_trip_every_registered_type() -> None:
 ])
 def test_bad_payloads_are_rejected_with_reason(mutate, reason) -> None:
     with pytest.raises(wire.DecodeError) as err:
-        wire.decode(mutate(sample_low_state().encode()), msgs.low_state_t)
+        wire.decode(mutate(wire.encode(sample_low_state())), msgs.low_state_t)
     assert err.value.reason is reason
 
 
 def test_wrong_type_on_channel_is_a_fingerprint_reject() -> None:
-    data = msgs.low_cmd_t().encode()
+    data = wire.encode(msgs.low_cmd_t())
     with pytest.raises(wire.DecodeError) as err:
         wire.decode(data, channels.type_of("LOW_STATE"))
     assert err.value.reason is wire.Reject.FINGERPRINT
@@ -51,7 +51,7 @@ def test_non_finite_values_are_rejected(value) -> None:
     m = sample_low_state()
     m.dq[3] = value
     with pytest.raises(wire.DecodeError) as err:
-        wire.decode(m.encode(), msgs.low_state_t)
+        wire.decode(wire.encode(m), msgs.low_state_t)
     assert err.value.reason is wire.Reject.NONFINITE
     assert not wire.is_finite(m)
 
@@ -62,14 +62,14 @@ def test_non_finite_inside_nested_struct_is_found() -> None:
     body.p = [0.0, math.nan, 0.0]
     gt.n_bodies, gt.bodies = 1, [body]
     with pytest.raises(wire.DecodeError) as err:
-        wire.decode(gt.encode(), msgs.ground_truth_t)
+        wire.decode(wire.encode(gt), msgs.ground_truth_t)
     assert err.value.reason is wire.Reject.NONFINITE
 
 
 def test_variable_arrays_round_trip_and_oversized_count_is_truncated() -> None:
     cloud = msgs.point_cloud_t()
     cloud.n, cloud.points = 2, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
-    data = cloud.encode()
+    data = wire.encode(cloud)
     assert wire.decode(data, msgs.point_cloud_t).n == 2
     # claim 2**30 points in the size field: the decoder must fail fast, not allocate or hang
     idx = 8 + 8 + 8 + 1 + 24
@@ -82,14 +82,14 @@ def test_implausible_values_are_rejected_as_out_of_range() -> None:
     from cabletow import msgs
     m = msgs.base_state_t()
     m.quat = [1.0, 0.0, 0.0, 0.0]
-    assert wire.decode(m.encode(), msgs.base_state_t)
+    assert wire.decode(wire.encode(m), msgs.base_state_t)
     m.v = [3000.0, 0.0, 0.0]  # a flipped exponent byte
     with pytest.raises(wire.DecodeError) as err:
-        wire.decode(m.encode(), msgs.base_state_t)
+        wire.decode(wire.encode(m), msgs.base_state_t)
     assert err.value.reason is wire.Reject.OUT_OF_RANGE and "field v" in str(err.value)
     m.v = [0.3, 0.0, 0.0]
     m.quat = [1.0, 0.0, 0.5, 0.0]  # not a rotation
     with pytest.raises(wire.DecodeError) as err:
-        wire.decode(m.encode(), msgs.base_state_t)
+        wire.decode(wire.encode(m), msgs.base_state_t)
     assert err.value.reason is wire.Reject.OUT_OF_RANGE
-    assert wire.decode(m.encode(), msgs.base_state_t, check_finite=False)  # replay/log tools read it
+    assert wire.decode(wire.encode(m), msgs.base_state_t, check_finite=False)  # replay/log tools read it
