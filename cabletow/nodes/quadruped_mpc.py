@@ -10,8 +10,9 @@ to get the reference CoM position and velocity; solves one SQP iteration; publis
 The quadrotor's trajectory arrives lagged by one of its ticks; older than
 ``traj_max_age_s`` it is ignored (the separation term (9c) then uses nothing: the quadrotor
 keeps the distance from its side). Declared safe behaviours: a failed solve -> the previous
-plan shifted to now (``source`` 1), and after ``max_shift_failures`` consecutive failures, or
-with no base state, a stand plan (``source`` 2).
+plan shifted to now (``source`` 1), and after ``max_shift_failures`` consecutive failures (or
+once the last plan no longer covers now) a stand plan (``source`` 2). A step without a base
+state counts as a failure: shifted plan first, then stand.
 """
 
 from __future__ import annotations
@@ -156,9 +157,8 @@ class QuadrupedMpcNode(Node):
             self.fallback = ""
         else:
             self.n_failures += 1
+            shifted = self.mpc.can_shift(t)
             plan = self.mpc.fallback_plan(t, base)
-            shifted = plan is not None and self.mpc.last_plan is not None and \
-                self.mpc.consecutive_failures <= self.params.mpc.max_shift_failures
             source = SOURCE_SHIFTED if shifted else SOURCE_STAND
             self.fallback = "shifted_plan" if shifted else "stand_plan"
             pred = predicted_com(plan)
@@ -174,13 +174,20 @@ class QuadrupedMpcNode(Node):
         return out
 
     def safe_output(self, t: float, reason: str) -> Outputs:
-        self.fallback = "stand_plan"
+        """No state (or a step that raised): like a failed solve, the last plan shifted to now
+        while it covers t and failures are few (a stand plan mid-trot would put the swing feet
+        down in the air), then a stand plan on the last planned pose."""
         last = self.mpc.last_plan
         if last is None:
+            self.fallback = "stand_plan"
             return {}  # never had a state: nothing sensible to stand on
+        self.mpc.consecutive_failures += 1
+        self.n_failures += 1
         base = base_from_state(self.mpc.model, last.x[0], np.zeros(12), t)
-        plan = stand_plan(base, t, self.mpc.model, self.params.mpc.horizon_n, self.params.mpc.dt_s)
-        return self._outputs(t, plan, SOURCE_STAND, predicted_com(plan), reason)
+        shifted = self.mpc.can_shift(t)
+        plan = self.mpc.fallback_plan(t, base)
+        self.fallback = "shifted_plan" if shifted else "stand_plan"
+        return self._outputs(t, plan, SOURCE_SHIFTED if shifted else SOURCE_STAND, predicted_com(plan), reason)
 
     def status_values(self) -> dict[str, float]:
         return {"solve_ms": self.solve_ms, "iterations": float(self.iterations),

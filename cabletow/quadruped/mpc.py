@@ -454,14 +454,15 @@ class QuadrupedMpc:
     def fallback_plan(self, t: float, base: BaseState) -> QuadrupedPlan:
         """What the shell executes after a failed solve: the last good plan shifted to t while
         failures are few and it still covers t, then the stand plan."""
-        p = self.params
-        if (
-            self.last_plan is not None
-            and self.consecutive_failures <= p.max_shift_failures
-            and t < self.last_plan.t0 + self.last_plan.horizon * self.last_plan.dt
-        ):
+        if self.can_shift(t):
             return shifted_plan(self.last_plan, t)
-        return stand_plan(base, t, self.model, p.horizon_n, p.dt_s)
+        return stand_plan(base, t, self.model, self.params.horizon_n, self.params.dt_s)
+
+    def can_shift(self, t: float) -> bool:
+        """Whether :meth:`fallback_plan` at ``t`` [s] gives the shifted last plan (else a stand)."""
+        last = self.last_plan
+        return (last is not None and self.consecutive_failures <= self.params.max_shift_failures
+                and t < last.t0 + last.horizon * last.dt)
 
     def _warm_trajectory(self, t: float, x0: np.ndarray, u_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linearisation point: previous solution shifted to t (interpolated), x_0 measured."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import heapq
+import math
 import os
 import signal
 import sys
@@ -249,7 +250,7 @@ class LcmRunner:
             held = self.faults.delayed_channels(utime / 1e6, self.driver.inputs) if self.faults else set()
             # an input whose message for this tick was dropped or garbled will not come: as on a
             # lossy link, step without it (deterministic: the loss is seen, not timed out)
-            lost = {c for c, u in self._lost_at.items() if u >= utime}
+            lost = {c for c, u in self._lost_at.items() if u >= self._required(c, utime)}
             excused = self.dead | self.remote | held | lost
             missing = self.driver.missing(utime, excused)
             late_lag = [c for c in missing if c in lag_channels]
@@ -272,6 +273,12 @@ class LcmRunner:
                          f"for {', '.join(missing)}; stepping without them")
                 return
             self._handle(max(1, min(int(remaining * 1000), 100)))
+
+    def _required(self, channel: str, utime: int) -> float:
+        """Earliest tick [us] at which a loss of ``channel`` means the message step ``utime``
+        waits for was lost (a lag input's comes from the producer's previous tick)."""
+        need = self.driver.required_utime(self.driver.inputs[channel], utime)
+        return math.inf if need is None else need
 
     def _run_host(self) -> None:
         period_us = to_utime(self.node.period_s)

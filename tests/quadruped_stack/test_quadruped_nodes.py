@@ -124,9 +124,15 @@ def test_mpc_nan_state_never_publishes_garbage():
     bad.p = [math.nan, 0.0, 0.3]
     assert drv.on_message("BASE_STATE", wire.encode(bad)) is None  # rejected at decode
     assert drv.counters.nonfinite == 1
-    out = dict(drv.step(to_utime(0.03)))
-    plan = msgs.quadruped_plan_t.decode(out["QUADRUPED_PLAN"])
-    assert plan.source == 2 and np.all(np.isfinite(np.array(plan.x)))
+    sources = []
+    for k in range(1, node.params.mpc.max_shift_failures + 3):  # no state from here on
+        out = dict(drv.step(to_utime(0.03 * k)))
+        plan = msgs.quadruped_plan_t.decode(out["QUADRUPED_PLAN"])
+        assert np.all(np.isfinite(np.array(plan.x))) and np.all(np.isfinite(np.array(plan.u)))
+        sources.append(plan.source)
+    # like a failed solve: the last plan shifted to now first (feet mid-swing stay in the air), then stand
+    limit = node.params.mpc.max_shift_failures
+    assert sources[:limit] == [1] * limit and set(sources[limit:]) == {2}
 
 
 def test_mpc_safe_output_without_any_state_is_silent():
