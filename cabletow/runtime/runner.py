@@ -120,7 +120,7 @@ class LcmRunner:
             t = self._now_utime / 1e6
             out = self.faults.apply(channel, data, t)
             if not out:
-                self._lost_at[channel] = self._now_utime
+                self._lost_at[channel] = self._loss_tick()
             for deliver_at, payload in out:
                 if deliver_at <= t:
                     self._deliver(channel, payload)
@@ -133,7 +133,7 @@ class LcmRunner:
         if self.driver.on_message(channel, data) is not None:
             self.dead.discard(channel)
         else:
-            self._lost_at[channel] = self._now_utime
+            self._lost_at[channel] = self._loss_tick()
 
     def _release_delayed(self, utime: int) -> None:
         while self._delayed and self._delayed[0][0] <= utime / 1e6:
@@ -273,6 +273,12 @@ class LcmRunner:
                          f"for {', '.join(missing)}; stepping without them")
                 return
             self._handle(max(1, min(int(remaining * 1000), 100)))
+
+    def _loss_tick(self) -> int:
+        """The tick a message lost now was most likely for: the newest clock tick heard (a
+        producer answers a tick only after it was sent, and it can arrive before this runner
+        has moved on to that tick)."""
+        return max(self._now_utime, self._newest_tick)
 
     def _required(self, channel: str, utime: int) -> float:
         """Earliest tick [us] at which a loss of ``channel`` means the message step ``utime``

@@ -21,7 +21,14 @@ def main(n_ticks: int) -> None:
     lc = lcm.LCM(DEFAULT_LCM_URL)
     ready: set[str] = set()
     outputs: dict[int, float] = {}
-    lc.subscribe("STATUS_.*", lambda c, d: ready.add(msgs.node_status_t.decode(d).process))
+    status: dict[str, msgs.node_status_t] = {}
+
+    def on_status(channel: str, data: bytes) -> None:
+        st = msgs.node_status_t.decode(data)
+        ready.add(st.process)
+        status[st.process] = st
+
+    lc.subscribe("STATUS_.*", on_status)
     lc.subscribe(FILTERED, lambda c, d: outputs.__setitem__(
         msgs.odometry_pose_t.decode(d).utime, msgs.odometry_pose_t.decode(d).p[0])).set_queue_capacity(10_000)
     procs = [subprocess.Popen([sys.executable, "-m", "cabletow.runtime.process", name])
@@ -36,11 +43,16 @@ def main(n_ticks: int) -> None:
         wait_until = time.monotonic() + 5
         while k * TICK_US not in outputs and time.monotonic() < wait_until:
             lc.handle_timeout(50)
+    end = time.monotonic() + 2  # the last status reports (1 Hz at least)
+    while time.monotonic() < end:
+        lc.handle_timeout(50)
     for p in procs:
         p.terminate()
     for p in procs:
         p.wait(timeout=10)
     print(" ".join(repr(outputs[u]) for u in sorted(outputs)))
+    f = status.get("toy_filter")
+    print(f"lockstep_timeouts={f.lockstep_timeouts if f else -1} decode_errors={f.decode_errors if f else -1}")
 
 
 if __name__ == "__main__":
