@@ -35,8 +35,13 @@ point (previous solution, else the current position); obstacles use horizontal n
 cylinders). The slacks s >= 0 are penalised linearly (exact penalty) and quadratically, so the
 QP is always feasible; ``MpcResult.max_slack_m`` reports the violation the solver accepted.
 
-The sparsity pattern is built once; every solve only updates q, A values, l and u (checked to
-be finite with l <= u before ``update``) and warm-starts from the previous solution.
+The sparsity pattern is built once (the structurally nonzero entries of Ad, Bd only, see
+``AD_PATTERN``/``BD_PATTERN``); every solve writes q, l, u and the A values into preallocated
+arrays through index maps precomputed at construction (no per-stage Python loops, no sparse
+matrix construction), checks them (finite, l <= u), hands them to OSQP in one ``update`` (A
+only when it changed) and warm-starts from the previous solution. OSQP runs 4 Ruiz scaling
+passes instead of its default 10: it repeats them in every ``update`` of A, and 4 reach the
+same iteration counts and the same cost against the IPOPT reference (``mpc_casadi``).
 
 Failure: ``MpcResult.ok`` is False (with ``status`` saying why: invalid input, OSQP status,
 non-finite solution) and ``u0`` is :meth:`QuadrotorMpc.hover_command`; the shell should then
@@ -52,7 +57,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from cabletow.math.so3 import Exp_batch, Log, hat, quat_to_rot
+from cabletow.math.so3 import Log, quat_to_rot
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
 from cabletow.quadrotor.observer import ObserverEstimate
 from cabletow.quadrotor.reference import DesiredTrajectory, input_bounds, sample_positions
@@ -61,8 +66,46 @@ from cabletow.types import Obstacle, PredictedTrajectory, QuadrotorCommand, Quad
 NX = 9
 NU = 4
 _E3 = np.array([0.0, 0.0, 1.0])
-_E3X = hat(_E3)
+_E1 = np.array([1.0, 0.0, 0.0])
+_D3 = np.arange(3)
+_SMALL_ANGLE_RAD = 1e-6  # as cabletow.math.so3
+
+
+def _block_pattern(nonzero: dict[tuple[int, int], str], ncols: int) -> np.ndarray:
+    """Boolean (9, ncols) pattern from {(block row, block col): kind}. Block rows/cols of Ad
+    (ncols = 9) are p, dv, dR; for Bd (ncols = 4) block col 0 means the thrust column and block
+    col 1 the body-rate columns 1:4."""
+    pat = np.zeros((NX, ncols), dtype=bool)
+    for (i, j), kind in nonzero.items():
+        rr, cc = slice(3 * i, 3 * i + 3), (slice(3 * j, 3 * j + 3) if ncols == NX else slice(1, 4))
+        if kind == "diag":
+            pat[rr, cc] = np.eye(3, dtype=bool)
+        elif kind == "full":
+            pat[rr, cc] = True
+        else:  # "col0": the thrust column of Bd
+            pat[rr, 0] = True
+    return pat
+
+
+AD_PATTERN = _block_pattern({(0, 0): "diag", (0, 1): "diag", (0, 2): "full", (1, 1): "diag", (1, 2): "full",
+                             (2, 2): "full"}, NX)
+"""Entries of Ad that :func:`discretise` can make nonzero, for any order and reference (blocks
+p, dv, dR: I, dt I (p <- dv), full p <- dR, dv <- dR, dR <- dR); the rest is structurally zero and
+left out of the QP's sparsity pattern."""
+BD_PATTERN = _block_pattern({(0, 0): "col0", (1, 0): "col0", (0, 1): "full", (1, 1): "full", (2, 1): "full"}, NU)
+"""Entries of Bd that can be nonzero: the thrust column in the p and dv rows, the body-rate
+columns in every row (dR <- da is structurally zero)."""
+_SIGN_M = np.array([-1.0, 1.0])                  # M[:, :, 0:2] = [-a R e2, a R e1]
+_W_IDX = np.array([1, 2, 5, 3, 6, 7])            # -[w]x: (0,1)=w2 (0,2)=-w1 (1,2)=w0 (1,0)=-w2 (2,0)=w1 (2,1)=-w0
+_W_SRC = np.array([2, 1, 0, 2, 1, 0])
+_W_SIGN = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 _BIG = 1e20  # "infinite" bound handed to OSQP (it clips at OSQP_INFTY = 1e30)
+_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_OSQP_SCALING = 4
+"""Ruiz equilibration passes. OSQP re-runs them in every ``update`` that changes A (here every
+solve, ~13 us each); 4 passes converge as fast as OSQP's default 10 on this problem (same
+iteration counts, same cost against IPOPT in ``bench_quadrotor_mpc``)."""
 
 
 @dataclass(frozen=True)
@@ -167,45 +210,107 @@ class LinearisedProblem:
     obs_rhs: np.ndarray     # (N, M)
 
 
+_DISC_CACHE: dict[tuple[int, float, int], tuple[np.ndarray, ...]] = {}
+
+
+def _disc_constants(N: int, dt: float, order: int) -> tuple[np.ndarray, ...]:
+    """Per (N, dt, order): the constant parts of Ad, Bd and of the matrices stacked by
+    :func:`discretise`, and the series coefficients that map that stack to the blocks."""
+    key = (N, dt, order)
+    hit = _DISC_CACHE.get(key)
+    if hit is not None:
+        return hit
+    c = [dt**i / float(np.prod(np.arange(1.0, i + 1.0))) for i in range(order + 2)]  # dt^i / i!
+    d3 = np.arange(3)
+    Ad0 = np.zeros((N, NX, NX))
+    Ad0[:, np.arange(6), np.arange(6)] = 1.0
+    Ad0[:, d3, d3 + 3] = dt                                        # (4a) p <- dv
+    # the stack, 9 entries each: pairs [M W^j, W^(j+1)] for j = 0..np_-1 (W^2 always, for the
+    # exact (4c)), then I
+    np_ = max(order, 2)
+    ns = 2 * np_ + 1
+    T0 = np.zeros((N, ns, 3, 3))
+    T0[:, ns - 1] = np.eye(3)
+    # rows: Ad_pR, Ad_vR, Ad_RR (per knot, set in discretise), Gamma_pR, Gamma_vR, Gamma_RR
+    K = np.zeros((N, 6, ns))
+    for i in range(2, order + 1):
+        K[:, 0, 2 * (i - 2)] = c[i]                                # M W^(i-2) dt^i / i!
+    for i in range(1, order + 1):
+        K[:, 1, 2 * (i - 1)] = c[i]                                # M W^(i-1) dt^i / i!
+    K[:, 2, ns - 1] = 1.0                                          # I + alpha W + beta W^2
+    for i in range(2, order):
+        K[:, 3, 2 * (i - 2)] = c[i + 1]                            # M W^(i-2) dt^(i+1) / (i+1)!
+    for i in range(1, order):
+        K[:, 4, 2 * (i - 1)] = c[i + 1]                            # M W^(i-1) dt^(i+1) / (i+1)!
+        K[:, 5, 2 * (i - 1) + 1] = c[i + 1]                        # W^i dt^(i+1) / (i+1)!
+    K[:, 5, ns - 1] = dt                                           # dt I
+    g = np.array([[c[2] if order >= 2 else 0.0], [dt]])            # Gamma_pv = dt^2/2 I, Gamma_vv = dt I
+    out = (Ad0, T0, K, g, ns, np_)
+    if len(_DISC_CACHE) < 16:
+        _DISC_CACHE[key] = out
+    return out
+
+
 def discretise(ref: DesiredTrajectory, tau_1: np.ndarray, tau_2_term: np.ndarray,
                order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(4a)-(4c) for every knot: Ad (N,9,9), Bd (N,9,4), cd (N,9) of x_{k+1} = Ad x + Bd du + cd.
 
     ``tau_1`` (3,) [m/s] enters (4a); ``tau_2_term`` (3,) [m/s^2] = tau_2 - tau_2^d enters (4b).
+
+    The continuous linearisation is Ac = [[0, I, 0], [0, 0, M], [0, 0, W]] (3x3 blocks) with
+    M = -a^qd R^qd [e3]x and W = -[omega^qd]x, Bc = [[0, 0], [R^qd e3, 0], [0, I]], cc = col{v^qd +
+    tau_1, tau_2 - tau_2^d, 0}. Its powers stay block upper triangular,
+    Ac^i = [[0, [i=1] I, M W^(i-2)], [0, 0, M W^(i-1)], [0, 0, W^i]], so the series
+    Ad = sum_{i<=order} (Ac dt)^i / i! and Gamma = sum_{i<order} Ac^i dt^(i+1) / (i+1)!
+    (Bd = Gamma Bc, cd = Gamma cc) are the same sums as the dense 9x9 series; the dR <- dR
+    block is exact, Exp(-omega dt) = I + alpha W + beta W^2 (Rodrigues, as
+    :func:`cabletow.math.so3.Exp`). All knots at once: the products M W^j, W^j are stacked and
+    one batched matmul with the coefficients gives every block.
     """
     N, dt = ref.horizon, ref.dt
+    Ad0, T0, K, g, ns, np_ = _disc_constants(N, dt, order)
     R = ref.R[:N]
-    a = ref.thrust_accel[:N]
-    Ac = np.zeros((N, NX, NX))
-    Ac[:, 0:3, 3:6] = np.eye(3)                                   # (4a) p <- dv
-    Ac[:, 3:6, 6:9] = -a[:, None, None] * (R @ _E3X)               # (4b) dv <- dR
-    Bc = np.zeros((N, NX, NU))
-    Bc[:, 3:6, 0] = R[:, :, 2]                                     # (4b) dv <- da (R e3)
-    Bc[:, 6:9, 1:4] = np.eye(3)                                    # (4c) dR <- dw
-    cc = np.zeros((N, NX))
-    cc[:, 0:3] = ref.v[:N] + tau_1                                 # (4a) v^qd + tau_1
-    cc[:, 3:6] = tau_2_term                                        # (4b) tau_2 - tau_2^d
     w = ref.omega[:N]
-    W = np.zeros((N, 3, 3))
-    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = w[:, 2], -w[:, 1], w[:, 0]
-    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = -w[:, 2], w[:, 1], -w[:, 0]
-    Ac[:, 6:9, 6:9] = W                                            # (4c) -[w^qd]x
-    # Series: Ad = sum (A dt)^i / i!, Gamma = sum A^i dt^(i+1)/(i+1)!
-    Ad = np.tile(np.eye(NX), (N, 1, 1))
-    Gam = np.tile(np.eye(NX) * dt, (N, 1, 1))
-    term = np.tile(np.eye(NX), (N, 1, 1))
-    fact = 1.0
-    for i in range(1, order + 1):
-        term = term @ Ac
-        fact *= i
-        Ad = Ad + term * dt**i / fact
-        if i < order:
-            Gam = Gam + term * dt ** (i + 1) / (fact * (i + 1))
-    Ad[:, 6:9, 6:9] = Exp_batch(-w * dt)  # (4c) exact
-    Bd = Gam @ Bc
-    cd = np.einsum("nij,nj->ni", Gam, cc)
+    T = T0.copy()
+    # M = -a R [e3]x = [-a R e2, a R e1, 0] (columns); W = -[w^qd]x
+    T[:, 0, :, 0:2] = R[:, :, 1::-1] * (ref.thrust_accel[:N, None, None] * _SIGN_M)
+    Tf = T.reshape(N, ns, 9)
+    Tf[:, 1, _W_IDX] = w[:, _W_SRC] * _W_SIGN
+    W = T[:, 1:2]
+    for j in range(1, np_):
+        T[:, 2 * j:2 * j + 2] = np.matmul(T[:, 2 * j - 2:2 * j], W)   # [M W^j, W^(j+1)]
+    # Exp(W dt): alpha = dt sin(th)/th, beta = dt^2 (1 - cos th)/th^2, th = |omega| dt
+    th2 = np.einsum("ij,ij->i", w, w) * (dt * dt)
+    th = np.sqrt(th2)
+    if th.min() >= _SMALL_ANGLE_RAD:
+        sa = np.sin(th) / th
+        sb = (1.0 - np.cos(th)) / th2
+    elif th.max() < _SMALL_ANGLE_RAD:
+        sa = 1.0 - th2 / 6.0
+        sb = 0.5 - th2 / 24.0
+    else:
+        small = th < _SMALL_ANGLE_RAD
+        ths = np.where(small, 1.0, th)
+        sa = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+        sb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    Kk = K.copy()
+    Kk[:, 2, 1] = dt * sa
+    Kk[:, 2, 3] = (dt * dt) * sb
+    blocks = np.matmul(Kk, Tf)                                      # (N, 6, 9)
+    Ad = Ad0.copy()
+    Ad[:, :, 6:9] = blocks[:, 0:3].reshape(N, 9, 3)                 # p, dv, dR <- dR
+    Bd = np.zeros((N, NX, NU))
+    Bd[:, 0:6, 0] = (g * R[:, None, :, 2]).reshape(N, 6)            # Gamma_pv R e3, Gamma_vv R e3
+    Bd[:, :, 1:4] = blocks[:, 3:6].reshape(N, 9, 3)                 # Gamma_pR, Gamma_vR, Gamma_RR
+    t2 = np.asarray(tau_2_term, dtype=float)
+    cd = np.zeros((N, NX))
+    cp = ref.v[:N] + tau_1                                          # (4a) v^qd + tau_1
+    cp *= dt
+    cp += g[0, 0] * t2
     if order >= 2:
-        cd[:, 0:3] += 0.5 * dt * dt * ref.a[:N]  # v^qd varies within the step
+        cp += (0.5 * dt * dt) * ref.a[:N]  # v^qd varies within the step
+    cd[:, 0:3] = cp
+    cd[:, 3:6] = dt * t2                                            # (4b) tau_2 - tau_2^d
     return Ad, Bd, cd
 
 
@@ -220,7 +325,10 @@ def error_state(state: QuadrotorState, ref: DesiredTrajectory, k: int = 0) -> np
 
 
 def _finite(*xs: object) -> bool:
-    return all(np.all(np.isfinite(np.asarray(x, dtype=float))) for x in xs)
+    for x in xs:
+        if not np.isfinite(np.asarray(x, dtype=float)).all():
+            return False
+    return True
 
 
 class QuadrotorMpc:
@@ -245,8 +353,11 @@ class QuadrotorMpc:
         self.nu = NU * N
         self.ns = N * (1 + M)
         self.nz = self.nx + self.nu + self.ns
+        self._knot_dt = prm.dt_s * np.arange(N + 1)
+        _disc_constants(N, prm.dt_s, prm.discretisation_order)  # built here, not in the first solve
         self._build_structure()
         self._solver: osqp.OSQP | None = None
+        self._Ax_sent: np.ndarray | None = None  # constraint values OSQP holds
         self._z_prev: np.ndarray | None = None
         self._y_prev: np.ndarray | None = None
         self._last_good: MpcResult | None = None
@@ -263,13 +374,18 @@ class QuadrotorMpc:
         r = 0
         # initial state: x_0 = x_init
         rows.append(np.arange(NX)); cols.append(np.arange(NX)); r += NX
-        # dynamics: x_{k+1} - Ad x_k - Bd u_k = cd. Order per k: I, Ad (row-major), Bd
+        # dynamics: x_{k+1} - Ad x_k - Bd u_k = cd. Order per k: I, Ad, Bd (structural nonzeros,
+        # row-major; see AD_PATTERN, BD_PATTERN)
         self._dyn_row0 = r
+        ai, aj = np.nonzero(AD_PATTERN)
+        bi, bj = np.nonzero(BD_PATTERN)
+        self._ad_sel = ai * NX + aj
+        self._bd_sel = bi * NU + bj
         for k in range(N):
-            rk = r + NX * k + np.arange(NX)
-            rows.append(rk); cols.append(NX * (k + 1) + np.arange(NX))
-            rows.append(np.repeat(rk, NX)); cols.append(np.tile(NX * k + np.arange(NX), NX))
-            rows.append(np.repeat(rk, NU)); cols.append(np.tile(iu0 + NU * k + np.arange(NU), NX))
+            r0 = r + NX * k
+            rows.append(r0 + np.arange(NX)); cols.append(NX * (k + 1) + np.arange(NX))
+            rows.append(r0 + ai); cols.append(NX * k + aj)
+            rows.append(r0 + bi); cols.append(iu0 + NU * k + bj)
         r += NX * N
         self._inp_row0 = r
         rows.append(r + np.arange(NU * N)); cols.append(iu0 + np.arange(NU * N)); r += NU * N
@@ -295,10 +411,26 @@ class QuadrotorMpc:
         marker.sort_indices()
         if marker.nnz != nnz:
             raise RuntimeError("duplicate entries in the constraint pattern")
-        # perm[j] = position in our entry order of CSC data element j
+        # perm[j] = position in our entry order of CSC data element j; pos[e] = CSC slot of entry e
         self._perm = marker.data.astype(np.int64) - 1
         self._A_pattern = marker
         self._nnz = nnz
+        pos = np.empty(nnz, dtype=np.int64)
+        pos[self._perm] = np.arange(nnz)
+        # entry order: x_0 (9), per k [I (9), Ad, Bd], inputs, per k [n (3), 1], per (k, m) [n, 1], slacks
+        na, nb = self._ad_sel.size, self._bd_sel.size
+        e_dyn = NX + (NX + na + nb) * np.arange(N)[:, None]
+        self._ia_Ad = pos[(e_dyn + NX + np.arange(na)).ravel()]
+        self._ia_Bd = pos[(e_dyn + NX + na + np.arange(nb)).ravel()]
+        e_sep = NX + (NX + na + nb) * N + NU * N
+        self._ia_sep = pos[(e_sep + 4 * np.arange(N)[:, None] + np.arange(3)).ravel()]
+        e_obs = e_sep + 4 * N
+        self._ia_obs = pos[(e_obs + 4 * np.arange(N * M)[:, None] + np.arange(3)).ravel()]
+        # CSC values: the constant ones once; Ad, Bd and the normals are written every solve
+        ones = np.ones(nnz)
+        ones[self._ia_Ad] = ones[self._ia_Bd] = ones[self._ia_sep] = ones[self._ia_obs] = 0.0
+        self._Ax_const = ones
+        self._Ax = ones.copy()
         # P: constant diagonal (cost = sum w (z - target)^2 -> P = 2w, q = -2 w target)
         wp = np.asarray(prm.w_pos, dtype=float)
         wv = np.asarray(prm.w_vel, dtype=float)
@@ -316,15 +448,34 @@ class QuadrotorMpc:
         diag[is0:] = 2.0 * prm.slack_weight_quad
         self._P_diag = diag
         self._P = sp.diags(diag, format="csc")
+        self._w_pos = self._w_state[:, 0:3].copy()
+        self._w_form_col = self._w_form[:N, None].copy()
+        self._q, self._lo, self._hi = self._new_vectors()
 
-    def _constraint_values(self, lin: LinearisedProblem) -> np.ndarray:
+    def _new_vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u with their constant parts set (slack penalty, one-sided rows, slack >= 0)."""
         N, M = self.N, self.M
-        dyn = np.concatenate([np.ones((N, NX)), -lin.Ad.reshape(N, -1), -lin.Bd.reshape(N, -1)], axis=1)
-        sep = np.concatenate([lin.sep_n, np.ones((N, 1))], axis=1)
-        obs = np.concatenate([lin.obs_n, np.ones((N, M, 1))], axis=2)
-        vals = np.concatenate([np.ones(NX), dyn.ravel(), np.ones(NU * N), sep.ravel(), obs.ravel(),
-                               np.ones(self.ns)])
-        return vals[self._perm]
+        q = np.zeros(self.nz)
+        q[self.nx + self.nu:] = self.params.slack_weight_lin
+        lo = np.zeros(self.nc)
+        hi = np.zeros(self.nc)
+        hi[self._sep_row0:self._sep_row0 + N] = _BIG
+        hi[self._obs_row0:self._obs_row0 + N * M] = _BIG
+        lo[self._slk_row0:] = 0.0
+        hi[self._slk_row0:] = _BIG
+        return q, lo, hi
+
+    def _constraint_values(self, lin: LinearisedProblem, out: np.ndarray | None = None) -> np.ndarray:
+        """CSC values of the constraint matrix for ``lin``, written into ``out`` (default: a new
+        array) through the index maps built in :meth:`_build_structure`."""
+        if out is None:
+            out = self._Ax_const.copy()
+        N = self.N
+        out[self._ia_Ad] = -lin.Ad.reshape(N, NX * NX)[:, self._ad_sel].reshape(-1)
+        out[self._ia_Bd] = -lin.Bd.reshape(N, NX * NU)[:, self._bd_sel].reshape(-1)
+        out[self._ia_sep] = lin.sep_n.reshape(-1)
+        out[self._ia_obs] = lin.obs_n.reshape(-1)
+        return out
 
     # ------------------------------------------------------------------ per solve
     def linearise(self, state: QuadrotorState, ref: DesiredTrajectory, estimate: ObserverEstimate | None,
@@ -343,16 +494,20 @@ class QuadrotorMpc:
                 tau_2_term = np.asarray(estimate.tau_2, dtype=float) - ref.tau_2
         Ad, Bd, cd = discretise(ref, tau_1, tau_2_term, prm.discretisation_order)
         x_init = error_state(state, ref, 0)
-        ud = np.column_stack([ref.thrust_accel[:N], ref.omega[:N]])
+        ud = np.empty((N, NU))
+        ud[:, 0] = ref.thrust_accel[:N]
+        ud[:, 1:] = ref.omega[:N]
         du_lo = self.u_min - ud                                     # (10e)
         du_hi = self.u_max - ud                                     # (10f)
-        ts = ref.t0 + dt * np.arange(N + 1)
+        ts = ref.t0 + self._knot_dt
         # linearisation points for (10c), (10d): previous prediction, else the current position
         # (the reference may lie inside a keep-out zone, where its normal would be arbitrary)
-        lin_p = np.tile(x_init[0:3], (N + 1, 1))
         prev = self._last_good
         if prev is not None and prev.predicted is not None and ref.t0 - prev.predicted.t0 <= prm.max_shift_age_s:
             lin_p = sample_positions(prev.predicted, ts)
+        else:
+            lin_p = np.empty((N + 1, 3))
+            lin_p[:] = x_init[0:3]
         lin_p[0] = x_init[0:3]
         qd_ok = quadruped_traj is not None and _finite(quadruped_traj.p_world)
         form_target = ref.p[:N].copy()
@@ -363,7 +518,7 @@ class QuadrotorMpc:
             if formation:
                 form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
             d = lin_p[1:] - pq[1:]                                          # (10c), k = 1..N
-            nd = np.linalg.norm(d, axis=1, keepdims=True)
+            nd = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
             sep_n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), _E3)
             sep_rhs = prm.separation_m + np.einsum("ij,ij->i", sep_n, pq[1:])
         obs_n = np.zeros((N, M, 3))
@@ -375,42 +530,37 @@ class QuadrotorMpc:
             c = np.asarray(o.center_world, dtype=float)
             d = lin_p[1:] - c
             d[:, 2] = 0.0                                                   # vertical cylinder
-            nd = np.linalg.norm(d, axis=1, keepdims=True)
-            n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), np.array([1.0, 0.0, 0.0]))
+            nd = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+            n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), _E1)
             obs_n[:, m] = n
             obs_rhs[:, m] = o.radius_m + prm.obstacle_margin_m + n @ c
         return LinearisedProblem(Ad, Bd, cd, x_init, ref.p.copy(), form_target, du_lo, du_hi,
                                  sep_n, sep_rhs, obs_n, obs_rhs)
 
-    def _qp_vectors(self, lin: LinearisedProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        N, prm = self.N, self.params
-        iu0, is0 = self.nx, self.nx + self.nu
-        q = np.zeros(self.nz)
-        tgt_w = self._w_state[:, 0:3] * lin.p_ref
-        tgt_w[:N] += self._w_form[:N, None] * lin.form_target
-        qx = np.zeros((N + 1, NX))
-        qx[:, 0:3] = -2.0 * tgt_w
-        q[: self.nx] = qx.ravel()
-        q[is0:] = prm.slack_weight_lin
-        const = float(np.sum(self._w_state[:, 0:3] * lin.p_ref**2)
-                      + np.sum(self._w_form[:N, None] * lin.form_target**2))
-        lo = np.empty(self.nc)
-        hi = np.empty(self.nc)
+    def _fill_vectors(self, lin: LinearisedProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """Write the instance-dependent parts of q, l, u (arrays from :meth:`_new_vectors`);
+        returns the constant of (10a)."""
+        N, M = self.N, self.M
+        tgt_w = self._w_pos * lin.p_ref
+        ftw = self._w_form_col * lin.form_target
+        tgt_w[:N] += ftw
+        q[: self.nx].reshape(N + 1, NX)[:, 0:3] = -2.0 * tgt_w
+        const = float(np.sum(self._w_pos * lin.p_ref**2) + np.sum(ftw * lin.form_target))
         lo[:NX] = hi[:NX] = lin.x_init
         d0 = self._dyn_row0
-        lo[d0:d0 + NX * N] = hi[d0:d0 + NX * N] = lin.cd.ravel()
+        lo[d0:d0 + NX * N] = hi[d0:d0 + NX * N] = lin.cd.reshape(-1)
         i0 = self._inp_row0
-        lo[i0:i0 + NU * N] = lin.du_lo.ravel()
-        hi[i0:i0 + NU * N] = lin.du_hi.ravel()
+        lo[i0:i0 + NU * N] = lin.du_lo.reshape(-1)
+        hi[i0:i0 + NU * N] = lin.du_hi.reshape(-1)
         s0 = self._sep_row0
         lo[s0:s0 + N] = lin.sep_rhs
-        hi[s0:s0 + N] = _BIG
         o0 = self._obs_row0
-        lo[o0:o0 + N * self.M] = lin.obs_rhs.ravel()
-        hi[o0:o0 + N * self.M] = _BIG
-        k0 = self._slk_row0
-        lo[k0:] = 0.0
-        hi[k0:] = _BIG
+        lo[o0:o0 + N * M] = lin.obs_rhs.reshape(-1)
+        return const
+
+    def _qp_vectors(self, lin: LinearisedProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        q, lo, hi = self._new_vectors()
+        const = self._fill_vectors(lin, q, lo, hi)
         return q, lo, hi, const
 
     def cost_of(self, z: np.ndarray, lin: LinearisedProblem) -> float:
@@ -433,43 +583,51 @@ class QuadrotorMpc:
             return self._fail(t, state, "invalid_input:p_d")
         lin = self.linearise(state, ref, estimate, quadruped_traj, p_d, obstacles, formation)
         self.last_problem = lin
-        q, lo, hi, const = self._qp_vectors(lin)
-        Ax = self._constraint_values(lin)
-        if not (_finite(q, Ax, lo, hi) and np.all(lo <= hi)):
+        # values straight into the preallocated q, l, u and CSC data (constant parts set once)
+        q, lo, hi, Ax = self._q, self._lo, self._hi, self._Ax
+        const = self._fill_vectors(lin, q, lo, hi)
+        self._constraint_values(lin, Ax)
+        if not (_finite(q, Ax, lo, hi) and (lo <= hi).all()):
             return self._fail(t, state, "invalid_input:qp_data")
         if self._solver is None:
             self._solver = osqp.OSQP()
             A = self._A_pattern.copy()
-            A.data = Ax
-            self._solver.setup(self._P, q, A, lo, hi, verbose=False, warm_starting=True, polishing=False,
-                               max_iter=prm.max_iter, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel,
-                               check_termination=10, scaling=10, adaptive_rho=True)
+            A.data = Ax.copy()
+            self._solver.setup(self._P, q.copy(), A, lo.copy(), hi.copy(), verbose=False, warm_starting=True,
+                               polishing=False, max_iter=prm.max_iter, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel,
+                               check_termination=10, scaling=_OSQP_SCALING, adaptive_rho=True)
+            self._Ax_sent = Ax.copy()
         else:
-            self._solver.update(q=q, l=lo, u=hi, Ax=Ax)
+            if np.array_equal(Ax, self._Ax_sent):
+                # same matrix (e.g. hovering): skip OSQP's re-scaling and refactorisation
+                self._solver.update(q=q, l=lo, u=hi)
+            else:
+                self._solver.update(q=q, l=lo, u=hi, Ax=Ax)
+                self._Ax_sent[:] = Ax
             if self._z_prev is not None:
                 self._solver.warm_start(x=self._z_prev, y=self._y_prev)
         res = self._solver.solve(raise_error=False)
-        sv = int(res.info.status_val)
-        good = sv == osqp.SolverStatus.OSQP_SOLVED or (
-            prm.accept_inaccurate and sv == osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+        info = res.info
+        sv = int(info.status_val)
+        good = sv == _SOLVED or (prm.accept_inaccurate and sv == _SOLVED_INACCURATE)
         if not good:
             self._z_prev = self._y_prev = None
-            return self._fail(t, state, str(res.info.status), int(res.info.iter))
+            return self._fail(t, state, str(info.status), int(info.iter))
         z = np.asarray(res.x, dtype=float)
-        if z.shape != (self.nz,) or not _finite(z, res.y):
+        y = np.asarray(res.y, dtype=float)
+        if z.shape != (self.nz,) or not _finite(z, y):
             self._z_prev = self._y_prev = None
-            return self._fail(t, state, "nonfinite_solution", int(res.info.iter))
-        self._z_prev, self._y_prev = z.copy(), np.asarray(res.y, dtype=float).copy()
-        X = z[: self.nx].reshape(N + 1, NX)
-        dU = z[self.nx:self.nx + self.nu].reshape(N, NU)
-        ud = np.column_stack([ref.thrust_accel[:N], ref.omega[:N]])
-        U = ud + dU                                                          # (3b), (3c)
+            return self._fail(t, state, "nonfinite_solution", int(info.iter))
+        self._z_prev, self._y_prev = z.copy(), y.copy()
+        nx, nu = self.nx, self.nu
+        X = z[:nx].reshape(N + 1, NX)
+        U = z[nx:nx + nu].reshape(N, NU) + np.column_stack([ref.thrust_accel[:N], ref.omega[:N]])  # (3b), (3c)
         u0 = np.clip(U[0], self.u_min, self.u_max)
         predicted = PredictedTrajectory(ref.t0, ref.dt, X[:, 0:3].copy(), X[:, 3:6] + ref.v)
-        cost = float(0.5 * np.sum(self._P_diag * z * z) + q @ z + const)
-        result = MpcResult(True, str(res.info.status), QuadrotorCommand(t, float(u0[0]), u0[1:].copy()),
-                           predicted, cost, int(res.info.iter), U, X,
-                           float(max(0.0, z[self.nx + self.nu:].max())) if self.ns else 0.0)
+        cost = float(0.5 * ((self._P_diag * z) @ z) + q @ z + const)
+        result = MpcResult(True, str(info.status), QuadrotorCommand(t, float(u0[0]), u0[1:].copy()),
+                           predicted, cost, int(info.iter), U, X,
+                           float(max(0.0, z[nx + nu:].max())) if self.ns else 0.0)
         self._last_good = result
         self._last_good_t0 = ref.t0
         return result

@@ -59,8 +59,10 @@ class DesiredTrajectory:
         return int(self.p.shape[0] - 1)
 
     def is_finite(self) -> bool:
-        return all(np.all(np.isfinite(x)) for x in (self.p, self.v, self.a, self.thrust_accel, self.R,
-                                                     self.omega, self.tau_2))
+        for x in (self.p, self.v, self.a, self.thrust_accel, self.R, self.omega, self.tau_2):
+            if not np.isfinite(x).all():
+                return False
+        return True
 
 
 @dataclass(frozen=True)
@@ -283,7 +285,7 @@ def sample_positions(traj: PredictedTrajectory, ts: np.ndarray) -> np.ndarray:
     V = np.asarray(traj.v_world, dtype=float)
     n = P.shape[0]
     s = (np.asarray(ts, dtype=float) - traj.t0) / traj.dt
-    s_in = np.clip(s, 0.0, n - 1)
+    s_in = np.minimum(np.maximum(s, 0.0), n - 1)  # np.clip, without its dispatch overhead
     i = np.minimum(np.floor(s_in).astype(int), max(n - 2, 0))
     a = (s_in - i)[:, None]
     if n == 1:
