@@ -4,7 +4,9 @@ Declared safe behaviours (issue 8): a plan older than ``plan_max_age_s`` (3 MPC 
 hold a stand (PD to the stand posture with gravity compensation); a stale base state -> damping
 (Unitree's protection); a failed QP -> the WBC's own gravity-compensation fallback. Leaving a
 fallback, the command is blended from the fallback's over ``blend_s`` so a restarted MPC (or a
-restarted WBC) does not make the joints jump.
+restarted WBC) does not make the joints jump. A transition blends over ``blend_s`` or the time
+spent in the state being left, whichever is shorter: a one-tick glitch (one state sample
+missing) is undone in one tick instead of leaving the robot half-damped for ``blend_s``.
 """
 
 from __future__ import annotations
@@ -65,6 +67,10 @@ class QuadrupedWbcNode(Node):
         self.last_command: LowCommand | None = None
         self._blend_from: LowCommand | None = None
         self._blend_start = 0.0
+        self._blend_len = 0.0
+        """Length of the blend in progress [s]."""
+        self._state_since = 0.0
+        """When the current fallback (or normal control, "") began [s]."""
         self.status = ""
         self.n_qp_failures = 0
 
@@ -77,6 +83,7 @@ class QuadrupedWbcNode(Node):
             # First command of this process (start-up or a restart mid-gait): hold the joints
             # where they are and blend from there, so a leg in the air is not slammed down.
             self._blend_from, self._blend_start = self._hold_here(t, base), t
+            self._blend_len, self._state_since = self.params.blend_s, t
         if plan_msg is None:
             cmd = stand_command(base, self.params.safe, self.wbc.kin)
             # The stand command carries the weight on all four feet.
@@ -94,9 +101,12 @@ class QuadrupedWbcNode(Node):
     def _emit(self, t: float, cmd: LowCommand, forces: np.ndarray | None, fallback: str,
               contact: np.ndarray | None = None) -> Outputs:
         if fallback != self.fallback and self.last_command is not None:
+            remaining = self._blend_len - (t - self._blend_start) if self._blend_from is not None else 0.0
             self._blend_from, self._blend_start = self.last_command, t
-        if self._blend_from is not None and self.params.blend_s > 0:
-            alpha = (t - self._blend_start) / self.params.blend_s
+            self._blend_len = max(remaining, min(self.params.blend_s, max(0.0, t - self._state_since)))
+            self._state_since = t
+        if self._blend_from is not None and self._blend_len > 0:
+            alpha = (t - self._blend_start) / self._blend_len
             if alpha >= 1.0 - 1e-9:
                 self._blend_from = None
             else:

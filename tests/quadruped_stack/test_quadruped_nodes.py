@@ -185,3 +185,21 @@ def test_estimator_bridges_a_lost_low_state_then_goes_silent_when_it_is_stale():
     # beyond low_state_max_age_s without a new sample: nothing (consumers take their fallbacks)
     assert node.step(0.018 + node.params.low_state_max_age_s + 0.002,
                      Inbox({"LOW_STATE": _low_state_msg(0.018)}, {})) == {}
+
+
+def test_wbc_undoes_a_one_tick_state_loss_in_one_tick():
+    """One missing state sample -> one damping tick; back on the plan, the command must not
+    spend blend_s half-damped (that sagged the trotting robot until it tipped over)."""
+    node = build("quadruped_wbc")
+    base = stand_base()
+    plan = codec.plan_to_msg(standing_plan(base, horizon=10, dt=0.03))
+    step = lambda t, **kw: node.step(t, Inbox({"QUADRUPED_PLAN": plan, **kw}, {}))  # noqa: E731
+    for k in range(200):
+        out = step(0.002 * k, BASE_STATE=base_msg(0.002 * k))
+    normal = np.array(out["LOW_CMD"].kp)
+    assert node.fallback == "" and normal.min() > 0
+    step(0.400)  # no state this tick
+    assert node.fallback == "damp_no_state"
+    out = step(0.402, BASE_STATE=base_msg(0.402))
+    out = step(0.404, BASE_STATE=base_msg(0.404))
+    assert node.fallback == "" and np.allclose(out["LOW_CMD"].kp, normal)
