@@ -103,7 +103,7 @@ class HighGainObserver:
 
     def __init__(self, params: HighGainParams) -> None:
         self.params = params
-        self._cache: dict[int, np.ndarray] = {}
+        self._cache: dict[int, tuple[np.ndarray, tuple[float, ...]]] = {}
         self.y_hat = np.zeros(params.dim)
         self.tau_hat = np.zeros(params.dim)
         self.t_prev: float | None = None
@@ -127,52 +127,82 @@ class HighGainObserver:
             self.y_prev = self.y_hat.copy()
             self.t_prev = t0
 
-    def coefficients(self, dt: float) -> np.ndarray:
-        """Cached :func:`discretise` for a clamped dt [s] (keyed to the nanosecond)."""
+    def _coefficients(self, dt: float) -> tuple[np.ndarray, tuple[float, ...]]:
+        """(C, the 12 entries of C as floats, row-major) for a clamped dt [s] (keyed to the
+        nanosecond; both kept in ``_cache``, which is tied to ``params``)."""
         key = int(round(dt * 1e9))
-        c = self._cache.get(key)
-        if c is None:
+        entry = self._cache.get(key)
+        if entry is None:
             if len(self._cache) >= self.params.cache_size:
                 self._cache.clear()
             c = discretise(self.params, key * 1e-9)
-            self._cache[key] = c
-        return c
+            entry = (c, tuple(c.ravel().tolist()))
+            self._cache[key] = entry
+        return entry
+
+    def coefficients(self, dt: float) -> np.ndarray:
+        """Cached :func:`discretise` for a clamped dt [s] (keyed to the nanosecond)."""
+        return self._coefficients(dt)[0]
 
     def update(self, t: float, y: np.ndarray, f_nominal: np.ndarray,
                phi_hat: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
         """Advance the observer to the sample (t, y); see the class docstring."""
-        p = self.params
-        u = self._u  # rows: y_hat, tau_hat, y0, f, phi, y1 - y0  (each (dim,))
+        u = self._u  # rows 3..5: f, phi, y (each (dim,)); broadcasts and converts like numpy
         u[3] = f_nominal
         u[4] = 0.0 if phi_hat is None else phi_hat
         u[5] = y
-        if not (math.isfinite(t) and math.isfinite(float(u[3:].sum()))):
+        f, phi, y1 = u[3:].tolist()
+        tau_hat, y_hat, ok = self._advance(t, y1, f, phi)
+        return np.array(tau_hat), np.array(y_hat), ok
+
+    def _advance(self, t: float, y1: list[float], f: list[float],
+                 phi: list[float] | np.ndarray | None = None) -> tuple[list[float], list[float], bool]:
+        """:meth:`update` on float lists of length ``dim`` (phi: None = 0, or anything that
+        broadcasts to (dim,)); returns (tau_hat, y_hat, ok) as new lists. Per axis, the exact
+        FOH(y)/ZOH(f, phi) step of (6)/(7) in plain float arithmetic: numpy's per-call
+        overhead on (2, 6) x (6, dim) products dominated this update."""
+        p = self.params
+        dim = p.dim
+        if phi is None:
+            phi = [0.0] * dim
+        elif not isinstance(phi, list):
+            u = self._u
+            u[4] = phi
+            phi = u[4].tolist()
+        if not (math.isfinite(t) and math.isfinite(sum(f) + sum(phi) + sum(y1))):
             self.n_rejected += 1
-            return self.tau_hat.copy(), self.y_hat.copy(), False
-        y1 = u[5].copy()
-        if self.t_prev is None:  # first sample: start at the measurement, tau_hat as it is
+            return self.tau_hat.tolist(), self.y_hat.tolist(), False
+        t_prev = self.t_prev
+        if t_prev is None:  # first sample: start at the measurement, tau_hat as it is
             self.t_prev = float(t)
-            self.y_hat = y1
-            self.y_prev = y1.copy()
-            return self.tau_hat.copy(), self.y_hat.copy(), True
-        dt_raw = float(t) - self.t_prev
+            self.y_hat = np.array(y1, dtype=float)
+            self.y_prev = self.y_hat.copy()
+            return self.tau_hat.tolist(), list(y1), True
+        dt_raw = float(t) - t_prev
         if dt_raw <= 0.0:
             self.n_rejected += 1
-            return self.tau_hat.copy(), self.y_hat.copy(), False
+            return self.tau_hat.tolist(), self.y_hat.tolist(), False
         dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
-        c = self.coefficients(dt)
-        u[0] = self.y_hat
-        u[1] = self.tau_hat
-        u[2] = self.y_prev
-        u[5] -= self.y_prev
-        z = c @ u  # exact FOH(y)/ZOH(f, phi) step of (6)/(7)
-        if not math.isfinite(float(z.sum())):
+        entry = self._cache.get(int(round(dt * 1e9)))
+        c00, c01, c02, c03, c04, c05, c10, c11, c12, c13, c14, c15 = \
+            (self._coefficients(dt) if entry is None else entry)[1]
+        # z = C [y_hat, tau_hat, y0, f, phi, y1 - y0]: exact FOH(y)/ZOH(f, phi) step of (6)/(7)
+        yh, th, y0 = self.y_hat.tolist(), self.tau_hat.tolist(), self.y_prev.tolist()
+        z0 = []
+        z1 = []
+        for i in range(dim):
+            a, b, c, d, e = yh[i], th[i], y0[i], f[i], phi[i]
+            r = y1[i] - c
+            z0.append(c00 * a + c01 * b + c02 * c + c03 * d + c04 * e + c05 * r)
+            z1.append(c10 * a + c11 * b + c12 * c + c13 * d + c14 * e + c15 * r)
+        if not math.isfinite(sum(z0) + sum(z1)):
             self.n_rejected += 1
-            return self.tau_hat.copy(), self.y_hat.copy(), False
+            return self.tau_hat.tolist(), self.y_hat.tolist(), False
         if p.enabled:
-            self.y_hat, self.tau_hat = z[0], z[1]
+            self.y_hat, self.tau_hat = np.array(z0), np.array(z1)
         else:  # tau_hat held at zero; y_hat simply follows the measurement
-            self.y_hat, self.tau_hat = y1.copy(), np.zeros(p.dim)
+            z0, z1 = list(y1), [0.0] * dim
+            self.y_hat, self.tau_hat = np.array(z0), np.zeros(dim)
         self.t_prev = float(t)
-        self.y_prev = y1
-        return self.tau_hat.copy(), self.y_hat.copy(), True
+        self.y_prev = np.array(y1, dtype=float)
+        return z1, z0, True

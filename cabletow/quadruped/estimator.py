@@ -29,9 +29,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
 from cabletow.models import a1
-from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, cross, quat_to_rot
+from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, quat_to_rot
 from cabletow.types import BaseState, LowState
 
 
@@ -83,6 +84,9 @@ class EstimatorParams:
     """A touching-down foot must be this close to the ground estimate [m]."""
 
 
+_GRAVITY = np.array([0.0, 0.0, -GRAVITY_M_S2])
+
+
 class QuadrupedEstimator:
     """Linear KF base estimator; see the module docstring.
 
@@ -117,6 +121,10 @@ class QuadrupedEstimator:
             h[24 + i, 8 + 3 * i] = 1.0
         self.H = h
         self.HT = h.T.copy()
+        self._diag = np.arange(self.N_X)
+        # per contact set (4 bools): process-noise rates (18,) [x^2/s] and measurement
+        # variances (28,) of the sample (see update_low_state)
+        self._noise: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ helpers
     def _initialise(self, rot: np.ndarray, r_body: np.ndarray) -> None:
@@ -133,17 +141,44 @@ class QuadrupedEstimator:
         var[6:] = np.tile([p.initial_xy_std_m**2, p.initial_xy_std_m**2, 0.05**2], 4)
         self.P = np.diag(var)
 
-    def _detect_contact(self, foot_force: np.ndarray, foot_z: np.ndarray) -> None:
+    def _detect_contact(self, foot_force: list[float], foot_z: list[float]) -> None:
+        """Contact hysteresis (module docstring), per foot on plain floats/bools."""
         p = self.params
-        near = np.abs(foot_z - (self.ground_z_m + a1.FOOT_RADIUS_M)) <= p.contact_height_tol_m
-        cand_on = (foot_force > p.contact_on_force_n) & near
-        cand_off = foot_force < p.contact_off_force_n
-        self._on_count = np.where(cand_on & ~self.contact, self._on_count + 1, 0)
-        self._off_count = np.where(cand_off & self.contact, self._off_count + 1, 0)
-        self.contact = (self.contact | (self._on_count >= p.contact_on_samples)) \
-            & ~(self._off_count >= p.contact_off_samples)
-        self._on_count[self.contact] = 0
-        self._off_count[~self.contact] = 0
+        ground = self.ground_z_m + a1.FOOT_RADIUS_M
+        tol, f_on, f_off = p.contact_height_tol_m, p.contact_on_force_n, p.contact_off_force_n
+        n_on, n_off = p.contact_on_samples, p.contact_off_samples
+        contact, on, off = self.contact.tolist(), self._on_count.tolist(), self._off_count.tolist()
+        for i in range(4):
+            c, f = contact[i], foot_force[i]
+            near = abs(foot_z[i] - ground) <= tol
+            on_i = on[i] + 1 if (f > f_on and near and not c) else 0
+            off_i = off[i] + 1 if (f < f_off and c) else 0
+            c = (c or on_i >= n_on) and not off_i >= n_off
+            contact[i], on[i], off[i] = c, 0 if c else on_i, off_i if c else 0
+        self.contact = np.array(contact, dtype=bool)
+        self._on_count = np.array(on, dtype=int)
+        self._off_count = np.array(off, dtype=int)
+
+    def _noise_of(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(process-noise rates q (18,), measurement variances r (28,)) for a contact set:
+        Q = q dt; stance feet: slip random walk and the nominal velocity/height variances,
+        swing feet: the large random walk and inflated variances."""
+        key = tuple(contact.tolist())
+        entry = self._noise.get(key)
+        if entry is None:
+            p = self.params
+            q = np.empty(self.N_X)
+            q[0:3] = p.pos_process_std_m_sqrt_s**2
+            q[3:6] = p.accel_noise_std_m_s2**2
+            q[6:] = np.repeat(np.where(contact, p.foot_stance_std_m_sqrt_s**2,
+                                       p.foot_swing_std_m_sqrt_s**2), 3)
+            infl = np.where(contact, 1.0, p.swing_inflation)
+            r = np.empty(28)
+            r[0:12] = p.kin_pos_std_m**2
+            r[12:24] = np.repeat(infl * p.kin_vel_std_m_s**2, 3)
+            r[24:28] = infl * p.foot_height_std_m**2
+            entry = self._noise[key] = (q, r)
+        return entry
 
     # ------------------------------------------------------------------ API
     def update_low_state(self, ls: LowState) -> BaseState:
@@ -151,15 +186,16 @@ class QuadrupedEstimator:
         p = self.params
         quat = np.asarray(ls.imu_quat_wxyz, dtype=float)
         qn = float(quat @ quat)
-        check = float(np.sum(ls.imu_gyro) + np.sum(ls.imu_accel) + np.sum(ls.q) + np.sum(ls.dq)
-                      + np.sum(ls.foot_force))
+        omega = np.asarray(ls.imu_gyro, dtype=float)
+        accel = np.asarray(ls.imu_accel, dtype=float)
+        q = np.asarray(ls.q, dtype=float)
+        dq = np.asarray(ls.dq, dtype=float)
+        force = np.asarray(ls.foot_force, dtype=float)
+        check = float(np.concatenate((omega, accel, q, dq, force)).sum())
         if not (math.isfinite(ls.t) and math.isfinite(qn) and qn > 1e-12 and math.isfinite(check)):
             return self._reject()
         quat = quat / math.sqrt(qn)
         rot = quat_to_rot(quat)
-        omega = np.asarray(ls.imu_gyro, dtype=float)
-        q = np.asarray(ls.q, dtype=float)
-        dq = np.asarray(ls.dq, dtype=float)
         r_body, jac = self.kin.feet_in_body(q)
         if self.t_prev is None:
             self._initialise(rot, r_body)
@@ -169,56 +205,56 @@ class QuadrupedEstimator:
             if dt_raw <= 0.0:
                 return self._reject()
             dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
+        x = self.x
 
         # ---- predict: a_world = R a_imu + g
         if dt > 0.0:
-            acc = rot @ np.asarray(ls.imu_accel, dtype=float) + np.array([0.0, 0.0, -GRAVITY_M_S2])
-            x = self.x
-            x[0:3] += x[3:6] * dt + 0.5 * acc * dt * dt
-            x[3:6] += acc * dt
+            a0, a1_, a2 = (rot @ accel + _GRAVITY).tolist()
+            p0, p1, p2, v0, v1, v2 = x[0:6].tolist()
+            # x[0:3] += x[3:6] dt + 0.5 acc dt dt; x[3:6] += acc dt (the same float operations)
+            x[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
+                      p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
             P = self.P
             # F P F^T with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
             P[0:3, :] += dt * P[3:6, :]
             P[:, 0:3] += dt * P[:, 3:6]
-            qd = np.empty(self.N_X)
-            qd[0:3] = p.pos_process_std_m_sqrt_s**2 * dt
-            qd[3:6] = p.accel_noise_std_m_s2**2 * dt
-            foot_q = np.where(self.contact, p.foot_stance_std_m_sqrt_s**2,
-                              p.foot_swing_std_m_sqrt_s**2) * dt
-            qd[6:] = np.repeat(foot_q, 3)
-            P[np.diag_indices(self.N_X)] += qd
+            qd = self._noise_of(self.contact)[0] * dt
+            if P.flags.c_contiguous:
+                P.reshape(-1)[::self.N_X + 1] += qd   # the diagonal, as a strided view
+            else:
+                P[self._diag, self._diag] += qd
 
         # ---- contacts (kinematic foot height from the predicted base)
         r_world = r_body @ rot.T
-        foot_z = self.x[2] + r_world[:, 2]
-        self._detect_contact(np.asarray(ls.foot_force, dtype=float), foot_z)
+        x2 = float(x[2])
+        self._detect_contact(force.tolist(), [x2 + rz for rz in r_world[:, 2].tolist()])
 
         # ---- measurement update
-        dq_legs = dq.reshape(4, 3)
-        v_rel_body = cross(omega[None, :], r_body) + np.einsum("lij,lj->li", jac, dq_legs)
+        o0, o1, o2 = omega.tolist()             # omega x r_i (as kinematics.cross) + J_i dq_i
+        v_rel_body = np.array([(o1 * rz - o2 * ry, o2 * rx - o0 * rz, o0 * ry - o1 * rx)
+                               for rx, ry, rz in r_body.tolist()]) \
+            + np.einsum("lij,lj->li", jac, dq.reshape(4, 3))
         z = np.empty(28)
         z[0:12] = r_world.ravel()
         z[12:24] = (-(v_rel_body @ rot.T)).ravel()
         z[24:28] = self.ground_z_m + a1.FOOT_RADIUS_M
-        infl = np.where(self.contact, 1.0, p.swing_inflation)
-        rd = np.empty(28)
-        rd[0:12] = p.kin_pos_std_m**2
-        rd[12:24] = np.repeat(infl * p.kin_vel_std_m_s**2, 3)
-        rd[24:28] = infl * p.foot_height_std_m**2
-        self._kf_update(self.H, self.HT, z, rd)
+        self._kf_update(self.H, self.HT, z, self._noise_of(self.contact)[1])
 
         # ---- ground height from the stance feet
-        if dt > 0.0 and np.any(self.contact):
-            stance_z = self.x[6:].reshape(4, 3)[self.contact, 2]
-            target = float(np.mean(stance_z)) - a1.FOOT_RADIUS_M
+        contact = self.contact
+        n_stance = sum(contact.tolist())
+        if dt > 0.0 and n_stance:
+            stance_z = self.x[8::3][contact]           # foot z of the stance feet
+            target = float(np.add.reduce(stance_z)) / n_stance - a1.FOOT_RADIUS_M  # np.mean
             alpha = min(1.0, p.ground_track_rate_hz * dt)
             self.ground_z_m += alpha * (target - self.ground_z_m)
 
         self.t_prev = float(ls.t)
         self.last_ok = True
-        self._last = BaseState(t=float(ls.t), quat_wxyz=quat, p_world=self.x[0:3].copy(),
-                               v_world=self.x[3:6].copy(), omega_body=omega.copy(), q=q.copy(),
-                               dq=dq.copy(), contact=self.contact.copy())
+        x = self.x
+        self._last = BaseState(t=float(ls.t), quat_wxyz=quat, p_world=x[0:3].copy(),
+                               v_world=x[3:6].copy(), omega_body=omega.copy(), q=q.copy(),
+                               dq=dq.copy(), contact=contact.copy())
         return self._last
 
     def update_odometry(self, t: float, p_world: np.ndarray,
@@ -251,13 +287,17 @@ class QuadrupedEstimator:
     def _kf_update(self, h: np.ndarray, ht: np.ndarray, z: np.ndarray, r_diag: np.ndarray) -> None:
         P = self.P
         pht = P @ ht
-        s = h @ pht
-        s[np.diag_indices(len(z))] += r_diag
+        s = h @ pht                       # a new C-contiguous array: its flat view strides the diagonal
+        n = len(z)
+        s.reshape(-1)[::n + 1] += r_diag
         innov = z - h @ self.x
-        try:
-            k = np.linalg.solve(s, pht.T).T
-        except np.linalg.LinAlgError:
+        # K = P H^T S^-1: LU with partial pivoting (LAPACK dgesv, as np.linalg.solve, without
+        # its per-call overhead; results may differ from it in the last bit); a singular S
+        # leaves the estimate as it is
+        _, _, kt, info = _dgesv(s, pht.T, overwrite_a=1, overwrite_b=0)
+        if info != 0:
             return
+        k = kt.T
         x_new = self.x + k @ innov
         p_new = P - k @ pht.T
         p_new = 0.5 * (p_new + p_new.T)

@@ -10,6 +10,7 @@ Foot frames are the centres of the foot spheres (radius ``a1.FOOT_RADIUS_M``).
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -25,9 +26,15 @@ def a1_model() -> pin.Model:
     return pin.buildModelFromUrdf(str(a1.urdf_path()), pin.JointModelFreeFlyer())
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    """``v / np.linalg.norm(v)`` of a 1-D float array, bit for bit (the same dot and sqrt)
+    without norm's per-call overhead."""
+    return v / math.sqrt(float(v.dot(v)))
+
+
 def quat_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix body->world of a (w, x, y, z) quaternion (normalised here)."""
-    w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
+    w, x, y, z = _unit(np.asarray(quat_wxyz, dtype=float).ravel()).tolist()
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -48,8 +55,9 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def euler_zyx_to_rot(theta: np.ndarray) -> np.ndarray:
     """R = Rz(yaw) Ry(pitch) Rx(roll) for theta = (roll, pitch, yaw) [rad] (body->world)."""
-    r, p, y = theta
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    th = np.asarray(theta, dtype=float)
+    cr, cp, cy = np.cos(th).tolist()
+    sr, sp, sy = np.sin(th).tolist()
     return np.array([
         [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
@@ -59,19 +67,20 @@ def euler_zyx_to_rot(theta: np.ndarray) -> np.ndarray:
 
 def configuration(base: BaseState) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio (q, v) of a :class:`BaseState` (see the module docstring)."""
-    quat = np.asarray(base.quat_wxyz, dtype=float)
-    quat = quat / np.linalg.norm(quat)
+    quat = _unit(np.asarray(base.quat_wxyz, dtype=float))
     rot = quat_to_rot(quat)
     q = np.empty(19)
     q[0:3] = base.p_world
-    q[3:6] = quat[1:4]
-    q[6] = quat[0]
-    q[7:] = a1.unitree_to_pin(base.q)
+    q[3:7] = quat[_XYZW]
+    q[7:] = np.asarray(base.q)[a1.PIN_TO_UNITREE]       # a1.unitree_to_pin
     v = np.empty(18)
     v[0:3] = rot.T @ np.asarray(base.v_world, dtype=float)
     v[3:6] = base.omega_body
-    v[6:] = a1.unitree_to_pin(base.dq)
+    v[6:] = np.asarray(base.dq)[a1.PIN_TO_UNITREE]
     return q, v
+
+
+_XYZW = np.array([1, 2, 3, 0])
 
 
 def leg_velocity_columns() -> np.ndarray:
@@ -96,6 +105,11 @@ class A1Kinematics:
         self.q = pin.neutral(self.model)
         self.v = np.zeros(self.model.nv)
         self._q_body = pin.neutral(self.model)
+        self._zero_v = np.zeros(self.model.nv)
+        # each leg's (hip, thigh, calf) are consecutive in pinocchio's v: first column per foot
+        if not np.all(np.diff(self.leg_cols, axis=1) == 1):
+            raise ValueError("A1Kinematics: a leg's joints are not consecutive in the model")
+        self._foot_leg_col0 = [(fid, int(cols[0])) for fid, cols in zip(self.foot_ids, self.leg_cols)]
 
     # ------------------------------------------------------------------ world quantities
     def update(self, q: np.ndarray, v: np.ndarray, drift: bool = False) -> None:
@@ -104,7 +118,7 @@ class A1Kinematics:
         self.q, self.v = q, v
         m, d = self.model, self.data
         if drift:
-            pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
+            pin.forwardKinematics(m, d, q, v, self._zero_v)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
 
@@ -154,12 +168,12 @@ class A1Kinematics:
         m, d = self.model, self._body_data
         qb = self._q_body
         qb[7:] = a1.unitree_to_pin(q_joints)
-        pin.computeJointJacobians(m, d, qb)
-        pin.updateFramePlacements(m, d)
+        pin.computeJointJacobians(m, d, qb)   # also the joint placements
         rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        pos = np.empty((4, 3))
-        jac = np.empty((4, 3, 3))
-        for leg, fid in enumerate(self.foot_ids):
-            pos[leg] = d.oMf[fid].translation
-            jac[leg] = pin.getFrameJacobian(m, d, fid, rf)[:3, self.leg_cols[leg]]
-        return pos, jac
+        place, frame_jac = pin.updateFramePlacement, pin.getFrameJacobian
+        pos = []
+        jac = []
+        for fid, c0 in self._foot_leg_col0:  # only the 4 foot frames are placed
+            pos.append(place(m, d, fid).translation)
+            jac.append(frame_jac(m, d, fid, rf)[:3, c0:c0 + 3])  # the leg's 3 columns
+        return np.array(pos), np.array(jac)

@@ -140,7 +140,8 @@ def sample_plan(plan: QuadrupedPlan, t: float) -> PlanSample:
     a = s - k
     x0, x1 = plan.x[k], plan.x[k + 1]
     th0 = x0[0:3]
-    dth = np.angle(np.exp(1j * (x1[0:3] - th0)))  # unwrap
+    z = np.exp(1j * (x1[0:3] - th0))
+    dth = np.arctan2(z.imag, z.real)  # unwrap (np.angle)
     x = (1 - a) * x0 + a * x1
     r0, r1 = euler_zyx_to_rot(th0), euler_zyx_to_rot(th0 + dth)
     vw0, vw1 = r0 @ x0[9:12], r1 @ x1[9:12]
@@ -155,10 +156,8 @@ def sample_plan(plan: QuadrupedPlan, t: float) -> PlanSample:
 
 
 def _finite(*arrays) -> bool:
-    total = 0.0
-    for arr in arrays:
-        total += float(np.sum(arr))
-    return math.isfinite(total)
+    """True when every element of ``arrays`` is finite (one sum over all of them)."""
+    return math.isfinite(float(np.concatenate(arrays, axis=None).sum()))
 
 
 def _so3_log(rot: np.ndarray) -> np.ndarray:
@@ -250,17 +249,61 @@ class WholeBodyController:
             a_const[r + 3, [c + 1, c + 2]] = [-1.0, -mu]
             a_const[34 + 3 * i:37 + 3 * i, c:c + 3] = np.eye(3)
         self._a_const = a_const
+        # flat indices of the P (upper triangle) and A entries, in the CSC order above
+        self._p_flat = self._p_rows * N_X + self._p_cols
+        self._a_flat = self._a_rows * N_X + self._a_cols
+        self._upper = np.triu(np.ones((N_QDD, N_QDD), dtype=bool))
+        self._diag_qdd = np.arange(N_QDD)
+        self._gains = tuple(np.asarray(g, dtype=float) for g in (
+            params.kp_base_lin_1_s2, params.kd_base_lin_1_s, params.kp_base_ang_1_s2,
+            params.kd_base_ang_1_s))
+        # constant part of the cost Hessian (base and force tasks); with no swing foot the
+        # q_ddot regularisation too (it is added after the swing tasks otherwise)
+        hess = np.zeros((N_X, N_X))
+        hess[0:3, 0:3] += params.w_base_lin * np.eye(3)
+        hess[3:6, 3:6] += params.w_base_ang * np.eye(3)
+        hess[N_QDD:, N_QDD:] += (params.w_force + params.w_lam_reg) * np.eye(N_LAM)
+        self._hess_tasks = hess
+        self._hess_stance = hess.copy()
+        self._hess_stance[self._diag_qdd, self._diag_qdd] += params.w_qdd_reg
+        self._per_contact: dict[tuple[bool, ...], tuple] = {}
         self.n_solves = 0
         self.n_failures = 0
 
     # --------------------------------------------------------------- QP data
+    def _contact_data(self, contact: np.ndarray) -> tuple:
+        """Per planned contact set (cached): (contact as a tuple, stance (4,) bool, stance per
+        foot row (12,) bool, swing feet, constant bound rows lo/hi (58,), kp, kd (12,))."""
+        key = tuple(bool(c) for c in contact)
+        entry = self._per_contact.get(key)
+        if entry is None:
+            p = self.params
+            stance = np.array(key, dtype=bool)
+            s3 = np.repeat(stance, 3)
+            lo = np.zeros(N_ROWS)
+            hi = np.zeros(N_ROWS)
+            lo[18:34] = -_INF
+            hi[18:34] = 0.0
+            lam_lo = np.zeros((4, 3))
+            lam_hi = np.zeros((4, 3))
+            lam_lo[stance] = [-_INF, -_INF, p.fz_min_n]
+            lam_hi[stance] = [_INF, _INF, p.fz_max_n]
+            lo[34:46], hi[34:46] = lam_lo.ravel(), lam_hi.ravel()
+            kp = np.where(s3, p.kp_stance_nm_rad, p.kp_swing_nm_rad)
+            kd = np.where(s3, p.kd_stance_nm_s_rad, p.kd_swing_nm_s_rad)
+            entry = (key, stance, s3, np.flatnonzero(~stance).tolist(), lo, hi, kp, kd)
+            self._per_contact[key] = entry
+        return entry
+
     def _build(self, base: BaseState, ps: PlanSample):
         p = self.params
         kin = self.kin
         q, v = configuration(base)
         m, d = kin.model, kin.data
-        mass_matrix = pin.crba(m, d, q)
-        mass_matrix = np.triu(mass_matrix) + np.triu(mass_matrix, 1).T
+        mass_matrix = pin.crba(m, d, q)   # only its upper triangle is meaningful
+        # triu(M) + triu(M, 1)^T, bit for bit (the + 0.0 included), in two numpy calls
+        mass_matrix = np.where(self._upper, mass_matrix, mass_matrix.T)
+        mass_matrix += 0.0
         h = pin.nonLinearEffects(m, d, q, v)
         kin.update(q, v, drift=True)
         jac = kin.foot_jacobians_world()          # (4, 3, 18)
@@ -281,51 +324,44 @@ class WholeBodyController:
         a_mat[46:58, 0:N_QDD] = mass_matrix[6:]
         a_mat[46:58, N_QDD:] = -jc[:, 6:].T
 
-        lo = np.empty(N_ROWS)
-        hi = np.empty(N_ROWS)
+        _, stance, s3, swing, lo_c, hi_c, _, _ = self._contact_data(ps.contact)
+        lo = lo_c.copy()                          # rows 18:46 constant per contact set
+        hi = hi_c.copy()
         lo[0:6] = hi[0:6] = -h[0:6]
-        stance = ps.contact
-        s3 = np.repeat(stance, 3)
         lo[6:18] = np.where(s3, -drift.ravel(), -_INF)
         hi[6:18] = np.where(s3, -drift.ravel(), _INF)
-        lo[18:34] = -_INF
-        hi[18:34] = 0.0
-        lam_lo = np.zeros((4, 3))
-        lam_hi = np.zeros((4, 3))
-        lam_lo[stance] = [-_INF, -_INF, p.fz_min_n]
-        lam_hi[stance] = [_INF, _INF, p.fz_max_n]
-        lo[34:46], hi[34:46] = lam_lo.ravel(), lam_hi.ravel()
         tl = p.torque_limit_nm
         lo[46:58] = -tl - h[6:]
         hi[46:58] = tl - h[6:]
 
         # ---- tasks
+        kp_lin, kd_lin, kp_ang, kd_ang = self._gains
         rot_d = euler_zyx_to_rot(ps.theta)
         v_com_d = rot_d @ ps.v_com_body
-        a_lin = ps.a_com_world + np.asarray(p.kp_base_lin_1_s2) * (ps.p_com - com) \
-            + np.asarray(p.kd_base_lin_1_s) * (v_com_d - vcom)
-        e_rot = _so3_log(rot.T @ rot_d)
-        omega_d = rot.T @ rot_d @ ps.omega_body
-        a_ang = ps.omega_dot_body + np.asarray(p.kp_base_ang_1_s2) * e_rot \
-            + np.asarray(p.kd_base_ang_1_s) * (omega_d - omega)
-        hess = np.zeros((N_X, N_X))
+        a_lin = ps.a_com_world + kp_lin * (ps.p_com - com) + kd_lin * (v_com_d - vcom)
+        rot_err = rot.T @ rot_d
+        e_rot = _so3_log(rot_err)
+        omega_d = rot_err @ ps.omega_body
+        a_ang = ps.omega_dot_body + kp_ang * e_rot + kd_ang * (omega_d - omega)
         grad = np.zeros(N_X)
         # base: qdd[0:3] = R^T a_world - omega x v_local ; qdd[3:6] = omega_dot (body)
-        b_lin = rot.T @ a_lin - np.cross(omega, v_local)
-        hess[0:3, 0:3] += p.w_base_lin * np.eye(3)
+        (o0, o1, o2), (u0, u1, u2) = omega.tolist(), v_local.tolist()
+        b_lin = rot.T @ a_lin - np.array([o1 * u2 - o2 * u1, o2 * u0 - o0 * u2, o0 * u1 - o1 * u0])
         grad[0:3] -= p.w_base_lin * b_lin
-        hess[3:6, 3:6] += p.w_base_ang * np.eye(3)
         grad[3:6] -= p.w_base_ang * a_ang
-        for i in np.flatnonzero(~stance):
-            a_des = ps.foot_acc[i] + p.kp_swing_1_s2 * (ps.foot_pos[i] - feet[i]) \
-                + p.kd_swing_1_s * (ps.foot_vel[i] - feet_vel[i])
-            ji = jac[i]
-            hess[0:N_QDD, 0:N_QDD] += p.w_swing * ji.T @ ji
-            grad[0:N_QDD] -= p.w_swing * ji.T @ (a_des - drift[i])
+        if swing:
+            hess = self._hess_tasks.copy()        # + w I on the base blocks, force block
+            for i in swing:
+                a_des = ps.foot_acc[i] + p.kp_swing_1_s2 * (ps.foot_pos[i] - feet[i]) \
+                    + p.kd_swing_1_s * (ps.foot_vel[i] - feet_vel[i])
+                ji = jac[i]
+                hess[0:N_QDD, 0:N_QDD] += p.w_swing * ji.T @ ji
+                grad[0:N_QDD] -= p.w_swing * ji.T @ (a_des - drift[i])
+            hess[self._diag_qdd, self._diag_qdd] += p.w_qdd_reg
+        else:
+            hess = self._hess_stance.copy()       # the same, regularisation included
         lam_ref = (ps.forces_body @ rot_d.T) * stance[:, None]
-        hess[N_QDD:, N_QDD:] += (p.w_force + p.w_lam_reg) * np.eye(N_LAM)
         grad[N_QDD:] -= p.w_force * lam_ref.ravel()
-        hess[np.arange(N_QDD), np.arange(N_QDD)] += p.w_qdd_reg
         return hess, grad, a_mat, lo, hi, mass_matrix, h, jc, lam_ref
 
     # --------------------------------------------------------------- step
@@ -344,8 +380,8 @@ class WholeBodyController:
         hess, grad, a_mat, lo, hi, mass_matrix, h, jc, lam_ref = self._build(base, ps)
         if not (_finite(hess, grad, a_mat, lo, hi) and np.all(lo <= hi)):
             return self._fallback(t, base, ps, "invalid_qp")
-        px = hess[self._p_rows, self._p_cols]
-        ax = a_mat[self._a_rows, self._a_cols]
+        px = hess.take(self._p_flat)            # = hess[self._p_rows, self._p_cols]
+        ax = a_mat.take(self._a_flat)           # = a_mat[self._a_rows, self._a_cols]
         if self._solver is None:
             self._solver = osqp.OSQP()
             pm = sp.csc_matrix((px, (self._p_rows, self._p_cols)), shape=(N_X, N_X))
@@ -383,12 +419,11 @@ class WholeBodyController:
         lim = p.torque_limit_nm
         q = np.asarray(base.q, float)
         dq = np.asarray(base.dq, float)
-        st = np.repeat(np.asarray(contact, bool), 3)
+        kp, kd = self._contact_data(np.asarray(contact, bool))[6:8]
         return LowCommand(
             t=float(t), tau_ff=np.clip(tau, -lim, lim),
             q_des=q + dq * dt + 0.5 * qdd_j * dt * dt, dq_des=dq + qdd_j * dt,
-            kp=np.where(st, p.kp_stance_nm_rad, p.kp_swing_nm_rad),
-            kd=np.where(st, p.kd_stance_nm_s_rad, p.kd_swing_nm_s_rad))
+            kp=kp.copy(), kd=kd.copy())
 
     def _fallback(self, t: float, base: BaseState, ps: PlanSample, status: str) -> WbcResult:
         """QP failed: gravity compensation with the plan's contact set (or the stand command
