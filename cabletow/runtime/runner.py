@@ -99,8 +99,6 @@ class LcmRunner:
         self.faults = TransportFaults.from_env()
         self.remote = remote_channels()
         self._delayed: list[tuple[float, int, str, bytes]] = []
-        self._tick_us = 0
-        """The plant's tick period [us] (from SIM_CLOCK)."""
         self._lost_at: dict[str, int] = {}
         """Input channel -> tick [us] at which a message of it was last lost here: dropped by the
         fault injector or rejected at decode (garbled). Lockstep does not wait for it then."""
@@ -163,8 +161,6 @@ class LcmRunner:
             return
         # (a tick far behind the newest: the plant was restarted; follow its new timeline)
         self._newest_tick = utime
-        if tick.tick_us > 0:
-            self._tick_us = int(tick.tick_us)
         self.ticks.append(int(tick.utime))
 
     def _on_param(self, channel: str, data: bytes) -> None:
@@ -254,14 +250,9 @@ class LcmRunner:
             held = self.faults.delayed_channels(utime / 1e6, self.driver.inputs) if self.faults else set()
             # an input whose message for this tick was dropped or garbled will not come: as on a
             # lossy link, step without it (deterministic: the loss is seen, not timed out)
-            lost = {c for c, u in self._lost_at.items() if u >= self._required(c, utime) - self._tick_us}
-            excused = self.dead | self.remote | held
+            lost = {c for c, u in self._lost_at.items() if u >= self._required(c, utime)}
+            excused = self.dead | self.remote | held | lost
             missing = self.driver.missing(utime, excused)
-            used = lost.intersection(missing)
-            if used:  # each loss excuses one step: the next message of that channel is waited for
-                for c in used:
-                    del self._lost_at[c]
-                missing = [c for c in missing if c not in used]
             late_lag = [c for c in missing if c in lag_channels]
             if late_lag and time.monotonic() - start > LAG_WAIT_S:
                 # A lag input comes from a node that first needs this node's previous output; a
@@ -284,10 +275,10 @@ class LcmRunner:
             self._handle(max(1, min(int(remaining * 1000), 100)))
 
     def _loss_tick(self) -> int:
-        """When a message was lost: the newest clock tick heard. A message for tick U is lost
-        either after the clock U (a node's answer to it) or just before it (the plant sends a
-        tick's sensor data, then its clock), so a loss at tick L counts for steps at L and at
-        the tick after L; it excuses one step (the first that misses that channel)."""
+        """The tick a message lost now was for: the newest clock tick heard. In lockstep
+        everything for tick U is sent after the clock U (the plant sends its clock first, the
+        nodes answer it), so a loss at L means the message of a producer tick <= L is not
+        coming: every step that waits for that producer tick steps without it."""
         return max(self._now_utime, self._newest_tick)
 
     def _required(self, channel: str, utime: int) -> float:

@@ -206,11 +206,17 @@ class SimPlantService:
         else:
             self.px4.conn.receive()  # link down: what px4_link sends is lost
         self.dead |= self.never_wait
-        self._publish_sensors(t)
-        self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
         clock = msgs.sim_clock_t()
         clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(p.tick_s), self.lockstep
-        self.publish("SIM_CLOCK", clock)
+        # Lockstep: the clock first, so everything a runner receives for this tick (sensor data
+        # included) comes after its clock, and a message it loses belongs to the newest tick it
+        # heard. Realtime: the data first, so a runner stepping on the clock has this tick's state.
+        if self.lockstep:
+            self.publish("SIM_CLOCK", clock)
+        self._publish_sensors(t)
+        self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
+        if not self.lockstep:
+            self.publish("SIM_CLOCK", clock)
         if self.controllers is not None:
             self.controllers(utime)
             while self._handle(0) > 0:
