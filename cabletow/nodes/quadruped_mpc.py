@@ -38,8 +38,9 @@ SOURCE_SOLVED, SOURCE_SHIFTED, SOURCE_STAND = 0, 1, 2
 class QuadrupedMpcNodeParams:
     period_s: float = 0.03
     """Solve period = knot spacing [s]."""
-    state_max_age_s: float = 0.01
-    """Older base state: stand plan [s]."""
+    state_max_age_s: float = 0.05
+    """Older base state: shifted plan, then stand [s]. A younger one that is late is carried
+    forward to the solve time at its velocities (latency compensation)."""
     state_period_s: float = 0.002
     """The estimator's period (lockstep waits for this tick's estimate) [s]."""
     observer_max_age_s: float = 0.05
@@ -119,6 +120,8 @@ class QuadrupedMpcNode(Node):
         if base_msg is None:
             return self.safe_output(t, "no base state")
         base = codec.base_state_from_msg(base_msg)
+        if t - base.t > 0.5 * self.params.state_period_s:
+            base = base.extrapolated(t)  # late state: predict it to the solve time
         obs = inbox.get(OBSERVER)
         tau_1, tau_2 = self._observed_tau(t, obs)
         traj_msg = inbox.get(QUADROTOR_TRAJECTORY)

@@ -33,8 +33,9 @@ class QuadrupedObserverNodeParams:
     gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
     period_s: float = 0.002
     """Step period = BASE_STATE period [s]."""
-    state_max_age_s: float = 0.01
-    """Older base state or forces are stale: hold the estimate [s]."""
+    state_max_age_s: float = 0.05
+    """Older base state or forces are stale: hold the estimate [s] (younger late samples are
+    observed at their own stamps)."""
 
     def observer_params(self) -> QuadrupedObserverParams:
         return QuadrupedObserverParams(beta_1=self.beta_1, beta_2=self.beta_2, gamma_1=self.gamma_1,

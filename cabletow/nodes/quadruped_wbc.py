@@ -30,8 +30,9 @@ BASE_STATE, PLAN, LOW_CMD, GRF = "BASE_STATE", "QUADRUPED_PLAN", "LOW_CMD", "QUA
 class QuadrupedWbcNodeParams:
     period_s: float = 0.002
     """Step period [s] (500 Hz)."""
-    state_max_age_s: float = 0.01
-    """Older base state: damping [s]."""
+    state_max_age_s: float = 0.05
+    """Older base state: damping [s]. A younger one that is late (a slow or delayed link) is
+    carried forward to the step time at its velocities (latency compensation)."""
     mpc_period_s: float = 0.03
     """The MPC's period: in lockstep the WBC waits for the plan of each MPC tick [s]."""
     plan_max_age_s: float = 0.09
@@ -79,6 +80,8 @@ class QuadrupedWbcNode(Node):
         if base_msg is None:
             return self._emit(t, damping_command(t, self.params.safe), None, "damp_no_state")
         base = codec.base_state_from_msg(base_msg)
+        if t - base.t > 0.5 * self.params.period_s:
+            base = base.extrapolated(t)  # late state: predict it to now rather than act on the past
         if self.last_command is None:
             # First command of this process (start-up or a restart mid-gait): hold the joints
             # where they are and blend from there, so a leg in the air is not slammed down.

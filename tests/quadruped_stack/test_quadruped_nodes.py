@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -125,8 +126,9 @@ def test_mpc_nan_state_never_publishes_garbage():
     assert drv.on_message("BASE_STATE", wire.encode(bad)) is None  # rejected at decode
     assert drv.counters.nonfinite == 1
     sources = []
-    for k in range(1, node.params.mpc.max_shift_failures + 3):  # no state from here on
-        out = dict(drv.step(to_utime(0.03 * k)))
+    late = node.params.state_max_age_s  # the last good state is too old from here on
+    for k in range(1, node.params.mpc.max_shift_failures + 3):
+        out = dict(drv.step(to_utime(late + 0.03 * k)))
         plan = msgs.quadruped_plan_t.decode(out["QUADRUPED_PLAN"])
         assert np.all(np.isfinite(np.array(plan.x))) and np.all(np.isfinite(np.array(plan.u)))
         sources.append(plan.source)
@@ -203,3 +205,16 @@ def test_wbc_undoes_a_one_tick_state_loss_in_one_tick():
     out = step(0.402, BASE_STATE=base_msg(0.402))
     out = step(0.404, BASE_STATE=base_msg(0.404))
     assert node.fallback == "" and np.allclose(out["LOW_CMD"].kp, normal)
+
+
+def test_wbc_acts_on_a_late_state_carried_forward_not_damping():
+    """A 20 ms late state (a delayed link) is predicted to now; only one older than
+    state_max_age_s means damping."""
+    node = build("quadruped_wbc")
+    base = stand_base()
+    plan = codec.plan_to_msg(standing_plan(base, horizon=10, dt=0.03))
+    moving = codec.base_state_to_msg(dataclasses.replace(stand_base(0.0), v_world=np.array([0.3, 0.0, 0.0])), np.zeros(3))
+    node.step(0.020, Inbox({"QUADRUPED_PLAN": plan, "BASE_STATE": moving}, {}))
+    assert node.fallback == ""
+    node.step(0.020 + node.params.state_max_age_s + 0.002, Inbox({"QUADRUPED_PLAN": plan}, {}))
+    assert node.fallback == "damp_no_state"
