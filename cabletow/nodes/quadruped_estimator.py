@@ -34,9 +34,9 @@ QUADROTOR_TRAJECTORY = "QUADROTOR_TRAJECTORY"
 class QuadrupedEstimatorNodeParams:
     period_s: float = 0.002
     """Step period = LOW_STATE period [s]."""
-    low_state_max_age_s: float = 0.01
+    low_state_max_age_s: float = 0.05
     """Older LOW_STATE is stale: publish nothing; until then lost samples are bridged by
-    extrapolating the last estimate [s]."""
+    extrapolating the last estimate, and late ones (a delayed link) are still fused [s]."""
     odom_max_age_s: float = 0.5
     """Odometry older than this is not fused [s]."""
     cloud_max_age_s: float = 0.5
