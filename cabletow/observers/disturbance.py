@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import repeat
 
 import numpy as np
 from scipy.linalg import expm
@@ -104,27 +105,59 @@ class HighGainObserver:
     def __init__(self, params: HighGainParams) -> None:
         self.params = params
         self._cache: dict[int, tuple[np.ndarray, tuple[float, ...]]] = {}
-        self.y_hat = np.zeros(params.dim)
-        self.tau_hat = np.zeros(params.dim)
+        d = params.dim
+        # the state as float lists (see the properties y_hat, tau_hat, y_prev); never mutated
+        # in place, only rebound, so a list handed out stays valid
+        self._yh: list[float] = [0.0] * d
+        self._th: list[float] = [0.0] * d
+        self._y0: list[float] = [0.0] * d
         self.t_prev: float | None = None
-        self.y_prev = np.zeros(params.dim)
         self._u = np.zeros((6, params.dim))
         self.n_rejected = 0
         """Count of updates rejected (non-finite input, non-advancing stamp)."""
+
+    def _as_state(self, v: np.ndarray) -> list[float]:
+        return np.array(v, dtype=float).reshape(self.params.dim).tolist()
+
+    @property
+    def y_hat(self) -> np.ndarray:
+        """Output estimate (dim,) [U] (a copy of the state)."""
+        return np.array(self._yh)
+
+    @y_hat.setter
+    def y_hat(self, v: np.ndarray) -> None:
+        self._yh = self._as_state(v)
+
+    @property
+    def tau_hat(self) -> np.ndarray:
+        """Disturbance estimate (dim,) [U/s] (a copy of the state)."""
+        return np.array(self._th)
+
+    @tau_hat.setter
+    def tau_hat(self, v: np.ndarray) -> None:
+        self._th = self._as_state(v)
+
+    @property
+    def y_prev(self) -> np.ndarray:
+        """Output sample of the previous update (dim,) [U] (a copy of the state)."""
+        return np.array(self._y0)
+
+    @y_prev.setter
+    def y_prev(self, v: np.ndarray) -> None:
+        self._y0 = self._as_state(v)
 
     def reset(self, y0: np.ndarray | None = None, t0: float | None = None,
               tau0: np.ndarray | None = None) -> None:
         """Restart: y_hat = y0 (or: initialised from the first sample), tau_hat = tau0 or 0."""
         d = self.params.dim
-        self.tau_hat = np.zeros(d) if tau0 is None or not self.params.enabled else \
-            np.array(tau0, dtype=float).reshape(d)
+        self._th = [0.0] * d if tau0 is None or not self.params.enabled else self._as_state(tau0)
         if y0 is None:
             self.t_prev = None
-            self.y_hat = np.zeros(d)
-            self.y_prev = np.zeros(d)
+            self._yh = [0.0] * d
+            self._y0 = [0.0] * d
         else:
-            self.y_hat = np.array(y0, dtype=float).reshape(d)
-            self.y_prev = self.y_hat.copy()
+            self._yh = self._as_state(y0)
+            self._y0 = self._yh
             self.t_prev = t0
 
     def _coefficients(self, dt: float) -> tuple[np.ndarray, tuple[float, ...]]:
@@ -152,57 +185,63 @@ class HighGainObserver:
         u[4] = 0.0 if phi_hat is None else phi_hat
         u[5] = y
         f, phi, y1 = u[3:].tolist()
-        tau_hat, y_hat, ok = self._advance(t, y1, f, phi)
+        tau_hat, y_hat, ok = self._advance(t, y1, f, None if phi_hat is None else phi)
         return np.array(tau_hat), np.array(y_hat), ok
 
     def _advance(self, t: float, y1: list[float], f: list[float],
                  phi: list[float] | np.ndarray | None = None) -> tuple[list[float], list[float], bool]:
         """:meth:`update` on float lists of length ``dim`` (phi: None = 0, or anything that
-        broadcasts to (dim,)); returns (tau_hat, y_hat, ok) as new lists. Per axis, the exact
-        FOH(y)/ZOH(f, phi) step of (6)/(7) in plain float arithmetic: numpy's per-call
-        overhead on (2, 6) x (6, dim) products dominated this update."""
+        broadcasts to (dim,)); returns (tau_hat, y_hat, ok) as lists, which the caller must not
+        mutate (they may be the state itself). Per axis, the exact FOH(y)/ZOH(f, phi) step of
+        (6)/(7) in plain float arithmetic: numpy's per-call overhead on (2, 6) x (6, dim)
+        products dominated this update."""
         p = self.params
-        dim = p.dim
-        if phi is None:
-            phi = [0.0] * dim
-        elif not isinstance(phi, list):
+        if phi is not None and not isinstance(phi, list):
             u = self._u
             u[4] = phi
             phi = u[4].tolist()
-        if not (math.isfinite(t) and math.isfinite(sum(f) + sum(phi) + sum(y1))):
+        if not (math.isfinite(t) and math.isfinite(sum(f) + sum(y1) + (0.0 if phi is None else sum(phi)))):
             self.n_rejected += 1
-            return self.tau_hat.tolist(), self.y_hat.tolist(), False
+            return self._th, self._yh, False
         t_prev = self.t_prev
         if t_prev is None:  # first sample: start at the measurement, tau_hat as it is
             self.t_prev = float(t)
-            self.y_hat = np.array(y1, dtype=float)
-            self.y_prev = self.y_hat.copy()
-            return self.tau_hat.tolist(), list(y1), True
+            self._yh = self._y0 = list(y1)
+            return self._th, self._yh, True
         dt_raw = float(t) - t_prev
         if dt_raw <= 0.0:
             self.n_rejected += 1
-            return self.tau_hat.tolist(), self.y_hat.tolist(), False
+            return self._th, self._yh, False
         dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
         entry = self._cache.get(int(round(dt * 1e9)))
         c00, c01, c02, c03, c04, c05, c10, c11, c12, c13, c14, c15 = \
             (self._coefficients(dt) if entry is None else entry)[1]
         # z = C [y_hat, tau_hat, y0, f, phi, y1 - y0]: exact FOH(y)/ZOH(f, phi) step of (6)/(7)
-        yh, th, y0 = self.y_hat.tolist(), self.tau_hat.tolist(), self.y_prev.tolist()
-        z0 = []
-        z1 = []
-        for i in range(dim):
-            a, b, c, d, e = yh[i], th[i], y0[i], f[i], phi[i]
-            r = y1[i] - c
-            z0.append(c00 * a + c01 * b + c02 * c + c03 * d + c04 * e + c05 * r)
-            z1.append(c10 * a + c11 * b + c12 * c + c13 * d + c14 * e + c15 * r)
+        # (phi = 0: its terms, exact zeros, left out; 3 axes without phi written out)
+        if phi is None and p.dim == 3:
+            (a0, a1, a2), (b0, b1, b2), (e0, e1, e2) = self._yh, self._th, self._y0
+            d0, d1, d2 = f
+            y0, y1_, y2 = y1
+            r0, r1, r2 = y0 - e0, y1_ - e1, y2 - e2
+            z0 = [c00 * a0 + c01 * b0 + c02 * e0 + c03 * d0 + c05 * r0,
+                  c00 * a1 + c01 * b1 + c02 * e1 + c03 * d1 + c05 * r1,
+                  c00 * a2 + c01 * b2 + c02 * e2 + c03 * d2 + c05 * r2]
+            z1 = [c10 * a0 + c11 * b0 + c12 * e0 + c13 * d0 + c15 * r0,
+                  c10 * a1 + c11 * b1 + c12 * e1 + c13 * d1 + c15 * r1,
+                  c10 * a2 + c11 * b2 + c12 * e2 + c13 * d2 + c15 * r2]
+        else:
+            z0, z1 = [], []
+            for a, b, c, d, y, e in zip(self._yh, self._th, self._y0, f, y1,
+                                        repeat(0.0) if phi is None else phi):
+                r = y - c
+                z0.append(c00 * a + c01 * b + c02 * c + c03 * d + c04 * e + c05 * r)
+                z1.append(c10 * a + c11 * b + c12 * c + c13 * d + c14 * e + c15 * r)
         if not math.isfinite(sum(z0) + sum(z1)):
             self.n_rejected += 1
-            return self.tau_hat.tolist(), self.y_hat.tolist(), False
-        if p.enabled:
-            self.y_hat, self.tau_hat = np.array(z0), np.array(z1)
-        else:  # tau_hat held at zero; y_hat simply follows the measurement
-            z0, z1 = list(y1), [0.0] * dim
-            self.y_hat, self.tau_hat = np.array(z0), np.zeros(dim)
+            return self._th, self._yh, False
+        if not p.enabled:  # tau_hat held at zero; y_hat simply follows the measurement
+            z0, z1 = list(y1), [0.0] * p.dim
+        self._yh, self._th = z0, z1
         self.t_prev = float(t)
-        self.y_prev = np.array(y1, dtype=float)
+        self._y0 = list(y1)
         return z1, z0, True

@@ -29,10 +29,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import dtrsm as _dtrsm
 from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from cabletow.models import a1
-from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, quat_to_rot
+from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
 from cabletow.types import BaseState, LowState
 
 
@@ -84,7 +86,11 @@ class EstimatorParams:
     """A touching-down foot must be this close to the ground estimate [m]."""
 
 
-_GRAVITY = np.array([0.0, 0.0, -GRAVITY_M_S2])
+N_Z = 19
+"""Rows of the per-sample measurement update (module docstring): the 12 kinematic foot
+positions, the 4 stance-foot velocity measurements fused into one of v_base (3), the 4 foot
+heights."""
+_ONES_X2 = np.ones(18 * 18)   # sum of an (18, 18) array as one dot (its finiteness check)
 
 
 class QuadrupedEstimator:
@@ -93,6 +99,13 @@ class QuadrupedEstimator:
     ``update_low_state(ls) -> BaseState`` once per low-level sample; ``update_odometry`` when a
     lidar-odometry pose arrives. A non-finite sample is rejected (counted in ``n_rejected``) and
     the previous estimate is returned (``last_ok`` False).
+
+    The per-sample update uses the measurement model's structure (see :meth:`_legs_update`):
+    the four velocity measurements, all of v_base with per-leg diagonal noise, enter as their
+    information-weighted mean (3 rows instead of 12: the same posterior, exactly, in exact
+    arithmetic), so the innovation covariance is 19x19; it is factored by Cholesky and the
+    gain never formed. Small-vector arithmetic is done on Python floats (numpy's per-call
+    overhead dominated it; bench ``estimator.step``).
     """
 
     N_X = 18
@@ -105,26 +118,32 @@ class QuadrupedEstimator:
         self.P = np.eye(self.N_X)
         self.t_prev: float | None = None
         self.contact = np.zeros(4, dtype=bool)
-        self._on_count = np.zeros(4, dtype=int)
-        self._off_count = np.zeros(4, dtype=int)
+        self._contact_key: tuple[bool, ...] = (False,) * 4
+        self._on_count = [0] * 4
+        self._off_count = [0] * 4
         self.ground_z_m = params.ground_height_m
         self.n_rejected = 0
         self.n_odom = 0
         self.last_ok = True
         self._last: BaseState | None = None
-        # Constant measurement matrix: [p_rel (12); v (12); foot z (4)].
-        h = np.zeros((28, self.N_X))
+        # Constant measurement matrix: [p_rel (12); v (3, fused); foot z (4)].
+        h = np.zeros((N_Z, self.N_X))
         for i in range(4):
             h[3 * i:3 * i + 3, 0:3] = -np.eye(3)
             h[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = np.eye(3)
-            h[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
-            h[24 + i, 8 + 3 * i] = 1.0
+            h[15 + i, 8 + 3 * i] = 1.0
+        h[12:15, 3:6] = np.eye(3)
         self.H = h
         self.HT = h.T.copy()
-        self._diag = np.arange(self.N_X)
-        # per contact set (4 bools): process-noise rates (18,) [x^2/s] and measurement
-        # variances (28,) of the sample (see update_low_state)
-        self._noise: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray]] = {}
+        # F of the prediction, [[I, dt I, 0], [0, I, 0], [0, 0, I]]: its dt entries F[i, 3 + i]
+        # (flat 3, 22, 41) are set per sample
+        self._f = np.eye(self.N_X)
+        self._f_dt = self._f.reshape(-1)[3:3 * self.N_X:self.N_X + 1]
+        # (19, 19) work buffer of _legs_update: rows 0..17 P H^T, row 18 the innovation
+        self._work = np.empty((N_Z, N_Z))
+        # per contact set (4 bools): process-noise rates (18,) [x^2/s], measurement variances
+        # (19,) and the weights of the four velocity measurements in their fused mean
+        self._noise: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, tuple[float, ...]]] = {}
 
     # ------------------------------------------------------------------ helpers
     def _initialise(self, rot: np.ndarray, r_body: np.ndarray) -> None:
@@ -132,9 +151,11 @@ class QuadrupedEstimator:
         r_world = r_body @ rot.T
         z = self.ground_z_m + a1.FOOT_RADIUS_M - float(np.mean(r_world[:, 2]))
         base = np.array([p.initial_xy_m[0], p.initial_xy_m[1], z])
-        self.x[0:3] = base
-        self.x[3:6] = 0.0
-        self.x[6:] = (base + r_world).ravel()
+        x = np.empty(self.N_X)
+        x[0:3] = base
+        x[3:6] = 0.0
+        x[6:] = (base + r_world).ravel()
+        self.x = x
         var = np.full(self.N_X, 0.05**2)
         var[0:2] = p.initial_xy_std_m**2
         var[3:6] = 0.1**2
@@ -147,7 +168,7 @@ class QuadrupedEstimator:
         ground = self.ground_z_m + a1.FOOT_RADIUS_M
         tol, f_on, f_off = p.contact_height_tol_m, p.contact_on_force_n, p.contact_off_force_n
         n_on, n_off = p.contact_on_samples, p.contact_off_samples
-        contact, on, off = self.contact.tolist(), self._on_count.tolist(), self._off_count.tolist()
+        contact, on, off = list(self._contact_key), self._on_count, self._off_count
         for i in range(4):
             c, f = contact[i], foot_force[i]
             near = abs(foot_z[i] - ground) <= tol
@@ -155,107 +176,160 @@ class QuadrupedEstimator:
             off_i = off[i] + 1 if (f < f_off and c) else 0
             c = (c or on_i >= n_on) and not off_i >= n_off
             contact[i], on[i], off[i] = c, 0 if c else on_i, off_i if c else 0
-        self.contact = np.array(contact, dtype=bool)
-        self._on_count = np.array(on, dtype=int)
-        self._off_count = np.array(off, dtype=int)
+        key = tuple(contact)
+        if key != self._contact_key:
+            self._contact_key = key
+            self.contact = np.array(contact, dtype=bool)
 
-    def _noise_of(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(process-noise rates q (18,), measurement variances r (28,)) for a contact set:
-        Q = q dt; stance feet: slip random walk and the nominal velocity/height variances,
-        swing feet: the large random walk and inflated variances."""
-        key = tuple(contact.tolist())
+    def _noise_of(self, key: tuple[bool, ...]
+                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
+        """(process-noise rates q (18,), measurement variances r (19,), velocity weights (4,))
+        for a contact set: Q = q dt; stance feet: slip random walk and the nominal
+        velocity/height variances, swing feet: the large random walk and inflated variances.
+        The four velocity measurements z_i of v (variances s_i I) are fused into
+        sum_i w_i z_i, w_i = (1/s_i) / sum_j (1/s_j), of variance 1 / sum_j (1/s_j)."""
         entry = self._noise.get(key)
         if entry is None:
             p = self.params
+            contact = np.array(key, dtype=bool)
             q = np.empty(self.N_X)
             q[0:3] = p.pos_process_std_m_sqrt_s**2
             q[3:6] = p.accel_noise_std_m_s2**2
             q[6:] = np.repeat(np.where(contact, p.foot_stance_std_m_sqrt_s**2,
                                        p.foot_swing_std_m_sqrt_s**2), 3)
             infl = np.where(contact, 1.0, p.swing_inflation)
-            r = np.empty(28)
+            info = (1.0 / (infl * p.kin_vel_std_m_s**2)).tolist()
+            total = sum(info)
+            r = np.empty(N_Z)
             r[0:12] = p.kin_pos_std_m**2
-            r[12:24] = np.repeat(infl * p.kin_vel_std_m_s**2, 3)
-            r[24:28] = infl * p.foot_height_std_m**2
-            entry = self._noise[key] = (q, r)
+            r[12:15] = 1.0 / total
+            r[15:19] = infl * p.foot_height_std_m**2
+            entry = self._noise[key] = (q, r, tuple(i / total for i in info))
         return entry
 
     # ------------------------------------------------------------------ API
     def update_low_state(self, ls: LowState) -> BaseState:
         """Fuse one low-level sample; returns the base estimate at ``ls.t``."""
         p = self.params
-        quat = np.asarray(ls.imu_quat_wxyz, dtype=float)
-        qn = float(quat @ quat)
+        qw, qx, qy, qz = np.asarray(ls.imu_quat_wxyz, dtype=float).tolist()
+        qn = qw * qw + qx * qx + qy * qy + qz * qz
         omega = np.asarray(ls.imu_gyro, dtype=float)
-        accel = np.asarray(ls.imu_accel, dtype=float)
         q = np.asarray(ls.q, dtype=float)
         dq = np.asarray(ls.dq, dtype=float)
-        force = np.asarray(ls.foot_force, dtype=float)
-        check = float(np.concatenate((omega, accel, q, dq, force)).sum())
+        om, ac = omega.tolist(), np.asarray(ls.imu_accel, dtype=float).tolist()
+        ql, dql = q.tolist(), dq.tolist()
+        force = np.asarray(ls.foot_force, dtype=float).tolist()
+        check = sum(om) + sum(ac) + sum(ql) + sum(dql) + sum(force)
         if not (math.isfinite(ls.t) and math.isfinite(qn) and qn > 1e-12 and math.isfinite(check)):
             return self._reject()
-        quat = quat / math.sqrt(qn)
-        rot = quat_to_rot(quat)
-        r_body, jac = self.kin.feet_in_body(q)
+        n = math.sqrt(qn)
+        w, x, y, z = qw / n, qx / n, qy / n, qz / n
+        # R = quat_to_rot(quat), body -> world
+        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        # foot positions r_i and omega x r_i + J_i dq_i, body axes
+        r_body, v_body = self.kin.feet_in_body_motion(ql, dql, om)
+        r_world = [(r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
+                    r20 * bx + r21 * by + r22 * bz) for bx, by, bz in r_body]
         if self.t_prev is None:
-            self._initialise(rot, r_body)
+            self._initialise(np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))),
+                             np.array(r_body))
             dt = 0.0
         else:
             dt_raw = ls.t - self.t_prev
             if dt_raw <= 0.0:
                 return self._reject()
             dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
-        x = self.x
+        xs = self.x.tolist()
+        P = self.P
 
         # ---- predict: a_world = R a_imu + g
         if dt > 0.0:
-            a0, a1_, a2 = (rot @ accel + _GRAVITY).tolist()
-            p0, p1, p2, v0, v1, v2 = x[0:6].tolist()
-            # x[0:3] += x[3:6] dt + 0.5 acc dt dt; x[3:6] += acc dt (the same float operations)
-            x[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
-                      p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
-            P = self.P
-            # F P F^T with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
-            P[0:3, :] += dt * P[3:6, :]
-            P[:, 0:3] += dt * P[:, 3:6]
-            qd = self._noise_of(self.contact)[0] * dt
-            if P.flags.c_contiguous:
-                P.reshape(-1)[::self.N_X + 1] += qd   # the diagonal, as a strided view
-            else:
-                P[self._diag, self._diag] += qd
+            a0, a1_, a2 = ac
+            a0, a1_, a2 = (r00 * a0 + r01 * a1_ + r02 * a2, r10 * a0 + r11 * a1_ + r12 * a2,
+                           r20 * a0 + r21 * a1_ + r22 * a2 - GRAVITY_M_S2)
+            p0, p1, p2, v0, v1, v2 = xs[0:6]
+            xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
+                       p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
+            # F P F^T + Q dt with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
+            f = self._f
+            self._f_dt[:] = dt
+            P = (f @ P) @ f.T                         # a new C-contiguous array
+            P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._contact_key)[0] * dt
+            self.P = P
 
         # ---- contacts (kinematic foot height from the predicted base)
-        r_world = r_body @ rot.T
-        x2 = float(x[2])
-        self._detect_contact(force.tolist(), [x2 + rz for rz in r_world[:, 2].tolist()])
+        x2 = xs[2]
+        self._detect_contact(force, [x2 + rw[2] for rw in r_world])
+        key = self._contact_key
+        _, r_var, (w0, w1, w2, w3) = self._noise_of(key)
 
-        # ---- measurement update
-        o0, o1, o2 = omega.tolist()             # omega x r_i (as kinematics.cross) + J_i dq_i
-        v_rel_body = np.array([(o1 * rz - o2 * ry, o2 * rx - o0 * rz, o0 * ry - o1 * rx)
-                               for rx, ry, rz in r_body.tolist()]) \
-            + np.einsum("lij,lj->li", jac, dq.reshape(4, 3))
-        z = np.empty(28)
-        z[0:12] = r_world.ravel()
-        z[12:24] = (-(v_rel_body @ rot.T)).ravel()
-        z[24:28] = self.ground_z_m + a1.FOOT_RADIUS_M
-        self._kf_update(self.H, self.HT, z, self._noise_of(self.contact)[1])
+        # ---- measurement update: innovation z - H x on floats
+        px, py, pz = xs[0:3]
+        innov = []
+        for i, (zx, zy, zz) in enumerate(r_world):   # p_foot_i - p_base = R r_i
+            j = 6 + 3 * i
+            innov += (zx - (xs[j] - px), zy - (xs[j + 1] - py), zz - (xs[j + 2] - pz))
+        # v_base = -R (omega x r_i + J_i dq_i), fused over the legs: -R sum_i w_i (...)
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = v_body
+        ux = w0 * ax + w1 * bx + w2 * cx + w3 * dx
+        uy = w0 * ay + w1 * by + w2 * cy + w3 * dy
+        uz = w0 * az + w1 * bz + w2 * cz + w3 * dz
+        innov += (-(r00 * ux + r01 * uy + r02 * uz) - xs[3], -(r10 * ux + r11 * uy + r12 * uz) - xs[4],
+                  -(r20 * ux + r21 * uy + r22 * uz) - xs[5])
+        ground = self.ground_z_m + a1.FOOT_RADIUS_M   # p_foot_i,z = ground + foot radius
+        innov += (ground - xs[8], ground - xs[11], ground - xs[14], ground - xs[17])
+        xs = self._legs_update(P, xs, innov, r_var)
 
         # ---- ground height from the stance feet
-        contact = self.contact
-        n_stance = sum(contact.tolist())
+        n_stance = sum(key)
         if dt > 0.0 and n_stance:
-            stance_z = self.x[8::3][contact]           # foot z of the stance feet
-            target = float(np.add.reduce(stance_z)) / n_stance - a1.FOOT_RADIUS_M  # np.mean
+            stance_z = sum(xs[8 + 3 * i] for i in range(4) if key[i])   # foot z of the stance feet
+            target = stance_z / n_stance - a1.FOOT_RADIUS_M
             alpha = min(1.0, p.ground_track_rate_hz * dt)
             self.ground_z_m += alpha * (target - self.ground_z_m)
 
         self.t_prev = float(ls.t)
         self.last_ok = True
-        x = self.x
-        self._last = BaseState(t=float(ls.t), quat_wxyz=quat, p_world=x[0:3].copy(),
-                               v_world=x[3:6].copy(), omega_body=omega.copy(), q=q.copy(),
-                               dq=dq.copy(), contact=contact.copy())
+        self._last = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
+                               p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
+                               omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
+                               contact=self.contact.copy())
         return self._last
+
+    def _legs_update(self, P: np.ndarray, xs: list[float], innov: list[float],
+                     r_var: np.ndarray) -> list[float]:
+        """The KF update of :meth:`update_low_state` (H = ``self.H``, the fused model): with
+        S = H P H^T + R = L L^T (Cholesky) and [W | w] = L^-1 [H P | innov],
+            x+ = x + W^T w,   P+ = P - W^T W   (= P - K S K^T, K = P H^T S^-1).
+        Sets ``self.x``, ``self.P``; returns x+ as floats. A non-positive-definite S falls back
+        to the LU-based :meth:`_kf_update` (which leaves the estimate as it is if S is singular);
+        a non-finite result leaves it as it is."""
+        b = self._work
+        pht = b[:self.N_X]
+        np.matmul(P, self.HT, out=pht)              # (P H^T), rows: its transpose is H P
+        b[self.N_X] = innov
+        s = self.H @ pht
+        s.reshape(-1)[::N_Z + 1] += r_var
+        # LAPACK on the Fortran-ordered transposes: no copies (S is symmetric)
+        chol, info = _dpotrf(s.T, lower=1, clean=0, overwrite_a=1)
+        if info != 0:
+            self.x = np.array(xs)
+            z = np.array(innov) + self.H @ self.x
+            self._kf_update(self.H, self.HT, z, r_var)
+            return self.x.tolist()
+        ww = _dtrsm(1.0, chol, b.T, lower=1, overwrite_b=1)   # [W | w], (19, 19) F-ordered
+        g = ww.T[:self.N_X] @ ww                               # [W^T W | W^T w], (18, 19)
+        p_new = P - g[:, :self.N_X]
+        p_new = 0.5 * (p_new + p_new.T)
+        x_arr = g[:, self.N_X] + xs
+        x_new = x_arr.tolist()
+        if math.isfinite(float(_ONES_X2.dot(p_new.reshape(-1))) + sum(x_new)):
+            self.x, self.P = x_arr, p_new
+            return x_new
+        self.x = np.array(xs)
+        return xs
 
     def update_odometry(self, t: float, p_world: np.ndarray,
                         quat_wxyz: np.ndarray | None = None) -> bool:

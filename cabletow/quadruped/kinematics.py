@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 
 import numpy as np
 import pinocchio as pin
@@ -110,6 +111,12 @@ class A1Kinematics:
         if not np.all(np.diff(self.leg_cols, axis=1) == 1):
             raise ValueError("A1Kinematics: a leg's joints are not consecutive in the model")
         self._foot_leg_col0 = [(fid, int(cols[0])) for fid, cols in zip(self.foot_ids, self.leg_cols)]
+        # feet_in_body_motion: one (q, v) buffer of the trunk-at-origin configuration, its base
+        # pose and linear velocity left at identity / zero
+        nq = self.model.nq
+        self._qv_body = np.concatenate((pin.neutral(self.model), np.zeros(self.model.nv)))
+        self._q_motion, self._v_motion = self._qv_body[:nq], self._qv_body[nq:]
+        self._motion_data = self.model.createData()
 
     # ------------------------------------------------------------------ world quantities
     def update(self, q: np.ndarray, v: np.ndarray, drift: bool = False) -> None:
@@ -177,3 +184,31 @@ class A1Kinematics:
             pos.append(place(m, d, fid).translation)
             jac.append(frame_jac(m, d, fid, rf)[:3, c0:c0 + 3])  # the leg's 3 columns
         return np.array(pos), np.array(jac)
+
+    def feet_in_body_motion(self, q_joints: list[float], dq_joints: list[float],
+                            omega_body: list[float]
+                            ) -> tuple[list[list[float]], list[list[float]]]:
+        """Foot positions and velocities relative to the trunk, body axes, on Python floats:
+        ``(pos, vel)``, each 4 lists ``[x, y, z]`` (Unitree leg order), with
+        pos_i = r_i(q) [m] (as :meth:`feet_in_body`) and
+        vel_i = omega x r_i + J_i(q) dq_i [m/s] (the foot's velocity seen from a non-moving
+        trunk origin, with the trunk rotating at ``omega_body``).
+        Inputs: the 12 joint angles [rad] and rates [rad/s] (Unitree order) and the trunk rate
+        [rad/s] (body), as float sequences. One pinocchio pass (forwardKinematics at the
+        trunk-at-origin configuration with v = [0, omega, dq]); the foot's velocity is the
+        linear part of its LOCAL_WORLD_ALIGNED frame velocity, equal to J_i dq_i + omega x r_i
+        up to rounding."""
+        m, d = self.model, self._motion_data
+        self._qv_body[7:] = [*_pin_order(q_joints), 0.0, 0.0, 0.0, *omega_body, *_pin_order(dq_joints)]
+        pin.forwardKinematics(m, d, self._q_motion, self._v_motion)
+        place, frame_vel = pin.updateFramePlacement, pin.getFrameVelocity
+        rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        pos = []
+        vel = []
+        for fid in self.foot_ids:  # only the 4 foot frames are placed
+            pos.append(place(m, d, fid).translation.tolist())
+            vel.append(frame_vel(m, d, fid, rf).linear.tolist())
+        return pos, vel
+
+
+_pin_order = operator.itemgetter(*a1.PIN_TO_UNITREE.tolist())   # a1.unitree_to_pin on a list

@@ -82,7 +82,10 @@ class QuadrupedObserver:
 
     The step runs at the estimator rate on 3-vectors, so after the pinocchio pass (ccrba) its
     arithmetic is done on Python floats: numpy's per-call overhead on (3,) arrays dominated it
-    (bench ``quadruped_observer.step``)."""
+    (bench ``quadruped_observer.step``). The nominal model only needs body-frame quantities
+    (I, r_i, v_com in body axes), so pinocchio evaluates it at the trunk-at-origin
+    configuration (base pose identity, v = [R^T v_world, omega, dq]), where world axes are
+    body axes: no rotation to world and back (the same values up to rounding)."""
 
     def __init__(self, params: QuadrupedObserverParams = QuadrupedObserverParams(),
                  kinematics: A1Kinematics | None = None) -> None:
@@ -92,9 +95,10 @@ class QuadrupedObserver:
                       dt_min_s=params.dt_min_s, dt_max_s=params.dt_max_s)
         self.obs_1 = HighGainObserver(HighGainParams(k1=params.beta_1, k2=params.beta_2, **common))
         self.obs_2 = HighGainObserver(HighGainParams(k1=params.gamma_1, k2=params.gamma_2, **common))
-        # pinocchio (q, v) of the current sample, filled in place (see kinematics.configuration)
+        # pinocchio (q, v) of the current sample, trunk at the origin: one buffer, whose
+        # q[0:7] stay the identity pose; [7:] is filled in place
         nq, nv = self.kin.model.nq, self.kin.model.nv
-        self._qv = np.zeros(nq + nv)          # one buffer: a single sum checks both
+        self._qv = np.zeros(nq + nv)
         self._q, self._v = self._qv[:nq], self._qv[nq:]
         self._q[:] = pin.neutral(self.kin.model)
 
@@ -106,81 +110,68 @@ class QuadrupedObserver:
                  check_finite: bool = True
                  ) -> tuple[list[float], list[float], list[float], list[float], tuple, float]:
         """The nominal model on floats: (omega, v_com_body, f_nominal_1c, f_nominal_1d, R (rows),
-        sum of the configuration (q, v), for the finiteness check). ``f``: the 12 GRF components
-        (foot-major), ``quat``: the unit (w, x, y, z) quaternion. With ``check_finite`` a
-        non-finite configuration returns early (empty lists), before pinocchio sees it."""
+        sum of the configuration (p, q, v_body, omega, dq), for the finiteness check). ``f``:
+        the 12 GRF components (foot-major, body axes), ``quat``: the unit (w, x, y, z)
+        quaternion. With ``check_finite`` a non-finite configuration returns early (empty
+        lists), before pinocchio sees it."""
         kin = self.kin
         m, d = kin.model, kin.data
         w, x, y, z = quat
-        # R = quat_to_rot(quat), body -> world (the base rotation pinocchio builds from q)
+        # R = quat_to_rot(quat), body -> world
         r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
         r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
         r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
         vw0, vw1, vw2 = np.asarray(base.v_world, dtype=float).tolist()
         omega = np.asarray(base.omega_body, dtype=float).tolist()
-        # configuration(base): q = [p, quat (x, y, z, w), joints], v = [R^T v_world, omega, dq]
-        qv = [*np.asarray(base.p_world, dtype=float).tolist(), x, y, z, w,
-              *_pin_order(np.asarray(base.q, dtype=float).tolist()),
+        # q = [0, identity, joints], v = [R^T v_world, omega, dq] (pinocchio joint order)
+        qv = [*_pin_order(np.asarray(base.q, dtype=float).tolist()),
               r00 * vw0 + r10 * vw1 + r20 * vw2, r01 * vw0 + r11 * vw1 + r21 * vw2,
-              r02 * vw0 + r12 * vw1 + r22 * vw2,
-              *omega, *_pin_order(np.asarray(base.dq, dtype=float).tolist())]
-        check = sum(qv)
+              r02 * vw0 + r12 * vw1 + r22 * vw2, *omega,
+              *_pin_order(np.asarray(base.dq, dtype=float).tolist())]
+        # the base position does not enter the model; it is checked like the rest
+        px, py, pz = np.asarray(base.p_world, dtype=float).tolist()
+        check = sum(qv) + px + py + pz
         if check_finite and not math.isfinite(check):
             return [], [], [], [], (), check
-        self._qv[:] = qv
-        # ccrba: composite inertia Ig about the CoM (world axes), CoM, joint placements and the
-        # centroidal momentum h_g = A_g v (its linear part is m * v_com)
+        self._qv[7:] = qv
+        # ccrba: composite inertia I about the CoM, CoM, joint placements and the centroidal
+        # momentum h_g = A_g v (its linear part is m * v_com), all in body axes here
         pin.ccrba(m, d, self._q, self._v)
         (a00, a01, a02), (_, a11, a12), (_, _, a22) = d.Ig.inertia.tolist()  # symmetric
         cx, cy, cz = d.com[0].tolist()
-        # (1c) is evaluated in world axes and rotated back: with I = R^T Ig R, r_i = R^T d_i,
-        # I^-1 (sum r_i x f_i - omega x I omega) = R^T Ig^-1 (sum d_i x R f_i - w x Ig w),
-        # w = R omega, d_i = p_foot_i - com (world). Only the 4 foot frames are placed.
+        # (1c): I^-1 (sum_i r_i x f_i - omega x I omega), r_i = p_foot_i - com (body axes).
+        # Only the 4 foot frames are placed.
         mx = my = mz = 0.0
-        fsx = fsy = fsz = 0.0
-        k = 0
         ufp = pin.updateFramePlacement
-        for fid in kin.foot_ids:
+        for fid, fx, fy, fz in zip(kin.foot_ids, f[0::3], f[1::3], f[2::3]):
             px, py, pz = ufp(m, d, fid).translation.tolist()
             dx, dy, dz = px - cx, py - cy, pz - cz
-            fx, fy, fz = f[k], f[k + 1], f[k + 2]
-            k += 3
-            gx = r00 * fx + r01 * fy + r02 * fz
-            gy = r10 * fx + r11 * fy + r12 * fz
-            gz = r20 * fx + r21 * fy + r22 * fz
-            mx += dy * gz - dz * gy
-            my += dz * gx - dx * gz
-            mz += dx * gy - dy * gx
-            fsx += fx
-            fsy += fy
-            fsz += fz
-        ox, oy, oz = omega
-        wx = r00 * ox + r01 * oy + r02 * oz
-        wy = r10 * ox + r11 * oy + r12 * oz
-        wz = r20 * ox + r21 * oy + r22 * oz
-        ix = a00 * wx + a01 * wy + a02 * wz            # Ig w
+            mx += dy * fz - dz * fy
+            my += dz * fx - dx * fz
+            mz += dx * fy - dy * fx
+        wx, wy, wz = omega
+        ix = a00 * wx + a01 * wy + a02 * wz            # I omega
         iy = a01 * wx + a11 * wy + a12 * wz
         iz = a02 * wx + a12 * wy + a22 * wz
-        bx = mx - (wy * iz - wz * iy)                  # sum d_i x R f_i - w x Ig w
+        bx = mx - (wy * iz - wz * iy)                  # sum r_i x f_i - omega x I omega
         by = my - (wz * ix - wx * iz)
         bz = mz - (wx * iy - wy * ix)
-        # Ig^-1 b by the adjugate (Ig: symmetric positive definite 3x3)
+        # I^-1 b by the adjugate (I: symmetric positive definite 3x3)
         c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
         c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
         det = a00 * c00 + a01 * c01 + a02 * c02
-        sx = (c00 * bx + c01 * by + c02 * bz) / det
-        sy = (c01 * bx + c11 * by + c12 * bz) / det
-        sz = (c02 * bx + c12 * by + c22 * bz) / det
-        f1 = [r00 * sx + r10 * sy + r20 * sz,                                         # (1c)
-              r01 * sx + r11 * sy + r21 * sz,
-              r02 * sx + r12 * sy + r22 * sz]
+        f1 = [(c00 * bx + c01 * by + c02 * bz) / det,                                  # (1c)
+              (c01 * bx + c11 * by + c12 * bz) / det,
+              (c02 * bx + c12 * by + c22 * bz) / det]
         mass = kin.mass_kg
         g = -GRAVITY_M_S2                               # g(theta) = R^T [0, 0, -g]
+        f0, f1_, f2_ = f[0::3], f[1::3], f[2::3]      # sum_i f_i, the same additions
+        fsx = 0.0 + f0[0] + f0[1] + f0[2] + f0[3]
+        fsy = 0.0 + f1_[0] + f1_[1] + f1_[2] + f1_[3]
+        fsz = 0.0 + f2_[0] + f2_[1] + f2_[2] + f2_[3]
         f2 = [r20 * g + fsx / mass, r21 * g + fsy / mass, r22 * g + fsz / mass]      # (1d)
-        hx, hy, hz = d.hg.linear.tolist()               # v_com = h_g,lin / m, world axes
-        vx, vy, vz = hx / mass, hy / mass, hz / mass
-        v_body = [r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz,
-                  r02 * vx + r12 * vy + r22 * vz]
+        hx, hy, hz = d.hg.linear.tolist()               # v_com = h_g,lin / m, body axes
+        v_body = [hx / mass, hy / mass, hz / mass]
         return omega, v_body, f1, f2, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), check
 
     def nominal(self, base: BaseState, forces_body: np.ndarray
@@ -208,7 +199,7 @@ class QuadrupedObserver:
             if len(f) != 12:
                 fa.reshape(4, 3)   # raises like the (4, 3) reshape of the nominal model
             n = math.sqrt(qn)
-            # the nominal model also checks the configuration (q, v) it builds is finite
+            # the nominal model also checks the configuration it is given is finite
             omega, v_body, f1, f2, rot, check = self._nominal(base, f, (w / n, x / n, y / n, z / n))
             finite = math.isfinite(check)
         if finite:
@@ -217,28 +208,34 @@ class QuadrupedObserver:
             ok = ok1 and ok2
         else:
             rot = _EYE_ROWS
-            tau_1, omega_hat = self.obs_1.tau_hat.tolist(), self.obs_1.y_hat.tolist()
-            tau_2, v_hat = self.obs_2.tau_hat.tolist(), self.obs_2.y_hat.tolist()
+            tau_1, omega_hat = self.obs_1._th, self.obs_1._yh
+            tau_2, v_hat = self.obs_2._th, self.obs_2._yh
             ok = False
         b1, b2 = p.max_tau_1_rad_s2, p.max_tau_2_m_s2
+        s0, s1, s2 = tau_1
         t0, t1, t2 = tau_2
-        ok = (ok and all(-b1 <= e <= b1 for e in tau_1)   # NaN fails the bounds too
+        ok = (ok and -b1 <= s0 <= b1 and -b1 <= s1 <= b1 and -b1 <= s2 <= b1   # NaN fails too
               and -b2 <= t0 <= b2 and -b2 <= t1 <= b2 and -b2 <= t2 <= b2)
         mass = self.kin.mass_kg
         (q00, q01, q02), (q10, q11, q12), (q20, q21, q22) = rot
-        out = np.array([*tau_1, t0, t1, t2,
+        out = np.array([s0, s1, s2, t0, t1, t2,
                         mass * q00 * t0 + mass * q01 * t1 + mass * q02 * t2,      # m R tau_2
                         mass * q10 * t0 + mass * q11 * t1 + mass * q12 * t2,
                         mass * q20 * t0 + mass * q21 * t1 + mass * q22 * t2,
                         *omega_hat, *v_hat])
-        return QuadrupedObserverEstimate(
-            t=float(base.t), tau_1=out[0:3], tau_2=out[3:6], force_world_n=out[6:9],
-            omega_hat=out[9:12], v_hat=out[12:15],
-            ok=ok, enabled=p.enabled)
+        est = _new_estimate(QuadrupedObserverEstimate)   # the frozen dataclass, filled directly
+        est.__dict__.update(t=float(base.t), tau_1=out[0:3], tau_2=out[3:6],
+                            force_world_n=out[6:9], omega_hat=out[9:12], v_hat=out[12:15],
+                            ok=ok, enabled=p.enabled)
+        return est
 
 
 _pin_order = operator.itemgetter(*a1.PIN_TO_UNITREE.tolist())   # a1.unitree_to_pin on a list
 _EYE_ROWS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+# QuadrupedObserverEstimate(...) without its generated __init__ (which sets each field of the
+# frozen dataclass through object.__setattr__, ~1 us): step() fills every field (a unit test
+# checks the set of fields against the dataclass)
+_new_estimate = object.__new__
 
 
 def bench_quadruped_observer(n: int = 2000) -> dict:

@@ -96,3 +96,29 @@ def test_phi_hat_prior_removes_lag_of_a_ramp():
         e_no, _, _ = dut_no.update(t, y, np.zeros(1))
         e_phi, _, _ = dut_phi.update(t, y, np.zeros(1), phi_hat=rate)
     assert abs(e_phi[0] - tau_fn(t)[0]) < 0.1 * abs(e_no[0] - tau_fn(t)[0])
+
+
+def test_written_out_three_axis_step_matches_the_general_one():
+    """phi = None on 3 axes takes the written-out step; an explicit phi = 0 the general loop."""
+    rng = np.random.default_rng(4)
+    a, b = HighGainObserver(HighGainParams()), HighGainObserver(HighGainParams())
+    for k in range(300):
+        y, f = rng.normal(size=3), rng.normal(size=3)
+        t = 0.002 * k + 1e-5 * rng.random()
+        ta, ya, oka = a.update(t, y, f)
+        tb, yb, okb = b.update(t, y, f, phi_hat=np.zeros(3))
+        assert oka and okb
+        np.testing.assert_array_equal(ta, tb)
+        np.testing.assert_array_equal(ya, yb)
+
+
+def test_state_properties_are_copies_and_settable():
+    dut = HighGainObserver(HighGainParams(dim=2))
+    dut.update(0.0, np.array([1.0, 2.0]), np.zeros(2))
+    y = dut.y_hat
+    y[0] = 99.0                       # a copy: the state is unchanged
+    assert dut.y_hat[0] == 1.0 and dut.y_prev[1] == 2.0
+    dut.tau_hat = np.array([0.5, -0.5])
+    np.testing.assert_array_equal(dut.tau_hat, [0.5, -0.5])
+    with pytest.raises(ValueError):
+        dut.y_hat = np.zeros(3)       # wrong dimension

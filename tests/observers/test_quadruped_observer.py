@@ -115,3 +115,54 @@ def test_nan_input_is_flagged_and_held():
     bad_f[0, 0] = np.inf
     assert not dut.step(BaseState(**{**base.__dict__, "t": 0.004}), bad_f).ok
     assert dut.step(BaseState(**{**base.__dict__, "t": 0.006}), forces).ok
+
+
+def _random_base(rng, t=0.0):
+    quat = rng.normal(size=4)
+    return BaseState(t=t, quat_wxyz=quat / np.linalg.norm(quat), p_world=rng.normal(0, 1, 3),
+                     v_world=rng.normal(0, 0.5, 3), omega_body=rng.normal(0, 1, 3),
+                     q=Q_STAND + rng.normal(0, 0.3, 12), dq=rng.normal(0, 5, 12),
+                     contact=np.ones(4, bool))
+
+
+def test_nominal_model_matches_the_world_frame_evaluation():
+    """The body-frame evaluation (trunk at the origin) equals (1c), (1d) built from pinocchio at
+    the actual pose, rotated to body axes, up to rounding."""
+    model = a1_model()
+    data = model.createData()
+    feet = [model.getFrameId(f) for f in a1.FOOT_FRAMES]
+    dut = QuadrupedObserver()
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        base = _random_base(rng)
+        forces = rng.normal([0, 0, 30], 10, (4, 3))
+        omega, v_body, f1, f2, rot = dut.nominal(base, forces)
+        w, x, y, z = base.quat_wxyz
+        q = np.r_[base.p_world, x, y, z, w, a1.unitree_to_pin(base.q)]
+        v = np.r_[rot.T @ base.v_world, base.omega_body, a1.unitree_to_pin(base.dq)]
+        pin.ccrba(model, data, q, v)
+        pin.framesForwardKinematics(model, data, q)
+        inertia = rot.T @ data.Ig.inertia @ rot
+        r = np.array([rot.T @ (data.oMf[i].translation - data.com[0]) for i in feet])
+        ref_f1 = np.linalg.solve(inertia, np.cross(r, forces).sum(axis=0)
+                                 - np.cross(base.omega_body, inertia @ base.omega_body))
+        ref_f2 = rot.T @ np.array([0, 0, -9.81]) + forces.sum(axis=0) / pin.computeTotalMass(model)
+        np.testing.assert_allclose(f1, ref_f1, rtol=0, atol=1e-11 * (1 + np.abs(ref_f1).max()))
+        np.testing.assert_allclose(f2, ref_f2, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v_body, rot.T @ data.hg.linear / pin.computeTotalMass(model),
+                                   rtol=0, atol=1e-13)
+        np.testing.assert_array_equal(omega, base.omega_body)
+
+
+def test_estimate_is_a_complete_frozen_dataclass():
+    """step() builds the estimate without the dataclass __init__: every field is set."""
+    import dataclasses
+
+    from cabletow.quadruped.observer import QuadrupedObserverEstimate
+    dut = QuadrupedObserver()
+    est = dut.step(_random_base(np.random.default_rng(0)), np.tile([0.0, 0.0, 30.0], (4, 1)))
+    assert set(vars(est)) == {f.name for f in dataclasses.fields(QuadrupedObserverEstimate)}
+    copy = dataclasses.replace(est)
+    assert all(np.array_equal(getattr(copy, f), getattr(est, f)) for f in vars(est))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        est.ok = False

@@ -126,3 +126,78 @@ def test_non_finite_sample_rejected():
     est = dut.update_low_state(bad)
     assert not dut.last_ok and dut.n_rejected == 1 and est is good
     assert np.all(np.isfinite(dut.update_low_state(_static(2 * DT)).p_world)) and dut.last_ok
+
+
+def test_feet_in_body_motion_matches_the_jacobians():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = a1.STAND_JOINT_POSITIONS_RAD + rng.normal(0, 0.3, 12)
+        dq, omega = rng.normal(0, 5, 12), rng.normal(0, 1, 3)
+        pos, jac = KIN.feet_in_body(q)
+        p2, vel = KIN.feet_in_body_motion(q.tolist(), dq.tolist(), omega.tolist())
+        np.testing.assert_allclose(p2, pos, rtol=0, atol=1e-15)
+        ref = np.cross(omega, pos) + np.einsum("lij,lj->li", jac, dq.reshape(4, 3))
+        np.testing.assert_allclose(vel, ref, rtol=0, atol=1e-13)
+
+
+def _quat(roll, pitch, yaw):
+    cr, sr, cp, sp = np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def test_update_equals_the_dense_28_row_filter():
+    """The fused 19-row Cholesky update is the module docstring's 28-row KF (12 kinematic,
+    12 stance-velocity, 4 height rows, K = P H^T S^-1), up to rounding, on a trot-like
+    sequence: two diagonal feet in swing, rotating trunk, moving joints."""
+    from cabletow.quadruped.kinematics import quat_to_rot
+
+    p = EstimatorParams()
+    dut = QuadrupedEstimator(p)
+    rng = np.random.default_rng(6)
+    q0 = a1.STAND_JOINT_POSITIONS_RAD
+    h = np.zeros((28, 18))
+    for i in range(4):
+        h[3 * i:3 * i + 3, 0:3] = -np.eye(3)
+        h[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = np.eye(3)
+        h[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
+        h[24 + i, 8 + 3 * i] = 1.0
+    n_checked = 0
+    for k in range(300):
+        t = k * DT
+        swing = np.array([1, 0, 0, 1], bool) if (k // 60) % 2 else np.array([0, 1, 1, 0], bool)
+        q = q0 + rng.normal(0, 0.05, 12)
+        ls = LowState(t=t, imu_quat_wxyz=_quat(0.05 * np.sin(5 * t), 0.03, 0.2 * t),
+                      imu_gyro=rng.normal(0, 0.3, 3), imu_accel=np.array([0, 0, G]) + rng.normal(0, 0.5, 3),
+                      q=q, dq=rng.normal(0, 2, 12), foot_force=np.where(swing, 2.0, 60.0))
+        x0, p0, c0, ground = dut.x.copy(), dut.P.copy(), dut.contact.copy(), dut.ground_z_m
+        dut.update_low_state(ls)
+        if k == 0 or not np.array_equal(c0, dut.contact):
+            continue  # (a contact change is the hysteresis' business, not the update's)
+        c = dut.contact
+        rot = quat_to_rot(ls.imu_quat_wxyz)
+        r_body, jac = KIN.feet_in_body(q)
+        a = rot @ ls.imu_accel + np.array([0, 0, -G])
+        x = x0.copy()
+        x[0:3] += x0[3:6] * DT + 0.5 * a * DT * DT
+        x[3:6] += a * DT
+        f = np.eye(18)
+        f[0:3, 3:6] = DT * np.eye(3)
+        qrate = np.r_[np.full(3, p.pos_process_std_m_sqrt_s**2), np.full(3, p.accel_noise_std_m_s2**2),
+                      np.repeat(np.where(c, p.foot_stance_std_m_sqrt_s, p.foot_swing_std_m_sqrt_s)**2, 3)]
+        pm = f @ p0 @ f.T + np.diag(qrate * DT)
+        infl = np.where(c, 1.0, p.swing_inflation)
+        r = np.r_[np.full(12, p.kin_pos_std_m**2), np.repeat(infl * p.kin_vel_std_m_s**2, 3),
+                  infl * p.foot_height_std_m**2]
+        v_rel = np.cross(ls.imu_gyro, r_body) + np.einsum("lij,lj->li", jac, ls.dq.reshape(4, 3))
+        z = np.r_[(r_body @ rot.T).ravel(), (-(v_rel @ rot.T)).ravel(),
+                  np.full(4, ground + a1.FOOT_RADIUS_M)]
+        s = h @ pm @ h.T + np.diag(r)
+        gain = np.linalg.solve(s, h @ pm).T
+        x_ref = x + gain @ (z - h @ x)
+        p_ref = pm - gain @ h @ pm
+        np.testing.assert_allclose(dut.x, x_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(dut.P, p_ref, rtol=0, atol=1e-13)
+        n_checked += 1
+    assert n_checked > 250 and 0 < dut.contact.sum() < 4
