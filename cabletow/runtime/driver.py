@@ -117,11 +117,12 @@ class NodeDriver:
             tick = (utime // p) * p
         return tick if tick >= 0 else None
 
-    def missing(self, utime: int, dead: Iterable[str] = ()) -> list[str]:
-        """Inputs whose lockstep tick for ``utime`` has not arrived (excluding ``dead``)."""
+    def missing(self, utime: int, dead: Iterable[str] = (), shift_us: dict[str, int] | None = None) -> list[str]:
+        """Inputs whose lockstep tick for ``utime`` has not arrived (excluding ``dead``);
+        ``shift_us``: channels whose tick is due that much earlier (a delayed link)."""
         out = []
         for c, spec in self.inputs.items():
-            need = self.required_utime(spec, utime)
+            need = self.required_utime(spec, utime - (shift_us or {}).get(c, 0))
             if need is None or c in dead:
                 continue
             hist = self.history[c]

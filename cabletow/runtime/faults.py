@@ -115,12 +115,17 @@ class TransportFaults:
         digest = hashlib.blake2b(data[:64] + channel.encode(), digest_size=8, key=str(self.seed).encode()).digest()
         return np.random.default_rng(int.from_bytes(digest, "little"))
 
-    def delayed_channels(self, t: float, channels: Iterable[str]) -> set[str]:
-        """Those of ``channels`` that an active delay fault holds back at ``t``: a lockstep
-        runner does not wait for them (they come later by design). A dropped message the
-        runner sees dropped (``apply`` returns nothing) and stops waiting for."""
+    def delays(self, t: float, channels: Iterable[str]) -> dict[str, float]:
+        """{channel: delay [s]} for those of ``channels`` an active delay fault holds back at
+        ``t``: a lockstep runner waits for their producer's tick that far back (what the delay
+        releases now), so the stack stays in lockstep through a delay window."""
         active = [f for f in self.faults if f.kind == "delay" and f.active(t)]
-        return {c for c in channels if any(f.matches(c) for f in active)}
+        out: dict[str, float] = {}
+        for c in channels:
+            d = [f.amount / 1000.0 for f in active if f.matches(c)]
+            if d:
+                out[c] = max(d)
+        return out
 
     def apply(self, channel: str, data: bytes, t: float) -> list[tuple[float, bytes]]:
         """Return [(deliver_at_s, payload)] for one received payload (empty = dropped)."""

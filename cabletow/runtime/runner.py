@@ -117,12 +117,13 @@ class LcmRunner:
     # -- handlers --------------------------------------------------------------------------------
     def _on_input(self, channel: str, data: bytes) -> None:
         if self.faults:
-            t = self._now_utime / 1e6
+            tick = self._message_tick(channel, data)
+            t = tick / 1e6
             out = self.faults.apply(channel, data, t)
             if not out:
-                self._lost_at[channel] = self._loss_tick()
+                self._lost_at[channel] = tick
             for deliver_at, payload in out:
-                if deliver_at <= t:
+                if deliver_at <= t + 1e-7:
                     self._deliver(channel, payload)
                 else:
                     heapq.heappush(self._delayed, (deliver_at, len(self._delayed), channel, payload))
@@ -133,10 +134,10 @@ class LcmRunner:
         if self.driver.on_message(channel, data) is not None:
             self.dead.discard(channel)
         else:
-            self._lost_at[channel] = self._loss_tick()
+            self._lost_at[channel] = self._arrival_tick()
 
     def _release_delayed(self, utime: int) -> None:
-        while self._delayed and self._delayed[0][0] <= utime / 1e6:
+        while self._delayed and self._delayed[0][0] <= utime / 1e6 + 1e-7:  # 0.1 us: float sums of stamps
             _, _, channel, payload = heapq.heappop(self._delayed)
             self._deliver(channel, payload)
 
@@ -247,12 +248,13 @@ class LcmRunner:
         deadline = start + self.lockstep_timeout_s
         lag_channels = {i.channel for i in self.node.inputs if i.lag}
         while not self.stop_event.is_set():
-            held = self.faults.delayed_channels(utime / 1e6, self.driver.inputs) if self.faults else set()
+            delays = self.faults.delays(utime / 1e6, self.driver.inputs) if self.faults else {}
+            shift = {c: to_utime(d) for c, d in delays.items()}
             # an input whose message for this tick was dropped or garbled will not come: as on a
             # lossy link, step without it (deterministic: the loss is seen, not timed out)
             lost = {c for c, u in self._lost_at.items() if u >= self._required(c, utime)}
-            excused = self.dead | self.remote | held | lost
-            missing = self.driver.missing(utime, excused)
+            excused = self.dead | self.remote | lost
+            missing = self.driver.missing(utime, excused, shift)
             late_lag = [c for c in missing if c in lag_channels]
             if late_lag and time.monotonic() - start > LAG_WAIT_S:
                 # A lag input comes from a node that first needs this node's previous output; a
@@ -273,13 +275,25 @@ class LcmRunner:
                          f"for {', '.join(missing)}; stepping without them")
                 return
             self._handle(max(1, min(int(remaining * 1000), 100)))
+            self._release_delayed(utime)
 
-    def _loss_tick(self) -> int:
-        """The tick a message lost now was for: the newest clock tick heard. In lockstep
+    def _arrival_tick(self) -> int:
+        """The tick a message arriving now belongs to: the newest clock tick heard. In lockstep
         everything for tick U is sent after the clock U (the plant sends its clock first, the
-        nodes answer it), so a loss at L means the message of a producer tick <= L is not
-        coming: every step that waits for that producer tick steps without it."""
+        nodes answer it). So a loss at L means the message of a producer tick <= L is not
+        coming (every step waiting for that producer tick steps without it), and a delay
+        counts from L whether or not this runner has reached tick L yet (deterministic)."""
         return max(self._now_utime, self._newest_tick)
+
+    def _message_tick(self, channel: str, data: bytes) -> int:
+        """The producer tick of a message for the fault injector: its own stamp (so a delay
+        counts from when it was sent, whatever tick this runner has heard by now), or the
+        arrival tick when the stamp is unreadable or implausible (garbled)."""
+        arrival = self._arrival_tick()
+        stamp = wire.stamp_of(data, channels.type_of(channel))
+        if stamp is None or abs(stamp - arrival) > CLOCK_RESTART_US:
+            return arrival
+        return stamp
 
     def _required(self, channel: str, utime: int) -> float:
         """Earliest tick [us] at which a loss of ``channel`` means the message step ``utime``

@@ -117,6 +117,17 @@ def checksum_ok(data: bytes) -> bool:
         _CRC.unpack_from(data, len(data) - _CRC.size)[0] == zlib.crc32(memoryview(data)[:-_CRC.size])
 
 
+_UTIME = struct.Struct(">q")
+
+
+def stamp_of(data: bytes, cls: type) -> int | None:
+    """The ``utime`` [us] of an encoded ``cls`` message, read without decoding it (every
+    top-level type starts with ``int64_t utime``); None if ``data`` is not one."""
+    if len(data) < 16 or bytes(data[:8]) != cls._get_packed_fingerprint() or cls.__slots__[0] != "utime":
+        return None
+    return _UTIME.unpack_from(data, 8)[0]
+
+
 def message_type(cls: type) -> MessageType:
     return registry()[f"cabletow.msgs.{cls.__name__}"]
 

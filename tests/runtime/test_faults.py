@@ -66,7 +66,7 @@ def test_delay_and_nan() -> None:
     (_, data), = dut.apply("Y", payload(0), 2.05)
     m = wire.decode(data, msgs.odometry_pose_t, check_finite=False)
     assert all(math.isnan(v) for v in m.p)
-    assert dut.delayed_channels(0.5, ["X", "Y"]) == {"X"}
+    assert dut.delays(0.5, ["X", "Y"]) == {"X": pytest.approx(0.02)}
 
 
 def test_env_round_trip() -> None:
@@ -76,9 +76,10 @@ def test_env_round_trip() -> None:
 
 
 def test_a_wildcard_delay_excuses_every_channel_it_holds_back() -> None:
-    """`delay:*` holds back every input: a lockstep runner must not wait for any of them
-    (before, '*' matched no channel name and every tick waited out its time-out)."""
+    """`delay:*` holds back every input: a lockstep runner waits for each one's producer tick
+    that much earlier (before, '*' matched no channel name and every tick waited out its
+    time-out; then excusing them let slow nodes fall ever further behind)."""
     dut = faults.TransportFaults([faults.parse("delay:*:20@1-2"), faults.parse("delay:B:20@3-4")])
-    assert dut.delayed_channels(1.5, ["A", "B"]) == {"A", "B"}
-    assert dut.delayed_channels(3.5, ["A", "B"]) == {"B"}
-    assert dut.delayed_channels(2.5, ["A", "B"]) == set()
+    assert dut.delays(1.5, ["A", "B"]) == {"A": 0.02, "B": 0.02}
+    assert dut.delays(3.5, ["A", "B"]) == {"B": 0.02}
+    assert dut.delays(2.5, ["A", "B"]) == {}

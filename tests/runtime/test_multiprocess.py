@@ -43,3 +43,17 @@ def test_lockstep_does_not_wait_for_a_message_it_saw_garbled() -> None:
     values, counters = run_pipeline_counters(150, {faults.ENV: spec, "CABLETOW_LOCKSTEP_TIMEOUT_S": "3"})
     assert len(values) == 150
     assert counters["decode_errors"] > 10 and counters["lockstep_timeouts"] == 0
+
+
+def test_lockstep_stays_in_step_through_a_delayed_link() -> None:
+    """A 20 ms delay on the filter's input: it waits for the producer tick 20 ms back (what the
+    delay releases now), so the run stays reproducible and never times out."""
+    from cabletow.runtime import faults
+
+    env = {faults.ENV: faults.to_env([faults.parse("delay:TOY_SIGNAL:20@0-100")], seed=1),
+           "CABLETOW_LOCKSTEP_TIMEOUT_S": "3"}
+    a, ca = run_pipeline_counters(150, env)
+    b, _ = run_pipeline_counters(150, env)
+    plain = run_pipeline(150)
+    assert len(a) == 150 and a == b and ca["lockstep_timeouts"] == 0
+    assert a != plain  # the delay did act
