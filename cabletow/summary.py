@@ -455,9 +455,10 @@ def collect(log_path: str | os.PathLike) -> LogData:
             any_max = utime
         if ch in SIM_TIME_CHANNELS and (sim_max is None or utime > sim_max):
             sim_max = utime
-        if c.seq_keyed:
-            key = (ch, msg.process) if ch == "FAULT_EVENT" else ch
-            seqs[key].see(seq)
+        # FAULT_EVENT is shared: the launcher numbers its own events but names the process
+        # that recovered in them, so its sequence numbers say nothing about loss.
+        if c.seq_keyed and ch != "FAULT_EVENT":
+            seqs[ch].see(seq)
         if msg is None:
             continue
         t = utime * 1e-6
