@@ -50,8 +50,10 @@ class MavlinkShell:
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.newest_ms = {name: -1 for name in TELEMETRY}
         self.period_ms = int(round(node.period_s * 1000))
-        self.waiting = False
-        """True while telemetry arrives every tick (so the next one is waited for)."""
+        self.waiting = True
+        """True while telemetry arrives every tick (so the next one is waited for). True at
+        start: the first tick's telemetry is waited for too (bounded), or whether the first
+        state is published would depend on which UDP packet wins the race."""
         self.timeouts = 0
         self.sent = 0
         self.received = 0
