@@ -208,15 +208,18 @@ class SimPlantService:
         self.dead |= self.never_wait
         clock = msgs.sim_clock_t()
         clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(p.tick_s), self.lockstep
-        # Lockstep: the clock first, so everything a runner receives for this tick (sensor data
-        # included) comes after its clock, and a message it loses belongs to the newest tick it
-        # heard. Realtime: the data first, so a runner stepping on the clock has this tick's state.
-        if self.lockstep:
-            self.publish("SIM_CLOCK", clock)
+        # The inputs nobody waits for (odometry, clouds, the goal, ground truth) go before the
+        # clock, so every runner has them when it steps this tick. In lockstep the waited-for
+        # LOW_STATE goes after the clock, so everything a runner waits for this tick comes after
+        # its clock and a message it loses belongs to the newest tick it heard; in realtime it
+        # goes before, so a runner stepping on the clock has this tick's state.
         self._publish_sensors(t)
-        self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
+        low_state = codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping"))
         if not self.lockstep:
-            self.publish("SIM_CLOCK", clock)
+            self.publish("LOW_STATE", low_state)
+        self.publish("SIM_CLOCK", clock)
+        if self.lockstep:
+            self.publish("LOW_STATE", low_state)
         if self.controllers is not None:
             self.controllers(utime)
             while self._handle(0) > 0:
