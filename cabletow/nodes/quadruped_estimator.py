@@ -20,14 +20,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cabletow import codec, frames
+from cabletow import codec, frames, msgs
 from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
 from cabletow.quadruped.obstacle_map import ObstacleMap, ObstacleMapParams
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime
+from cabletow.types import BaseState
 
 LOW_STATE, ODOM, CLOUD = "LOW_STATE", "QUADRUPED_ODOM", "QUADRUPED_CLOUD"
 BASE_STATE, OBSTACLES = "BASE_STATE", "OBSTACLES"
 QUADROTOR_TRAJECTORY = "QUADROTOR_TRAJECTORY"
+
+
+def _state_msg(base: BaseState) -> msgs.base_state_t:
+    """BASE_STATE of an estimate (with its Z-Y-X Euler angles for lcm-spy)."""
+    return codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))
 
 
 @dataclass(frozen=True)
@@ -89,7 +95,7 @@ class QuadrupedEstimatorNode(Node):
             if self.estimator.update_odometry(base.t, p):
                 self.n_odom_fused += 1
         base = self.estimator.estimate
-        out: Outputs = {BASE_STATE: codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))}
+        out: Outputs = {BASE_STATE: _state_msg(base)}
         clouds = inbox.all(CLOUD)
         if clouds:
             cloud = clouds[-1]
@@ -110,7 +116,7 @@ class QuadrupedEstimatorNode(Node):
             return {}
         self.n_extrapolated += 1
         base = last.extrapolated(t)
-        return {BASE_STATE: codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))}
+        return {BASE_STATE: _state_msg(base)}
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         return {}

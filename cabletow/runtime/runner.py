@@ -280,9 +280,9 @@ class LcmRunner:
     def _arrival_tick(self) -> int:
         """The tick a message arriving now belongs to: the newest clock tick heard. In lockstep
         everything a runner waits for at tick U is sent after the clock U (the plant sends the
-        clock before LOW_STATE, the nodes answer the clock). So a loss at L means the message of a producer tick <= L is not
-        coming (every step waiting for that producer tick steps without it), and a delay
-        counts from L whether or not this runner has reached tick L yet (deterministic)."""
+        clock before LOW_STATE, the nodes answer the clock). So a loss at L means the message
+        of a producer tick <= L is not coming: every step waiting for that producer tick steps
+        without it."""
         return max(self._now_utime, self._newest_tick)
 
     def _message_tick(self, channel: str, data: bytes) -> int:
