@@ -55,12 +55,14 @@ def base_state_to_msg(v: T.BaseState, rpy: np.ndarray) -> msgs.base_state_t:
     m.quat, m.rpy, m.p, m.v, m.omega = map(_l, (v.quat_wxyz, rpy, v.p_world, v.v_world, v.omega_body))
     m.q, m.dq = _l(v.q), _l(v.dq)
     m.contact = [bool(c) for c in v.contact]
+    m.foot_force = _l(np.asarray(v.foot_force_world).reshape(12))
     return m
 
 
 def base_state_from_msg(m: msgs.base_state_t) -> T.BaseState:
     return T.BaseState(from_utime(m.utime), _a(m.quat), _a(m.p), _a(m.v), _a(m.omega),
-                       _a(m.q), _a(m.dq), np.array(m.contact, dtype=bool))
+                       _a(m.q), _a(m.dq), np.array(m.contact, dtype=bool),
+                       _a(m.foot_force).reshape(4, 3))
 
 
 def plan_to_msg(v: T.QuadrupedPlan, source: int = 0) -> msgs.quadruped_plan_t:

@@ -76,6 +76,9 @@ class BaseState:
     """Joint velocities [rad/s] (12,)."""
     contact: np.ndarray
     """Estimated foot contact (4,) bool, Unitree order."""
+    foot_force_world: np.ndarray = field(default_factory=lambda: np.zeros((4, 3)))
+    """Estimated ground reaction force on each foot, world [N] (4, 3), Unitree order (from
+    the joint torques: :mod:`cabletow.quadruped.contact_forces`)."""
 
     def extrapolated(self, t: float) -> "BaseState":
         """This state carried to time ``t`` [s] at its present velocities: what an estimator
@@ -85,7 +88,8 @@ class BaseState:
         dt = float(t) - self.t
         rot = quat_to_rot(np.asarray(self.quat_wxyz, dtype=float)) @ Exp(np.asarray(self.omega_body) * dt)
         return BaseState(float(t), rot_to_quat(rot), self.p_world + self.v_world * dt, self.v_world.copy(),
-                         self.omega_body.copy(), self.q + self.dq * dt, self.dq.copy(), self.contact.copy())
+                         self.omega_body.copy(), self.q + self.dq * dt, self.dq.copy(), self.contact.copy(),
+                         self.foot_force_world.copy())
 
 
 @dataclass(frozen=True)

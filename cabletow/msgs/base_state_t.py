@@ -10,11 +10,11 @@ import struct
 class base_state_t(object):
     """ Estimated floating-base state of the A1, channel BASE_STATE (500 Hz, quadruped_estimator). """
 
-    __slots__ = ["utime", "seq", "quat", "rpy", "p", "v", "omega", "q", "dq", "contact", "crc"]
+    __slots__ = ["utime", "seq", "quat", "rpy", "p", "v", "omega", "q", "dq", "contact", "foot_force", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean", "int32_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean", "double", "int32_t"]
 
-    __dimensions__ = [None, None, [4], [3], [3], [3], [3], [12], [12], [4], None]
+    __dimensions__ = [None, None, [4], [3], [3], [3], [3], [12], [12], [4], [12], None]
 
     def __init__(self):
         self.utime = 0
@@ -73,9 +73,16 @@ class base_state_t(object):
         LCM Type: boolean[4]
         """
 
-        self.crc = 0
+        self.foot_force = [ 0.0 for dim0 in range(12) ]
         """
         estimated foot contact, FR, FL, RR, RL [-]
+        LCM Type: double[12]
+        """
+
+        self.crc = 0
+        """
+        estimated ground reaction force on each foot (from the joint
+        torques), world ENU, foot-major FR, FL, RR, RL [N]
         LCM Type: int32_t
         """
 
@@ -96,6 +103,7 @@ class base_state_t(object):
         buf.write(struct.pack('>12d', *self.q[:12]))
         buf.write(struct.pack('>12d', *self.dq[:12]))
         buf.write(struct.pack('>4b', *self.contact[:4]))
+        buf.write(struct.pack('>12d', *self.foot_force[:12]))
         buf.write(struct.pack(">i", self.crc))
 
     @staticmethod
@@ -120,13 +128,14 @@ class base_state_t(object):
         self.q = struct.unpack('>12d', buf.read(96))
         self.dq = struct.unpack('>12d', buf.read(96))
         self.contact = [bool(x) for x in struct.unpack('>4b', buf.read(4))]
+        self.foot_force = struct.unpack('>12d', buf.read(96))
         self.crc = struct.unpack(">i", buf.read(4))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if base_state_t in parents: return 0
-        tmphash = (0x7e26c201e36afa51) & 0xffffffffffffffff
+        tmphash = (0xa2569238cc80c5ec) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -1,7 +1,10 @@
 """quadruped_observer: tau_1-hat, tau_2-hat of (1c), (1d) by (6b), (6c), (7b), (7c).
 
-Steps with every BASE_STATE (500 Hz) using the contact forces the WBC applied over the previous
-tick (QUADRUPED_GRF, world axes, rotated into the body frame here). ``enabled=false`` holds the
+Steps with every BASE_STATE (500 Hz) using the feet's contact forces, world axes, rotated into
+the body frame here: by default the estimator's, from the joint torques (BASE_STATE
+foot_force); with ``force_source=commanded`` the ones the WBC commanded for the previous tick
+(QUADRUPED_GRF), which miss the touchdown forces and the joints' PD action (a bias of
+several newtons on the payload estimate). ``enabled=false`` holds the
 estimates at zero (the ablation). Safe behaviour: with a stale state or force input the last
 estimate is held and flagged ``valid=false`` (fallback ``hold_estimate``).
 """
@@ -31,6 +34,9 @@ class QuadrupedObserverNodeParams:
     beta_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
     gamma_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
     gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
+    force_source: str = "estimated"
+    """Contact forces of (1c), (1d): the estimator's from the joint torques ("estimated") or
+    the WBC's commanded ones ("commanded") [-]."""
     period_s: float = 0.002
     """Step period = BASE_STATE period [s]."""
     state_max_age_s: float = 0.05
@@ -51,10 +57,12 @@ class QuadrupedObserverNode(Node):
         super().__init__()
         self.params = params
         self.period_s = params.period_s
-        self.inputs = (
-            Input(BASE_STATE, params.state_max_age_s, period_s=params.period_s),
-            Input(GRF, params.state_max_age_s, period_s=params.period_s, lag=True),
-        )
+        if params.force_source not in ("estimated", "commanded"):
+            raise ValueError(f"force_source must be 'estimated' or 'commanded', not {params.force_source!r}")
+        self.commanded_forces = params.force_source == "commanded"
+        self.inputs = (Input(BASE_STATE, params.state_max_age_s, period_s=params.period_s),)
+        if self.commanded_forces:
+            self.inputs += (Input(GRF, params.state_max_age_s, period_s=params.period_s, lag=True),)
         self.observer = QuadrupedObserver(params.observer_params())
         self.last: QuadrupedObserverEstimate | None = None
         self.events = FallbackEvents(self.name)
@@ -74,10 +82,13 @@ class QuadrupedObserverNode(Node):
         if self.last is not None and base.t <= self.last.t:
             # No new state this tick (lost on the way): nothing to observe, keep the estimate.
             return self._outputs(t, self.last, True)
-        if grf_msg is None:
+        if not self.commanded_forces:
+            force_world = base.foot_force_world
+        elif grf_msg is None:
             # Before the WBC's first tick (or with it gone) the forces are unknown.
             return self._hold(t, "hold_estimate", "no contact forces")
-        force_world, _ = codec.contact_forces_from_msg(grf_msg)
+        else:
+            force_world, _ = codec.contact_forces_from_msg(grf_msg)
         rot = quat_to_rot(np.asarray(base.quat_wxyz, float) / np.linalg.norm(base.quat_wxyz))
         est = self.observer.step(base, np.asarray(force_world).reshape(4, 3) @ rot)  # R^T f per foot
         if not est.ok:

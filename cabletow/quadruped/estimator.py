@@ -16,6 +16,16 @@ Measurements every sample:
 and, when it arrives (latency tolerated: applied on arrival), the lidar-odometry position
 p_base (3 rows) from :meth:`QuadrupedEstimator.update_odometry`, which bounds the drift.
 
+A foot's velocity measurement is trusted only after it has been in contact for
+``touchdown_settle_samples`` samples (variance x ``touchdown_inflation`` before): at touchdown
+the foot is still moving (impact, sinking into the ground) while flagged in contact, and those
+samples put spikes of 0.2-0.3 m/s into v (measured in the sim against ground truth; the
+MIT Cheetah estimator's stance-phase trust window does the same).
+
+The ground reaction forces of the feet come from the joint torques
+(:mod:`cabletow.quadruped.contact_forces`, a generalized-momentum observer on the estimated
+state) and are part of the published estimate.
+
 Contact detection from ``LowState.foot_force`` with hysteresis: a foot touches down only when
 its force stays above ``contact_on_force_n`` for ``contact_on_samples`` samples *and* its
 kinematic height is within ``contact_height_tol_m`` of the ground estimate (guards against
@@ -25,6 +35,7 @@ samples below ``contact_off_force_n``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -34,7 +45,8 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from cabletow.models import a1
-from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
+from cabletow.quadruped.contact_forces import MomentumContactObserver, MomentumObserverParams
+from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, configuration
 from cabletow.types import BaseState, LowState
 
 
@@ -84,6 +96,10 @@ class EstimatorParams:
     """Consecutive samples needed to declare lift-off [-]."""
     contact_height_tol_m: float = 0.08
     """A touching-down foot must be this close to the ground estimate [m]."""
+    touchdown_settle_samples: int = 10
+    """Samples after a touchdown during which the foot's velocity is barely trusted [-]."""
+    touchdown_inflation: float = 100.0
+    """Variance multiplier of a settling foot's velocity measurement [-]."""
 
 
 N_Z = 19
@@ -119,6 +135,9 @@ class QuadrupedEstimator:
         self.t_prev: float | None = None
         self.contact = np.zeros(4, dtype=bool)
         self._contact_key: tuple[bool, ...] = (False,) * 4
+        self._stance_samples = [0] * 4
+        self._noise_key: tuple[bool, ...] = (False,) * 8   # contact flags + settled flags
+        self.contact_forces = MomentumContactObserver(MomentumObserverParams(), self.kin)
         self._on_count = [0] * 4
         self._off_count = [0] * 4
         self.ground_z_m = params.ground_height_m
@@ -180,25 +199,32 @@ class QuadrupedEstimator:
         if key != self._contact_key:
             self._contact_key = key
             self.contact = np.array(contact, dtype=bool)
+        n_settle = p.touchdown_settle_samples
+        ages = self._stance_samples = [a + 1 if c else 0 for a, c in zip(self._stance_samples, contact)]
+        self._noise_key = (*key, *(a > n_settle for a in ages))
 
     def _noise_of(self, key: tuple[bool, ...]
                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
         """(process-noise rates q (18,), measurement variances r (19,), velocity weights (4,))
-        for a contact set: Q = q dt; stance feet: slip random walk and the nominal
-        velocity/height variances, swing feet: the large random walk and inflated variances.
+        for a contact set and its settled feet (``key``: 4 contact flags, then 4 settled
+        flags): Q = q dt; stance feet: slip random walk and the nominal velocity/height
+        variances (a velocity not yet settled: x touchdown_inflation), swing feet: the large
+        random walk and inflated variances.
         The four velocity measurements z_i of v (variances s_i I) are fused into
         sum_i w_i z_i, w_i = (1/s_i) / sum_j (1/s_j), of variance 1 / sum_j (1/s_j)."""
         entry = self._noise.get(key)
         if entry is None:
             p = self.params
-            contact = np.array(key, dtype=bool)
+            contact = np.array(key[:4], dtype=bool)
+            settled = np.array(key[4:], dtype=bool)
             q = np.empty(self.N_X)
             q[0:3] = p.pos_process_std_m_sqrt_s**2
             q[3:6] = p.accel_noise_std_m_s2**2
             q[6:] = np.repeat(np.where(contact, p.foot_stance_std_m_sqrt_s**2,
                                        p.foot_swing_std_m_sqrt_s**2), 3)
             infl = np.where(contact, 1.0, p.swing_inflation)
-            info = (1.0 / (infl * p.kin_vel_std_m_s**2)).tolist()
+            vel_infl = np.where(contact & ~settled, p.touchdown_inflation, infl)
+            info = (1.0 / (vel_infl * p.kin_vel_std_m_s**2)).tolist()
             total = sum(info)
             r = np.empty(N_Z)
             r[0:12] = p.kin_pos_std_m**2
@@ -256,14 +282,14 @@ class QuadrupedEstimator:
             f = self._f
             self._f_dt[:] = dt
             P = (f @ P) @ f.T                         # a new C-contiguous array
-            P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._contact_key)[0] * dt
+            P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._noise_key)[0] * dt
             self.P = P
 
         # ---- contacts (kinematic foot height from the predicted base)
         x2 = xs[2]
         self._detect_contact(force, [x2 + rw[2] for rw in r_world])
         key = self._contact_key
-        _, r_var, (w0, w1, w2, w3) = self._noise_of(key)
+        _, r_var, (w0, w1, w2, w3) = self._noise_of(self._noise_key)
 
         # ---- measurement update: innovation z - H x on floats
         px, py, pz = xs[0:3]
@@ -292,10 +318,13 @@ class QuadrupedEstimator:
 
         self.t_prev = float(ls.t)
         self.last_ok = True
-        self._last = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
-                               p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
-                               omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
-                               contact=self.contact.copy())
+        est = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
+                        p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
+                        omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
+                        contact=self.contact.copy())
+        # contact forces from the joint torques at the updated state
+        est.foot_force_world[:] = self.contact_forces.update(est.t, *configuration(est), ls.tau_est)
+        self._last = est
         return self._last
 
     def _legs_update(self, P: np.ndarray, xs: list[float], innov: list[float],
@@ -346,10 +375,9 @@ class QuadrupedEstimator:
         self._kf_update(h, h.T, pw, np.full(3, p.odom_pos_std_m**2))
         self.n_odom += 1
         if self._last is not None:
-            self._last = BaseState(t=self._last.t, quat_wxyz=self._last.quat_wxyz,
-                                   p_world=self.x[0:3].copy(), v_world=self.x[3:6].copy(),
-                                   omega_body=self._last.omega_body, q=self._last.q,
-                                   dq=self._last.dq, contact=self._last.contact)
+            # (replace, not a new BaseState: every other field, the feet's forces too, stays)
+            self._last = dataclasses.replace(self._last, p_world=self.x[0:3].copy(),
+                                             v_world=self.x[3:6].copy())
         return True
 
     @property

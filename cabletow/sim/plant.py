@@ -23,6 +23,7 @@ physics step (as a real sensor's sample).
 
 from __future__ import annotations
 
+import collections
 import math
 import time as _wallclock
 from dataclasses import dataclass, field
@@ -153,6 +154,18 @@ class FailureParams:
 
 
 @dataclass(frozen=True)
+class TruthParams:
+    """How ground truth is measured."""
+
+    cable_force_window_s: float = 0.01
+    """The cables' tension and force in ground truth are their means over this last stretch of
+    physics steps [s] (the impulse over it divided by it). On a sliding payload the limit
+    constraint's force rings at 70-200 Hz (MuJoCo's contact solver at 1 ms steps; it does not
+    move the 12 kg robot measurably), and a single step's value aliases that ringing into the
+    100 Hz ground truth as if it were a real force. 0: the last step's value."""
+
+
+@dataclass(frozen=True)
 class PlantParams:
     world: W.WorldParams = field(default_factory=W.WorldParams)
     low_level: LowLevelParams = field(default_factory=LowLevelParams)
@@ -160,6 +173,7 @@ class PlantParams:
     lidar: LidarParams = field(default_factory=LidarParams)
     disturbances: DisturbanceParams = field(default_factory=DisturbanceParams)
     failure: FailureParams = field(default_factory=FailureParams)
+    truth: TruthParams = field(default_factory=TruthParams)
 
 
 # ------------------------------------------------------------------------------- outputs
@@ -299,27 +313,43 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(3, 3)
 
 
-def cable_truth(m: mujoco.MjModel, d: mujoco.MjData, idx: W.WorldIndex, name: str,
-                kin: mujoco.MjData | None = None) -> CableTruth:
-    """True state of cable ``name``: tension magnitude from the tendon's limit-constraint
-    force in ``d.efc_force`` (last step; pull only), direction and length from the end sites
-    in ``kin`` (default ``d``)."""
-    kin = d if kin is None else kin
+def cable_tension(d: mujoco.MjData, idx: W.WorldIndex, name: str) -> float:
+    """Tension of cable ``name`` in the last step [N]: its tendon limit-constraint force in
+    ``d.efc_force`` (pull only; 0 when slack or non-finite)."""
     tid = idx.cable_tendons[name]
+    n = d.nefc
+    rows = (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id[:n] == tid)
+    tension = float(np.sum(np.maximum(d.efc_force[:n][rows], 0.0)))
+    return tension if math.isfinite(tension) else 0.0
+
+
+def cable_direction(kin: mujoco.MjData, idx: W.WorldIndex, name: str
+                    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """(robot end, payload end, length [m], unit vector robot -> payload) of cable ``name``
+    from the end sites in ``kin``, world [m]."""
     s_robot, s_payload = idx.cable_sites[name]
     a, b = kin.site_xpos[s_robot].copy(), kin.site_xpos[s_payload].copy()
     diff = b - a
     length = float(np.linalg.norm(diff))
-    u = diff / length if length > 1e-9 else np.zeros(3)
-    n = d.nefc
-    rows = (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id[:n] == tid)
-    tension = float(np.sum(np.maximum(d.efc_force[:n][rows], 0.0)))
-    if not math.isfinite(tension):
-        tension = 0.0
+    return a, b, length, (diff / length if length > 1e-9 else np.zeros(3))
+
+
+def cable_truth(m: mujoco.MjModel, d: mujoco.MjData, idx: W.WorldIndex, name: str,
+                kin: mujoco.MjData | None = None, mean_tension_n: float | None = None) -> CableTruth:
+    """True state of cable ``name``: tension (:func:`cable_tension`, last step, or
+    ``mean_tension_n``, its mean over a window of steps: :class:`TruthParams`) and force
+    along the cable; length, ends and direction from ``kin`` (default ``d``), taut from the
+    last step."""
+    kin = d if kin is None else kin
+    a, b, length, u = cable_direction(kin, idx, name)
+    tension = cable_tension(d, idx, name)
+    taut = tension > 0.0
+    if mean_tension_n is not None:
+        tension = mean_tension_n
     f = tension * u
     return CableTruth(
-        length_m=length, rest_length_m=float(m.tendon_range[tid, 1]), taut=tension > 0.0,
-        tension_n=tension, force_on_robot_world_n=f, force_on_payload_world_n=-f,
+        length_m=length, rest_length_m=float(m.tendon_range[idx.cable_tendons[name], 1]),
+        taut=taut, tension_n=tension, force_on_robot_world_n=f, force_on_payload_world_n=-f,
         robot_end_world_m=a, payload_end_world_m=b,
     )
 
@@ -365,6 +395,11 @@ class Plant:
         self._wind_force_now = np.zeros(3)
         self._kin_time = -1.0
         self._m_payload0 = float(self.model.body_mass[self.idx.payload_body])
+        # per cable, the tension of each of the last TruthParams.cable_force_window_s of
+        # physics steps [N]
+        n_window = max(1, round(params.truth.cable_force_window_s / self.timestep_s))
+        self._cable_steps = {name: collections.deque(maxlen=n_window)
+                             for name in (W.CABLE_QUADRUPED, W.CABLE_QUADROTOR)}
         self.set_rotor_thrusts(np.zeros(4))
 
     # ----------------------------------------------------------------------- time, stepping
@@ -395,10 +430,21 @@ class Plant:
                 self._motor_mode, self._cmd, q, dq, self.params.low_level)
             self._apply_disturbances(t)
             mujoco.mj_step(m, d)
+            self._record_cable_forces()
             self._advance_gust()
             self._check_failures()
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise FloatingPointError(f"physics diverged at t={d.time:.4f} s (non-finite state)")
+
+    def _record_cable_forces(self) -> None:
+        """Append this step's cable tensions."""
+        for name, steps in self._cable_steps.items():
+            steps.append(cable_tension(self.data, self.idx, name))
+
+    def _cable_mean(self, name: str) -> float | None:
+        """Mean tension of cable ``name`` over the window [N] (None before the first step)."""
+        steps = self._cable_steps[name]
+        return sum(steps) / len(steps) if steps else None
 
     def _check_failures(self) -> None:
         d, idx, fp = self.data, self.idx, self.params.failure
@@ -699,8 +745,10 @@ class Plant:
             quadruped_com_vel_world_m_s=jac @ self.data.qvel,
             quadrotor=self._body_truth(idx.qpos_quadrotor, idx.dof_quadrotor),
             payload=self._body_truth(idx.qpos_payload, idx.dof_payload),
-            cable_quadruped=cable_truth(m, self.data, idx, W.CABLE_QUADRUPED, k),
-            cable_quadrotor=cable_truth(m, self.data, idx, W.CABLE_QUADROTOR, k),
+            cable_quadruped=cable_truth(m, self.data, idx, W.CABLE_QUADRUPED, k,
+                                        self._cable_mean(W.CABLE_QUADRUPED)),
+            cable_quadrotor=cable_truth(m, self.data, idx, W.CABLE_QUADROTOR, k,
+                                        self._cable_mean(W.CABLE_QUADROTOR)),
             foot_contact=f_feet[:, 2] > 0.0,
             foot_force_world_n=f_feet,
             quadrotor_landed=self._quadrotor_landed(),

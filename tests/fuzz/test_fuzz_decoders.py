@@ -468,6 +468,19 @@ def _run_runner_fuzz(pool, n: int, seed: str, with_faults: bool) -> dict:
         if rnd.random() < 1 / 16:
             pump()
     pump()
+    # A resealed SIM_CLOCK mutant less than CLOCK_JUMP_US ahead is taken as time; the valid
+    # ticks behind it are then old ticks and ignored, so the node waits until the real
+    # timeline passes it. Run the timeline on until it has and the node has stepped and
+    # reported a while (0.1 s) beyond it.
+    resume_at = runner._newest_tick + 100_000
+    while tick_utime < resume_at:
+        tick_utime += 2000
+        tick = msgs.sim_clock_t()
+        tick.utime, tick.seq, tick.tick_us = tick_utime, tick_seq, 2000
+        tick_seq += 1
+        lc.publish("SIM_CLOCK", wire.encode(tick))
+        sent["SIM_CLOCK"] += 1
+        pump()
     guard(runner._release_delayed, 2**62)
     pump()
     elapsed = time.perf_counter() - t0

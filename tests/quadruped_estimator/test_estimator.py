@@ -150,7 +150,8 @@ def _quat(roll, pitch, yaw):
 def test_update_equals_the_dense_28_row_filter():
     """The fused 19-row Cholesky update is the module docstring's 28-row KF (12 kinematic,
     12 stance-velocity, 4 height rows, K = P H^T S^-1), up to rounding, on a trot-like
-    sequence: two diagonal feet in swing, rotating trunk, moving joints."""
+    sequence: two diagonal feet in swing, rotating trunk, moving joints. A foot's velocity
+    rows carry x touchdown_inflation for its first touchdown_settle_samples in contact."""
     from cabletow.quadruped.kinematics import quat_to_rot
 
     p = EstimatorParams()
@@ -164,6 +165,8 @@ def test_update_equals_the_dense_28_row_filter():
         h[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
         h[24 + i, 8 + 3 * i] = 1.0
     n_checked = 0
+    stance_samples = np.zeros(4, int)
+    n_settling = 0
     for k in range(300):
         t = k * DT
         swing = np.array([1, 0, 0, 1], bool) if (k // 60) % 2 else np.array([0, 1, 1, 0], bool)
@@ -173,6 +176,7 @@ def test_update_equals_the_dense_28_row_filter():
                       q=q, dq=rng.normal(0, 2, 12), foot_force=np.where(swing, 2.0, 60.0))
         x0, p0, c0, ground = dut.x.copy(), dut.P.copy(), dut.contact.copy(), dut.ground_z_m
         dut.update_low_state(ls)
+        stance_samples = np.where(dut.contact, stance_samples + 1, 0)
         if k == 0 or not np.array_equal(c0, dut.contact):
             continue  # (a contact change is the hysteresis' business, not the update's)
         c = dut.contact
@@ -188,7 +192,10 @@ def test_update_equals_the_dense_28_row_filter():
                       np.repeat(np.where(c, p.foot_stance_std_m_sqrt_s, p.foot_swing_std_m_sqrt_s)**2, 3)]
         pm = f @ p0 @ f.T + np.diag(qrate * DT)
         infl = np.where(c, 1.0, p.swing_inflation)
-        r = np.r_[np.full(12, p.kin_pos_std_m**2), np.repeat(infl * p.kin_vel_std_m_s**2, 3),
+        settling = c & (stance_samples <= p.touchdown_settle_samples)
+        n_settling += bool(settling.any())
+        vel_infl = np.where(settling, p.touchdown_inflation, infl)
+        r = np.r_[np.full(12, p.kin_pos_std_m**2), np.repeat(vel_infl * p.kin_vel_std_m_s**2, 3),
                   infl * p.foot_height_std_m**2]
         v_rel = np.cross(ls.imu_gyro, r_body) + np.einsum("lij,lj->li", jac, ls.dq.reshape(4, 3))
         z = np.r_[(r_body @ rot.T).ravel(), (-(v_rel @ rot.T)).ravel(),
@@ -200,4 +207,23 @@ def test_update_equals_the_dense_28_row_filter():
         np.testing.assert_allclose(dut.x, x_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(dut.P, p_ref, rtol=0, atol=1e-13)
         n_checked += 1
-    assert n_checked > 250 and 0 < dut.contact.sum() < 4
+    assert n_checked > 250 and 0 < dut.contact.sum() < 4 and n_settling > 20
+
+
+def test_an_odometry_fix_keeps_the_rest_of_the_estimate():
+    """update_odometry moves p and v; contacts, joints and the feet's forces stay (the forces
+    used to be dropped to zero at every fix, which biased the payload observer by 3 N)."""
+    dut = QuadrupedEstimator()
+    for k in range(50):
+        dut.update_low_state(LowState(t=k * DT, imu_quat_wxyz=np.array([1.0, 0, 0, 0]), imu_gyro=np.zeros(3),
+                                      imu_accel=np.array([0, 0, G]), q=a1.STAND_JOINT_POSITIONS_RAD.copy(),
+                                      dq=np.zeros(12), foot_force=np.full(4, 60.0),
+                                      tau_est=np.tile([0.0, 2.0, -6.0], 4)))
+    before = dut.estimate
+    assert np.abs(before.foot_force_world).sum() > 1.0
+    assert dut.update_odometry(before.t, before.p_world + np.array([0.05, 0.0, 0.0]))
+    after = dut.estimate
+    assert after.p_world[0] > before.p_world[0]
+    np.testing.assert_array_equal(after.foot_force_world, before.foot_force_world)
+    np.testing.assert_array_equal(after.contact, before.contact)
+    np.testing.assert_array_equal(after.q, before.q)

@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from cabletow import codec, msgs
@@ -218,3 +219,25 @@ def test_wbc_acts_on_a_late_state_carried_forward_not_damping():
     assert node.fallback == ""
     node.step(0.020 + node.params.state_max_age_s + 0.002, Inbox({"QUADRUPED_PLAN": plan}, {}))
     assert node.fallback == "damp_no_state"
+
+
+@pytest.mark.parametrize("source", ["estimated", "commanded"])
+def test_observer_uses_the_contact_forces_of_its_force_source(source):
+    """The same standing robot, whose feet push 10 N more than its weight: the estimate is a
+    10 N downward external force, whichever source carries those forces; the other source
+    carries the bare weight and must not be the one used."""
+    node = build("quadruped_observer", {"force_source": source})
+    mass = pin.computeTotalMass(node.observer.kin.model)
+    weight = np.tile([0.0, 0.0, mass * 9.81 / 4], (4, 1))
+    pushed = weight + np.array([0.0, 0.0, 10.0 / 4])
+    for k in range(300):
+        base = dataclasses.replace(stand_base(0.002 * k), foot_force_world=pushed if source == "estimated" else weight)
+        grf = codec.contact_forces_to_msg(0.002 * k, weight if source == "estimated" else pushed, np.ones(4, bool))
+        out = node.step(0.002 * k, Inbox({"BASE_STATE": codec.base_state_to_msg(base, np.zeros(3)),
+                                          "QUADRUPED_GRF": grf}, {}))
+    np.testing.assert_allclose(out["QUADRUPED_OBSERVER"].force_world, [0.0, 0.0, -10.0], atol=0.2)
+
+
+def test_observer_rejects_an_unknown_force_source():
+    with pytest.raises(ValueError, match="force_source"):
+        build("quadruped_observer", {"force_source": "guessed"})

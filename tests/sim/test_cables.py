@@ -64,3 +64,21 @@ def test_hanging_payload_tension_equals_weight():
         assert abs(c.tension_n - weight) < 0.02 * weight, (c.tension_n, weight)
         np.testing.assert_allclose(c.force_on_payload_world_n, [0, 0, weight], atol=0.02 * weight)
         assert not P.cable_truth(m, d, idx, W.CABLE_QUADRUPED).taut
+
+
+def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
+    """Ground truth reports the tension averaged over TruthParams.cable_force_window_s of
+    physics steps (a single step's constraint force rings on a sliding payload)."""
+    params = P.PlantParams(truth=P.TruthParams(cable_force_window_s=0.005))
+    dut = P.Plant(params, seed=0)
+    p0 = dut.ground_truth().payload.p_world
+    dut.set_payload_pose(p0 + np.array([-0.12, 0.0, 0.0]))
+    per_step = []
+    for _ in range(12):
+        dut.step(1)
+        per_step.append(P.cable_tension(dut.data, dut.idx, W.CABLE_QUADRUPED))
+    c = dut.ground_truth().cable_quadruped
+    assert np.ptp(per_step[-5:]) > 0.1   # the tension moves over the window...
+    np.testing.assert_allclose(c.tension_n, np.mean(per_step[-5:]), rtol=1e-12)   # ...its mean
+    u = (c.payload_end_world_m - c.robot_end_world_m) / c.length_m
+    np.testing.assert_allclose(c.force_on_robot_world_n, c.tension_n * u, atol=1e-9)

@@ -1,0 +1,114 @@
+"""Ground reaction forces of the A1's feet from its joint torques: a generalized-momentum observer.
+
+The whole-body dynamics M(q) v' + C(q, v) v + g(q) = S^T tau + tau_ext, with the generalized
+momentum p = M v and M' = C + C^T, give
+
+    p' = S^T tau + C^T v - g + tau_ext
+
+which needs no acceleration. The observer (De Luca's residual, as used for legged contact
+estimation, e.g. Bledt et al. 2018)
+
+    r = K (p - p(0) - int_0^t (S^T tau + C^T v - g + r) ds)
+
+is a first-order filter of tau_ext with bandwidth K [1/s]. The cable pulls on the trunk, so a
+leg's three rows of tau_ext hold only its own foot's contact force: r_leg_i = J_i^T f_i, with
+J_i the leg's (3, 3) block of the contact point's linear Jacobian. The contact point is the
+bottom of the foot sphere (one foot radius below its centre, world z), where the ground force
+acts; the foot-centre Jacobian would attribute the horizontal force's moment arm about the
+sphere centre to the joints (a bias of several newtons on the legs' sum at walking).
+
+Swing legs come out near zero by themselves (their inertia is in M), so no contact flag is
+needed. Why it exists: the commanded GRFs of the WBC miss the touchdown forces and the PD part
+of the joint torques, which biased the payload observer (1d) by several newtons.
+
+Inputs per :meth:`MomentumContactObserver.update`: the sample time [s], the pinocchio (q, v)
+of the estimated state (:func:`cabletow.quadruped.kinematics.configuration`) and the 12
+measured joint torques [N m] (Unitree order). Output: (4, 3) contact forces on the feet,
+world axes [N], Unitree leg order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from cabletow.models import a1
+from cabletow.quadruped.kinematics import A1Kinematics, leg_velocity_columns
+
+
+@dataclass(frozen=True)
+class MomentumObserverParams:
+    gain_1_s: float = 400.0
+    """Residual bandwidth K [1/s]: the forces are tau_ext through 1/(1 + s/K)."""
+    dt_min_s: float = 1e-4
+    """Lower clamp of the sample interval [s]."""
+    dt_max_s: float = 0.02
+    """Upper clamp of the sample interval [s]; a longer gap restarts the residual."""
+
+
+class MomentumContactObserver:
+    """See the module docstring. ``update(t, q, v, tau_unitree) -> (4, 3)``; ``reset()``."""
+
+    def __init__(self, params: MomentumObserverParams = MomentumObserverParams(),
+                 kinematics: A1Kinematics | None = None) -> None:
+        self.params = params
+        self.kin = A1Kinematics() if kinematics is None else kinematics
+        self.model = self.kin.model
+        self.data = self.model.createData()
+        self._cols = leg_velocity_columns()
+        # the contact point, one foot radius below the foot frame's origin (world axes):
+        # v_cp = v_foot + omega_foot x d, so J_cp = J_v - [d]x J_w
+        d = np.array([0.0, 0.0, -a1.FOOT_RADIUS_M])
+        self._skew_d = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+        self._tau = np.zeros(self.model.nv)
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart: the next sample sets p(0) and the forces restart from zero."""
+        self._t_prev: float | None = None
+        self._p0 = np.zeros(self.model.nv)
+        self._integral = np.zeros(self.model.nv)
+        self._r = np.zeros(self.model.nv)
+        self.forces_world = np.zeros((4, 3))
+
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, tau_unitree: np.ndarray) -> np.ndarray:
+        """Advance to the sample at ``t`` [s]; returns the (4, 3) foot forces (a new array). A
+        non-finite input returns the last forces and leaves the state as it was."""
+        m, d, p = self.model, self.data, self.params
+        tau = self._tau
+        tau[6:] = a1.unitree_to_pin(np.asarray(tau_unitree, dtype=float))
+        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(v).all()
+                and np.isfinite(tau).all()):
+            return self.forces_world.copy()
+        mass = pin.crba(m, d, q)                        # upper triangle filled
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        momentum = mass @ v
+        dt = None if self._t_prev is None else t - self._t_prev
+        if dt is None or dt <= 0.0 or dt > p.dt_max_s:
+            # first sample, or a gap too long to integrate over: restart from here
+            self._p0, self._integral[:] = momentum, 0.0
+            self._r[:] = 0.0
+            self._t_prev = float(t)
+            self.forces_world = np.zeros((4, 3))
+            return self.forces_world.copy()
+        dt = max(dt, p.dt_min_s)
+        coriolis = pin.computeCoriolisMatrix(m, d, q, v)
+        gravity = pin.computeGeneralizedGravity(m, d, q)
+        self._integral += (tau + coriolis.T @ v - gravity + self._r) * dt
+        self._r = p.gain_1_s * (momentum - self._p0 - self._integral)
+        self._t_prev = float(t)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacements(m, d)
+        forces = np.empty((4, 3))
+        for i, (fid, cols) in enumerate(zip(self.kin.foot_ids, self._cols)):
+            jac = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, cols]
+            j_cp = jac[:3] - self._skew_d @ jac[3:]
+            try:
+                forces[i] = np.linalg.solve(j_cp.T, self._r[cols])
+            except np.linalg.LinAlgError:   # a singular leg (fully stretched): no estimate
+                forces[i] = 0.0
+        self.forces_world = forces
+        return forces.copy()
