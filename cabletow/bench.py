@@ -35,6 +35,8 @@ ENTRIES: dict[str, Callable[[], dict]] = {
     "sim.step": _lazy("cabletow.sim.plant", "bench_sim_step"),
     "quadruped_observer.step": _lazy("cabletow.quadruped.observer", "bench_quadruped_observer"),
     "estimator.step": _lazy("cabletow.quadruped.estimator", "bench_estimator"),
+    # the feet's forces from the joint torques, also in the estimator process (per LOW_STATE)
+    "contact_forces.update": _lazy("cabletow.quadruped.contact_forces", "bench_contact_forces"),
     "quadruped_wbc.step": _lazy("cabletow.quadruped.wbc", "bench_wbc"),
     "quadrotor_observer.step": _lazy("cabletow.quadrotor.mpc_casadi", "bench_quadrotor_observer"),
 }

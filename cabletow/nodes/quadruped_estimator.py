@@ -1,6 +1,8 @@
 """quadruped_estimator: base state (IMU + leg kinematics + lidar odometry) and the obstacle map.
 
-Steps with every LOW_STATE (500 Hz). Each lidar-odometry pose is fused once, on arrival, moved
+Steps with every LOW_STATE (500 Hz). The estimate it publishes carries the feet's ground
+reaction forces from the joint torques (:mod:`cabletow.quadruped.contact_forces`, at the fused
+state), which the payload observer uses. Each lidar-odometry pose is fused once, on arrival, moved
 forward by the estimated velocity over its latency (the pose is stamped with the time it is
 valid for). Each point cloud updates the local obstacle map, published on OBSTACLES as the
 MPCs' p_o of (9d), (10d). The quadrotor is a cooperating robot, not an obstacle: cloud points
@@ -16,12 +18,15 @@ their own fallbacks).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cabletow import codec, frames, msgs
+from cabletow.quadruped.contact_forces import MomentumContactObserver, MomentumObserverParams
 from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
+from cabletow.quadruped.kinematics import configuration
 from cabletow.quadruped.obstacle_map import ObstacleMap, ObstacleMapParams
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime
 from cabletow.types import BaseState
@@ -52,6 +57,7 @@ class QuadrupedEstimatorNodeParams:
     other_robot_max_age_s: float = 0.5
     """An older quadrotor trajectory is not used to mask the cloud [s]."""
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    contact_forces: MomentumObserverParams = field(default_factory=MomentumObserverParams)
     obstacle_map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
 
 
@@ -70,6 +76,9 @@ class QuadrupedEstimatorNode(Node):
             Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s),
         )
         self.estimator = QuadrupedEstimator(params.estimator)
+        self.contact_forces = MomentumContactObserver(params.contact_forces, self.estimator.kin)
+        self._published: BaseState | None = None
+        """The last fused estimate published (with its feet's forces)."""
         self.map = ObstacleMap(params.obstacle_map)
         self.n_odom_fused = 0
         self.n_clouds = 0
@@ -84,7 +93,8 @@ class QuadrupedEstimatorNode(Node):
         if ls_msg.utime == self._low_state_utime:  # this tick's sample was lost: bridge it
             return self._extrapolated(t)
         self._low_state_utime = ls_msg.utime
-        base = self.estimator.update_low_state(codec.low_state_from_msg(ls_msg))
+        ls = codec.low_state_from_msg(ls_msg)
+        base = self.estimator.update_low_state(ls)
         if not self.estimator.last_ok:
             self.fallback = "rejected_low_state"
             return self._extrapolated(t)
@@ -95,6 +105,9 @@ class QuadrupedEstimatorNode(Node):
             if self.estimator.update_odometry(base.t, p):
                 self.n_odom_fused += 1
         base = self.estimator.estimate
+        # the feet's ground reaction forces from the joint torques, at the fused state
+        forces = self.contact_forces.update(base.t, *configuration(base), ls.tau_est)
+        base = self._published = dataclasses.replace(base, foot_force_world=forces)
         out: Outputs = {BASE_STATE: _state_msg(base)}
         clouds = inbox.all(CLOUD)
         if clouds:
@@ -111,7 +124,7 @@ class QuadrupedEstimatorNode(Node):
         return out
 
     def _extrapolated(self, t: float) -> Outputs:
-        last = self.estimator.estimate
+        last = self._published
         if last is None or not 0.0 < t - last.t <= self.params.low_state_max_age_s:
             return {}
         self.n_extrapolated += 1

@@ -59,11 +59,11 @@ class MomentumContactObserver:
         self.model = self.kin.model
         self.data = self.model.createData()
         self._cols = leg_velocity_columns()
-        # the contact point, one foot radius below the foot frame's origin (world axes):
-        # v_cp = v_foot + omega_foot x d, so J_cp = J_v - [d]x J_w
-        d = np.array([0.0, 0.0, -a1.FOOT_RADIUS_M])
-        self._skew_d = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+        # the contact point is one foot radius below the foot frame's origin (world axes) d:
+        # v_cp = v_foot + omega_foot x d, so J_cp = J_v - [d]x J_w (in update)
         self._tau = np.zeros(self.model.nv)
+        self._zero_v = np.zeros(self.model.nv)
+        self._jt = np.empty((4, 3, 3))   # per leg J_cp^T: jt[i][:, k] = row k of J_cp
         self.reset()
 
     def reset(self) -> None:
@@ -80,12 +80,12 @@ class MomentumContactObserver:
         m, d, p = self.model, self.data, self.params
         tau = self._tau
         tau[6:] = a1.unitree_to_pin(np.asarray(tau_unitree, dtype=float))
-        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(v).all()
-                and np.isfinite(tau).all()):
+        if not math.isfinite(t + float(q.sum()) + float(v.sum()) + float(tau.sum())):
             return self.forces_world.copy()
-        mass = pin.crba(m, d, q)                        # upper triangle filled
-        mass = np.triu(mass) + np.triu(mass, 1).T
-        momentum = mass @ v
+        # p = M v, as the inverse dynamics of acceleration v at rest minus gravity (one RNEA
+        # pass instead of forming M)
+        gravity = pin.computeGeneralizedGravity(m, d, q).copy()
+        momentum = pin.rnea(m, d, q, self._zero_v, v) - gravity
         dt = None if self._t_prev is None else t - self._t_prev
         if dt is None or dt <= 0.0 or dt > p.dt_max_s:
             # first sample, or a gap too long to integrate over: restart from here
@@ -96,19 +96,50 @@ class MomentumContactObserver:
             return self.forces_world.copy()
         dt = max(dt, p.dt_min_s)
         coriolis = pin.computeCoriolisMatrix(m, d, q, v)
-        gravity = pin.computeGeneralizedGravity(m, d, q)
-        self._integral += (tau + coriolis.T @ v - gravity + self._r) * dt
+        self._integral += (tau + v @ coriolis - gravity + self._r) * dt   # v C = C^T v
         self._r = p.gain_1_s * (momentum - self._p0 - self._integral)
         self._t_prev = float(t)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)
-        forces = np.empty((4, 3))
+        jt = self._jt
+        lwa, rho = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, a1.FOOT_RADIUS_M
         for i, (fid, cols) in enumerate(zip(self.kin.foot_ids, self._cols)):
-            jac = pin.getFrameJacobian(m, d, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, cols]
-            j_cp = jac[:3] - self._skew_d @ jac[3:]
-            try:
-                forces[i] = np.linalg.solve(j_cp.T, self._r[cols])
-            except np.linalg.LinAlgError:   # a singular leg (fully stretched): no estimate
-                forces[i] = 0.0
+            jac = pin.getFrameJacobian(m, d, fid, lwa)[:, cols]
+            # J_cp = J_v - [d]x J_w with d = (0, 0, -rho): rows (x - rho w_y, y + rho w_x, z)
+            jt[i, :, 0] = jac[0] - rho * jac[4]
+            jt[i, :, 1] = jac[1] + rho * jac[3]
+            jt[i, :, 2] = jac[2]
+        rhs = self._r[self._cols]                                           # (4, 3)
+        try:
+            forces = np.linalg.solve(jt, rhs[..., None])[..., 0]           # J_cp^T f = r_leg
+        except np.linalg.LinAlgError:   # a singular leg (fully stretched): no estimate
+            forces = np.zeros((4, 3))
         self.forces_world = forces
         return forces.copy()
+
+
+def bench_contact_forces(n: int = 2000) -> dict:
+    """Timing of :meth:`MomentumContactObserver.update` (a standing, swaying robot)."""
+    import time
+
+    from cabletow.quadruped.kinematics import configuration
+    from cabletow.types import BaseState
+
+    dut = MomentumContactObserver()
+    rng = np.random.default_rng(0)
+    times = []
+    for k in range(n):
+        t = k * 0.002
+        base = BaseState(t=t, quat_wxyz=np.array([1.0, 0, 0, 0]), p_world=np.array([0, 0, 0.3]),
+                         v_world=rng.normal(0, 0.05, 3), omega_body=rng.normal(0, 0.1, 3),
+                         q=a1.STAND_JOINT_POSITIONS_RAD + 0.1 * np.sin(2 * np.pi * t + np.arange(12)),
+                         dq=rng.normal(0, 0.5, 12), contact=np.ones(4, bool))
+        q, v = configuration(base)
+        tau = np.tile([0.0, 3.0, -8.0], 4) + rng.normal(0, 0.2, 12)
+        t0 = time.perf_counter()
+        dut.update(t, q, v, tau)
+        times.append(time.perf_counter() - t0)
+    us = np.array(times[100:]) * 1e6
+    return {"contact_forces.update": {"p50": float(np.percentile(us, 50)),
+                                      "p99": float(np.percentile(us, 99)), "unit": "us",
+                                      "samples": len(us), "rate_hz": 500}}

@@ -7,11 +7,14 @@ filter state, all in world axes, is
 
 Process model (dt from the LowState stamps, clamped): the accelerometer's specific force,
 rotated to world, plus gravity drives v; feet are constant (random walk, small when in
-stance, huge in swing so a swinging foot's state simply follows the kinematics).
+stance, huge in swing so a swinging foot's state simply follows the kinematics), except that a
+stance foot's centre rolls along with its calf about the contact point (``rolling_radius_m``).
 Measurements every sample:
   * p_foot_i - p_base = R r_i(q)                     leg kinematics, pinocchio (12 rows)
-  * v_base = -R (omega x r_i + J_i(q) dq_i)           stance foot at rest (3 rows per leg;
-                                                      variance inflated off contact)
+  * v_base = -R (omega x r_i + J_i(q) dq_i + w_i x d)  stance foot's contact point at rest
+                                                      (d: rolling_radius_m below the foot
+                                                      centre; 3 rows per leg; variance
+                                                      inflated off contact)
   * p_foot_i,z = ground height + foot radius          (1 row per leg; inflated off contact)
 and, when it arrives (latency tolerated: applied on arrival), the lidar-odometry position
 p_base (3 rows) from :meth:`QuadrupedEstimator.update_odometry`, which bounds the drift.
@@ -22,9 +25,8 @@ the foot is still moving (impact, sinking into the ground) while flagged in cont
 samples put spikes of 0.2-0.3 m/s into v (measured in the sim against ground truth; the
 MIT Cheetah estimator's stance-phase trust window does the same).
 
-The ground reaction forces of the feet come from the joint torques
-(:mod:`cabletow.quadruped.contact_forces`, a generalized-momentum observer on the estimated
-state) and are part of the published estimate.
+(The feet's ground reaction forces in the published estimate come from the joint torques at
+this estimated state: :mod:`cabletow.quadruped.contact_forces`, run by the estimator node.)
 
 Contact detection from ``LowState.foot_force`` with hysteresis: a foot touches down only when
 its force stays above ``contact_on_force_n`` for ``contact_on_samples`` samples *and* its
@@ -45,8 +47,7 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from cabletow.models import a1
-from cabletow.quadruped.contact_forces import MomentumContactObserver, MomentumObserverParams
-from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, configuration
+from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
 from cabletow.types import BaseState, LowState
 
 
@@ -96,6 +97,14 @@ class EstimatorParams:
     """Consecutive samples needed to declare lift-off [-]."""
     contact_height_tol_m: float = 0.08
     """A touching-down foot must be this close to the ground estimate [m]."""
+    rolling_radius_m: float = 0.0077
+    """Effective rolling radius of a stance foot [m]: the point this far below the foot
+    centre (world z), moving with the calf, is the one at rest. 0: the foot centre is at rest;
+    the foot sphere's radius (0.02 m): pure rolling. A foot rolls forward as the leg sweeps
+    back, and assuming its centre at rest underestimated v by 9 mm/s in the sim (which the
+    MPC's velocity loop turned into a 3 cm lead of the CoM over its reference); pure rolling
+    overestimates it by 14 mm/s (the soft contact creeps). Calibrated against the sim's
+    ground truth (quadruped-alone tow at 0.3 m/s); on the robot, against motion capture."""
     touchdown_settle_samples: int = 10
     """Samples after a touchdown during which the foot's velocity is barely trusted [-]."""
     touchdown_inflation: float = 100.0
@@ -137,7 +146,6 @@ class QuadrupedEstimator:
         self._contact_key: tuple[bool, ...] = (False,) * 4
         self._stance_samples = [0] * 4
         self._noise_key: tuple[bool, ...] = (False,) * 8   # contact flags + settled flags
-        self.contact_forces = MomentumContactObserver(MomentumObserverParams(), self.kin)
         self._on_count = [0] * 4
         self._off_count = [0] * 4
         self.ground_z_m = params.ground_height_m
@@ -255,7 +263,18 @@ class QuadrupedEstimator:
         r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
         r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
         # foot positions r_i and omega x r_i + J_i dq_i, body axes
-        r_body, v_body = self.kin.feet_in_body_motion(ql, dql, om)
+        rho = p.rolling_radius_m
+        contact_offset = None if rho == 0.0 else [-rho * r20, -rho * r21, -rho * r22]  # R^T (0, 0, -rho)
+        if contact_offset is None:
+            r_body, v_body = self.kin.feet_in_body_motion(ql, dql, om)
+            roll_world = None
+        else:
+            # the contact point's velocity (at rest in stance) and, from its motion relative to
+            # the foot centre, the centre's rolling velocity in stance: -R (w_i x d) (world)
+            r_body, v_centre, rel = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
+            v_body = [[a + b for a, b in zip(vc, vr)] for vc, vr in zip(v_centre, rel)]
+            roll_world = [(-(r00 * bx + r01 * by + r02 * bz), -(r10 * bx + r11 * by + r12 * bz),
+                           -(r20 * bx + r21 * by + r22 * bz)) for bx, by, bz in rel]
         r_world = [(r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
                     r20 * bx + r21 * by + r22 * bz) for bx, by, bz in r_body]
         if self.t_prev is None:
@@ -278,6 +297,12 @@ class QuadrupedEstimator:
             p0, p1, p2, v0, v1, v2 = xs[0:6]
             xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
                        p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
+            if roll_world is not None:   # a stance foot's centre rolls along
+                for i, in_contact in enumerate(self._contact_key):
+                    if in_contact:
+                        j = 6 + 3 * i
+                        ux, uy, uz = roll_world[i]
+                        xs[j:j + 3] = (xs[j] + ux * dt, xs[j + 1] + uy * dt, xs[j + 2] + uz * dt)
             # F P F^T + Q dt with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
             f = self._f
             self._f_dt[:] = dt
@@ -318,13 +343,10 @@ class QuadrupedEstimator:
 
         self.t_prev = float(ls.t)
         self.last_ok = True
-        est = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
-                        p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
-                        omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
-                        contact=self.contact.copy())
-        # contact forces from the joint torques at the updated state
-        est.foot_force_world[:] = self.contact_forces.update(est.t, *configuration(est), ls.tau_est)
-        self._last = est
+        self._last = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
+                               p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
+                               omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
+                               contact=self.contact.copy())
         return self._last
 
     def _legs_update(self, P: np.ndarray, xs: list[float], innov: list[float],

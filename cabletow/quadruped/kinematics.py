@@ -186,8 +186,8 @@ class A1Kinematics:
         return np.array(pos), np.array(jac)
 
     def feet_in_body_motion(self, q_joints: list[float], dq_joints: list[float],
-                            omega_body: list[float]
-                            ) -> tuple[list[list[float]], list[list[float]]]:
+                            omega_body: list[float], point_offset: list[float] | None = None
+                            ) -> tuple[list[list[float]], ...]:
         """Foot positions and velocities relative to the trunk, body axes, on Python floats:
         ``(pos, vel)``, each 4 lists ``[x, y, z]`` (Unitree leg order), with
         pos_i = r_i(q) [m] (as :meth:`feet_in_body`) and
@@ -197,7 +197,10 @@ class A1Kinematics:
         [rad/s] (body), as float sequences. One pinocchio pass (forwardKinematics at the
         trunk-at-origin configuration with v = [0, omega, dq]); the foot's velocity is the
         linear part of its LOCAL_WORLD_ALIGNED frame velocity, equal to J_i dq_i + omega x r_i
-        up to rounding."""
+        up to rounding. With ``point_offset`` (body axes [m]) a third list: the velocity of the
+        point at that offset from each foot frame, moving with the foot's link, relative to the
+        foot frame, w_i x offset (w_i the link's angular velocity) [m/s]: e.g. the contact
+        point of a rolling foot is at vel_i + that."""
         m, d = self.model, self._motion_data
         self._qv_body[7:] = [*_pin_order(q_joints), 0.0, 0.0, 0.0, *omega_body, *_pin_order(dq_joints)]
         pin.forwardKinematics(m, d, self._q_motion, self._v_motion)
@@ -205,10 +208,20 @@ class A1Kinematics:
         rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         pos = []
         vel = []
-        for fid in self.foot_ids:  # only the 4 foot frames are placed
+        if point_offset is None:
+            for fid in self.foot_ids:  # only the 4 foot frames are placed
+                pos.append(place(m, d, fid).translation.tolist())
+                vel.append(frame_vel(m, d, fid, rf).linear.tolist())
+            return pos, vel
+        rel = []
+        ox, oy, oz = point_offset
+        for fid in self.foot_ids:
             pos.append(place(m, d, fid).translation.tolist())
-            vel.append(frame_vel(m, d, fid, rf).linear.tolist())
-        return pos, vel
+            fv = frame_vel(m, d, fid, rf)
+            vel.append(fv.linear.tolist())
+            wx, wy, wz = fv.angular.tolist()
+            rel.append([wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox])
+        return pos, vel, rel
 
 
 _pin_order = operator.itemgetter(*a1.PIN_TO_UNITREE.tolist())   # a1.unitree_to_pin on a list

@@ -90,7 +90,11 @@ def test_sigint_mid_run_leaves_a_finished_log_marked_interrupted(tmp_path: pathl
         part = pathlib.Path(f"{log}.part")
         while not part.exists() and time.monotonic() < deadline:  # the recorder is up
             time.sleep(0.1)
-        time.sleep(2.5)  # ... and the plant ticking for a while
+        time.sleep(2.5)  # ... and the plant ticking for a while: on a loaded machine the
+        # plant may start late, so also wait (bounded) for the log to fill up a little
+        while (time.monotonic() < deadline and part.exists()
+               and part.stat().st_size < 256 * 1024):
+            time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:

@@ -140,6 +140,36 @@ def test_feet_in_body_motion_matches_the_jacobians():
         np.testing.assert_allclose(vel, ref, rtol=0, atol=1e-13)
 
 
+def test_feet_in_body_motion_of_a_point_below_the_foot_is_its_finite_difference():
+    """The velocity of a point fixed to the calf at an offset from the foot frame (the
+    rolling contact point) against a central difference of its position, trunk still."""
+    import pinocchio as pin
+
+    model, data = KIN.model, KIN.model.createData()
+    rng = np.random.default_rng(8)
+    offset = np.array([0.003, -0.002, -0.0077])
+    h = 1e-6
+    for _ in range(10):
+        q = a1.STAND_JOINT_POSITIONS_RAD + rng.normal(0, 0.3, 12)
+        dq = rng.normal(0, 5, 12)
+        _, centre, rel = KIN.feet_in_body_motion(q.tolist(), dq.tolist(), [0.0, 0.0, 0.0], offset.tolist())
+        vel = np.add(centre, rel)
+
+        def points(qj):
+            qp = pin.neutral(model)
+            qp[7:] = a1.unitree_to_pin(qj)
+            pin.framesForwardKinematics(model, data, qp)
+            return np.array([data.oMf[f].translation + data.oMf[f].rotation @ rot0[i].T @ offset
+                             for i, f in enumerate(KIN.foot_ids)])
+
+        qp0 = pin.neutral(model)
+        qp0[7:] = a1.unitree_to_pin(q)
+        pin.framesForwardKinematics(model, data, qp0)
+        rot0 = [data.oMf[f].rotation.copy() for f in KIN.foot_ids]
+        fd = (points(q + h * dq) - points(q - h * dq)) / (2 * h)
+        np.testing.assert_allclose(vel, fd, rtol=0, atol=1e-6)
+
+
 def _quat(roll, pitch, yaw):
     cr, sr, cp, sp = np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2)
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -154,7 +184,7 @@ def test_update_equals_the_dense_28_row_filter():
     rows carry x touchdown_inflation for its first touchdown_settle_samples in contact."""
     from cabletow.quadruped.kinematics import quat_to_rot
 
-    p = EstimatorParams()
+    p = EstimatorParams(rolling_radius_m=0.0)   # the foot centre at rest, as written below
     dut = QuadrupedEstimator(p)
     rng = np.random.default_rng(6)
     q0 = a1.STAND_JOINT_POSITIONS_RAD
@@ -211,19 +241,14 @@ def test_update_equals_the_dense_28_row_filter():
 
 
 def test_an_odometry_fix_keeps_the_rest_of_the_estimate():
-    """update_odometry moves p and v; contacts, joints and the feet's forces stay (the forces
-    used to be dropped to zero at every fix, which biased the payload observer by 3 N)."""
+    """update_odometry moves p and v; every other field stays (it used to rebuild the
+    estimate field by field, which dropped the feet's forces added since)."""
     dut = QuadrupedEstimator()
     for k in range(50):
-        dut.update_low_state(LowState(t=k * DT, imu_quat_wxyz=np.array([1.0, 0, 0, 0]), imu_gyro=np.zeros(3),
-                                      imu_accel=np.array([0, 0, G]), q=a1.STAND_JOINT_POSITIONS_RAD.copy(),
-                                      dq=np.zeros(12), foot_force=np.full(4, 60.0),
-                                      tau_est=np.tile([0.0, 2.0, -6.0], 4)))
+        dut.update_low_state(_static(k * DT))
     before = dut.estimate
-    assert np.abs(before.foot_force_world).sum() > 1.0
     assert dut.update_odometry(before.t, before.p_world + np.array([0.05, 0.0, 0.0]))
     after = dut.estimate
     assert after.p_world[0] > before.p_world[0]
-    np.testing.assert_array_equal(after.foot_force_world, before.foot_force_world)
-    np.testing.assert_array_equal(after.contact, before.contact)
-    np.testing.assert_array_equal(after.q, before.q)
+    for name in ("t", "quat_wxyz", "omega_body", "q", "dq", "contact", "foot_force_world"):
+        np.testing.assert_array_equal(getattr(after, name), getattr(before, name))

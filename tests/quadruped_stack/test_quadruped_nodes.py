@@ -241,3 +241,22 @@ def test_observer_uses_the_contact_forces_of_its_force_source(source):
 def test_observer_rejects_an_unknown_force_source():
     with pytest.raises(ValueError, match="force_source"):
         build("quadruped_observer", {"force_source": "guessed"})
+
+
+def test_estimator_publishes_the_feet_forces_of_a_standing_robot():
+    """The sim's A1 holding its stand: the estimator node's BASE_STATE foot forces (from the
+    joint torques) carry the robot's weight, each foot a share, and a bridged (lost) sample
+    carries them forward instead of zeros."""
+    from cabletow.sim import plant as P
+
+    plant = P.Plant(P.PlantParams(), seed=0)
+    node = build("quadruped_estimator")
+    weight = pin.computeTotalMass(node.estimator.kin.model) * 9.81
+    for k in range(400):
+        plant.step(2)
+        out = node.step(plant.time, Inbox({"LOW_STATE": codec.low_state_to_msg(plant.low_state())}, {}))
+    forces = np.asarray(out["BASE_STATE"].foot_force).reshape(4, 3)
+    assert abs(forces[:, 2].sum() - weight) < 0.05 * weight, forces
+    assert np.all(forces[:, 2] > 0.1 * weight / 4) and np.abs(forces[:, :2]).max() < 0.1 * weight
+    bridged = node.step(plant.time + 0.002, Inbox({"LOW_STATE": codec.low_state_to_msg(plant.low_state())}, {}))
+    np.testing.assert_array_equal(bridged["BASE_STATE"].foot_force, out["BASE_STATE"].foot_force)
