@@ -267,14 +267,11 @@ class QuadrupedEstimator:
         contact_offset = None if rho == 0.0 else [-rho * r20, -rho * r21, -rho * r22]  # R^T (0, 0, -rho)
         if contact_offset is None:
             r_body, v_body = self.kin.feet_in_body_motion(ql, dql, om)
-            roll_world = None
+            rel = None
         else:
-            # the contact point's velocity (at rest in stance) and, from its motion relative to
-            # the foot centre, the centre's rolling velocity in stance: -R (w_i x d) (world)
-            r_body, v_centre, rel = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
-            v_body = [[a + b for a, b in zip(vc, vr)] for vc, vr in zip(v_centre, rel)]
-            roll_world = [(-(r00 * bx + r01 * by + r02 * bz), -(r10 * bx + r11 * by + r12 * bz),
-                           -(r20 * bx + r21 * by + r22 * bz)) for bx, by, bz in rel]
+            # the contact point's velocity (at rest in stance) and its velocity relative to
+            # the foot centre, rel_i = w_i x d: the centre rolls at -R rel_i (world)
+            r_body, v_body, rel = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
         r_world = [(r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
                     r20 * bx + r21 * by + r22 * bz) for bx, by, bz in r_body]
         if self.t_prev is None:
@@ -297,12 +294,14 @@ class QuadrupedEstimator:
             p0, p1, p2, v0, v1, v2 = xs[0:6]
             xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
                        p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
-            if roll_world is not None:   # a stance foot's centre rolls along
+            if rel is not None:   # a stance foot's centre rolls along: x_foot -= R rel_i dt
                 for i, in_contact in enumerate(self._contact_key):
                     if in_contact:
                         j = 6 + 3 * i
-                        ux, uy, uz = roll_world[i]
-                        xs[j:j + 3] = (xs[j] + ux * dt, xs[j + 1] + uy * dt, xs[j + 2] + uz * dt)
+                        bx, by, bz = rel[i]
+                        xs[j:j + 3] = (xs[j] - (r00 * bx + r01 * by + r02 * bz) * dt,
+                                       xs[j + 1] - (r10 * bx + r11 * by + r12 * bz) * dt,
+                                       xs[j + 2] - (r20 * bx + r21 * by + r22 * bz) * dt)
             # F P F^T + Q dt with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
             f = self._f
             self._f_dt[:] = dt

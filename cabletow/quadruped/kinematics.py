@@ -197,10 +197,10 @@ class A1Kinematics:
         [rad/s] (body), as float sequences. One pinocchio pass (forwardKinematics at the
         trunk-at-origin configuration with v = [0, omega, dq]); the foot's velocity is the
         linear part of its LOCAL_WORLD_ALIGNED frame velocity, equal to J_i dq_i + omega x r_i
-        up to rounding. With ``point_offset`` (body axes [m]) a third list: the velocity of the
-        point at that offset from each foot frame, moving with the foot's link, relative to the
-        foot frame, w_i x offset (w_i the link's angular velocity) [m/s]: e.g. the contact
-        point of a rolling foot is at vel_i + that."""
+        up to rounding. With ``point_offset`` (body axes [m]) the velocities are those of the
+        point at that offset from each foot frame, moving with the foot's link (e.g. the
+        contact point of a rolling foot), and a third list holds that point's velocity
+        relative to the foot frame, w_i x offset (w_i the link's angular velocity) [m/s]."""
         m, d = self.model, self._motion_data
         self._qv_body[7:] = [*_pin_order(q_joints), 0.0, 0.0, 0.0, *omega_body, *_pin_order(dq_joints)]
         pin.forwardKinematics(m, d, self._q_motion, self._v_motion)
@@ -218,9 +218,11 @@ class A1Kinematics:
         for fid in self.foot_ids:
             pos.append(place(m, d, fid).translation.tolist())
             fv = frame_vel(m, d, fid, rf)
-            vel.append(fv.linear.tolist())
+            vx, vy, vz = fv.linear.tolist()
             wx, wy, wz = fv.angular.tolist()
-            rel.append([wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox])
+            rx, ry, rz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
+            vel.append([vx + rx, vy + ry, vz + rz])
+            rel.append((rx, ry, rz))
         return pos, vel, rel
 
 

@@ -152,8 +152,9 @@ def test_feet_in_body_motion_of_a_point_below_the_foot_is_its_finite_difference(
     for _ in range(10):
         q = a1.STAND_JOINT_POSITIONS_RAD + rng.normal(0, 0.3, 12)
         dq = rng.normal(0, 5, 12)
-        _, centre, rel = KIN.feet_in_body_motion(q.tolist(), dq.tolist(), [0.0, 0.0, 0.0], offset.tolist())
-        vel = np.add(centre, rel)
+        _, vel, rel = KIN.feet_in_body_motion(q.tolist(), dq.tolist(), [0.0, 0.0, 0.0], offset.tolist())
+        _, centre = KIN.feet_in_body_motion(q.tolist(), dq.tolist(), [0.0, 0.0, 0.0])
+        np.testing.assert_allclose(np.subtract(vel, centre), rel, rtol=0, atol=1e-15)
 
         def points(qj):
             qp = pin.neutral(model)
