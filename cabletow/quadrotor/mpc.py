@@ -1,8 +1,9 @@
 """Error-state MPC of the quadrotor, problem (10) on the linearised model (3), (4), with OSQP.
 
-Decision variables (stacked): x_k = col{p^q_k, delta v^q_k, delta R^q_k} in R^9 (k = 0..N),
-delta u_k = col{delta a_k, delta omega_k} in R^4 (k = 0..N-1), and non-negative slacks of the
-linearised collision constraints. World ENU, body FLU, R body->world.
+Decision variables (stacked): x_k = col{p^q_k, delta v^q_k, delta R^q_k} in R^9 (k = 1..N;
+x_0 is the measured error state, a constant), delta u_k = col{delta a_k, delta omega_k} in R^4
+(k = 0..N-1), and non-negative slacks of the linearised collision constraints. World ENU, body
+FLU, R body->world.
 
 Model (ENU form of (4); the paper's (4b) is written for dv/dt = g - a R e3 in a NED-like
 reading, here dv/dt = -g e3 + a R e3 + tau_2, so the signs of the thrust terms flip; with
@@ -35,17 +36,27 @@ point (previous solution, else the current position); obstacles use horizontal n
 cylinders). The slacks s >= 0 are penalised linearly (exact penalty) and quadratically, so the
 QP is always feasible; ``MpcResult.max_slack_m`` reports the violation the solver accepted.
 
-The sparsity pattern is built once (the structurally nonzero entries of Ad, Bd only, see
-``AD_PATTERN``/``BD_PATTERN``); every solve writes q, l, u and the A values into preallocated
-arrays through index maps precomputed at construction (no per-stage Python loops, no sparse
-matrix construction), checks them (finite, l <= u), hands them to OSQP in one ``update`` (A
-only when it changed) and warm-starts from the previous
-solution moved along the horizon by the time the reference advanced (linear interpolation
-between knots; ~7 % fewer iterations than the unshifted warm start). OSQP runs 4 Ruiz scaling
-passes instead of its default 10: it repeats them in every ``update`` of A, and 4 reach the
-same iteration counts and the same cost against the IPOPT reference (``mpc_casadi``), and
-terminates on the primal/dual residuals only (``check_dualgap`` off: no duality-gap test per
-check, same cost agreement).
+The QP leaves out what is fixed or vacuous: x_0 is condensed into the bounds of the first (10b)
+row and its stage cost into the constant of (10a); the rows and slacks of (10c) exist only with
+a quadruped trajectory, those of (10d) only for the obstacles present (an empty slot would be a
+row with l = -inf that OSQP still carries through every iteration). Each such layout
+(:class:`_Qp`) has its sparsity pattern (the structurally nonzero entries of Ad, Bd only, see
+``AD_PATTERN``/``BD_PATTERN``) and OSQP instance, built the first time it is needed. Every
+solve writes q, l, u and the A values into the layout's preallocated arrays through index maps
+precomputed at construction (no per-stage Python loops, no sparse matrix construction), checks
+them (finite, l <= u), hands them to OSQP in one ``update`` (A only when it changed) and
+warm-starts from the previous solution moved along the horizon by the time the reference
+advanced (linear interpolation between knots; ~7 % fewer iterations than the unshifted warm
+start), through the layout with every row, so that it carries over when obstacles come and go.
+OSQP runs 4 Ruiz scaling passes instead of its default 10: it repeats them in every ``update``
+of A, and 4 reach the same iteration counts and the same cost against the IPOPT reference
+(``mpc_casadi``); it terminates on the primal/dual residuals only (``check_dualgap`` off: no
+duality-gap test per check, same cost agreement); its adaptive rho, which it carries from one
+solve to the next, is checked every 25 iterations and changed at a factor of 2 (see
+``_OSQP_RHO_TOLERANCE``). The MPC runs between other processes, which evict the caches: then
+each numpy call on a small array costs microseconds, so the per-solve code uses the ufunc
+reductions directly (``_SUM``...) and float arithmetic for the 3-vector attitude error
+(:func:`attitude_error`).
 
 Failure: ``MpcResult.ok`` is False (with ``status`` saying why: invalid input, OSQP status,
 non-finite solution) and ``u0`` is :meth:`QuadrotorMpc.hover_command`; the shell should then
@@ -54,6 +65,7 @@ use :meth:`QuadrotorMpc.shifted_previous` and, if that is None, the hover comman
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -72,7 +84,13 @@ NU = 4
 _E3 = np.array([0.0, 0.0, 1.0])
 _E1 = np.array([1.0, 0.0, 0.0])
 _D3 = np.arange(3)
+_ZERO3 = np.zeros(3)
+# the ufunc reductions themselves: ndarray.sum/min/max, np.einsum, np.clip go through Python
+# wrappers first, which on arrays of a few dozen entries cost more than the arithmetic
+_SUM, _MIN, _MAX = np.add.reduce, np.minimum.reduce, np.maximum.reduce
+_ZERO3.flags.writeable = False
 _SMALL_ANGLE_RAD = 1e-6  # as cabletow.math.so3
+_NEAR_PI_RAD = 1e-3      # as cabletow.math.so3
 
 
 def _block_pattern(nonzero: dict[tuple[int, int], str], ncols: int) -> np.ndarray:
@@ -110,6 +128,19 @@ _OSQP_SCALING = 4
 """Ruiz equilibration passes. OSQP re-runs them in every ``update`` that changes A (here every
 solve, ~13 us each); 4 passes converge as fast as OSQP's default 10 on this problem (same
 iteration counts, same cost against IPOPT in ``bench_quadrotor_mpc``)."""
+_OSQP_CHECK_EVERY = 10
+"""OSQP tests termination every this many iterations [-]."""
+_OSQP_RHO_INTERVAL = 25
+"""Iterations between OSQP's adaptive-rho checks [-] (default 50). Warm-started solves take
+20-40 iterations: with 50 they never adapt rho, so each keeps whatever the last hard solve
+left."""
+_OSQP_RHO_TOLERANCE = 2.0
+"""OSQP changes rho when its estimate differs by more than this factor [-] (default 5; each
+change refactorises the KKT matrix, ~50 us). 2 lets a hard solve (a constraint becoming active,
+the first warm-started solve) correct rho early instead of finishing on a poor one: on the
+bench instances the first warm solve takes 70 instead of 110 iterations, in the obstacle
+closed loop the mean iterations drop from 42 to 27 and the slowest solve from 2250 to 550, at
+the same cost agreement with IPOPT."""
 
 
 @dataclass(frozen=True)
@@ -185,13 +216,14 @@ class MpcResult:
     predicted: PredictedTrajectory | None
     """Predicted p^q, v^q at the knots (None on failure)."""
     cost: float
-    """Value of (10a) at the solution, constants included [-] (nan on failure)."""
+    """Value of (10a) at the solution (slacks clipped at 0), constants included [-] (nan on
+    failure)."""
     iterations: int
     inputs: np.ndarray | None = None
     """(N, 4) absolute inputs [a, wx, wy, wz] of the QP solution along the horizon (not clipped;
     within the bounds up to the solver tolerance)."""
     states: np.ndarray | None = None
-    """(N+1, 9) error-state solution col{p, dv, dR}."""
+    """(N+1, 9) error-state solution col{p, dv, dR}; knot 0 is the measured one."""
     max_slack_m: float = 0.0
     """Largest collision-constraint slack in the solution [m]."""
 
@@ -211,7 +243,9 @@ class LinearisedProblem:
     sep_n: np.ndarray       # (N, 3) for k = 1..N
     sep_rhs: np.ndarray     # (N,) -inf when inactive
     obs_n: np.ndarray       # (N, M, 3)
-    obs_rhs: np.ndarray     # (N, M)
+    obs_rhs: np.ndarray     # (N, M) -inf in empty slots
+    separation: bool = True  # (10c) applies (the quadruped's trajectory is known)
+    n_obstacles: int = 0     # occupied obstacle slots, the first of the M
 
 
 _DISC_CACHE: dict[tuple[int, float, int], tuple[np.ndarray, ...]] = {}
@@ -284,12 +318,12 @@ def discretise(ref: DesiredTrajectory, tau_1: np.ndarray, tau_2_term: np.ndarray
     for j in range(1, np_):
         T[:, 2 * j:2 * j + 2] = np.matmul(T[:, 2 * j - 2:2 * j], W)   # [M W^j, W^(j+1)]
     # Exp(W dt): alpha = dt sin(th)/th, beta = dt^2 (1 - cos th)/th^2, th = |omega| dt
-    th2 = np.einsum("ij,ij->i", w, w) * (dt * dt)
+    th2 = _SUM(w * w, axis=1) * (dt * dt)
     th = np.sqrt(th2)
-    if th.min() >= _SMALL_ANGLE_RAD:
+    if _MIN(th) >= _SMALL_ANGLE_RAD:
         sa = np.sin(th) / th
         sb = (1.0 - np.cos(th)) / th2
-    elif th.max() < _SMALL_ANGLE_RAD:
+    elif _MAX(th) < _SMALL_ANGLE_RAD:
         sa = 1.0 - th2 / 6.0
         sb = 0.5 - th2 / 24.0
     else:
@@ -320,23 +354,34 @@ def discretise(ref: DesiredTrajectory, tau_1: np.ndarray, tau_2_term: np.ndarray
 
 def error_state(state: QuadrotorState, ref: DesiredTrajectory, k: int = 0) -> np.ndarray:
     """x = col{p^q, delta v^q (3a), delta R^q (3d)} relative to knot k of ``ref``."""
-    R = quat_to_rot(state.quat_wxyz)
-    return np.concatenate([
-        np.asarray(state.p_world, dtype=float),
-        np.asarray(state.v_world, dtype=float) - ref.v[k],
-        Log(ref.R[k].T @ R),
-    ])
+    x = np.empty(NX)
+    x[0:3] = state.p_world
+    np.subtract(state.v_world, ref.v[k], out=x[3:6])
+    x[6:9] = attitude_error(np.asarray(state.quat_wxyz, dtype=float).tolist(), ref.R[k].tolist())
+    return x
 
 
-def _shifted(v: np.ndarray, maps: tuple[np.ndarray, ...], shift: float) -> np.ndarray:
-    """``v`` (stacked knot blocks) resampled ``shift`` knots later, linear interpolation between
-    knots and the last knot held (warm start of a solve whose reference starts later)."""
-    k, K, stride, base = maps
-    i = int(shift)
-    a = shift - i
-    k0 = np.minimum(k + i, K - 1)
-    k1 = np.minimum(k0 + 1, K - 1)
-    return (1.0 - a) * v[base + k0 * stride] + a * v[base + k1 * stride]
+def attitude_error(q_wxyz: Sequence[float], R_ref: Sequence[Sequence[float]]) -> tuple[float, float, float]:
+    """delta R = Log(R_ref^T R(q)) [rad] of (3d), ``q_wxyz`` not necessarily unit, ``R_ref``
+    body->world. The formulas of :func:`cabletow.math.so3.quat_to_rot` and
+    :func:`~cabletow.math.so3.Log` (which it calls within 1e-3 rad of pi), in float arithmetic:
+    on 3x3 arrays each of their dozen numpy calls costs more than the arithmetic, every solve."""
+    w, x, y, z = q_wxyz
+    n = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w * n, x * n, y * n, z * n
+    R = ((1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
+         (2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)),
+         (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)))
+    E = [[R_ref[0][i] * R[0][j] + R_ref[1][i] * R[1][j] + R_ref[2][i] * R[2][j] for j in range(3)]
+         for i in range(3)]                                         # R_ref^T R
+    vx, vy, vz = 0.5 * (E[2][1] - E[1][2]), 0.5 * (E[0][2] - E[2][0]), 0.5 * (E[1][0] - E[0][1])
+    c = min(1.0, max(-1.0, 0.5 * (E[0][0] + E[1][1] + E[2][2] - 1.0)))
+    th = math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), c)
+    if math.pi - th < _NEAR_PI_RAD:
+        wx, wy, wz = Log(np.array(E))
+        return float(wx), float(wy), float(wz)
+    f = 1.0 + th * th / 6.0 if th < _SMALL_ANGLE_RAD else th / math.sin(th)
+    return vx * f, vy * f, vz * f
 
 
 def _sample_knots(traj: PredictedTrajectory, t0: float, dt: float, n: int, ts: np.ndarray) -> np.ndarray:
@@ -363,10 +408,185 @@ def _sample_knots(traj: PredictedTrajectory, t0: float, dt: float, n: int, ts: n
 
 
 def _finite(*xs: object) -> bool:
+    """All entries finite: a nan or inf anywhere makes the sum nan or inf (finite entries here
+    are far from overflowing it), and one reduction is cheaper than isfinite + all."""
     for x in xs:
-        if not np.isfinite(np.asarray(x, dtype=float)).all():
+        if not math.isfinite(_SUM(np.asarray(x, dtype=float), axis=None)):
             return False
     return True
+
+
+class _KnotShift:
+    """Resamples a vector of knot blocks (z or y, blocks laid out knot after knot) some knots
+    later, for the warm start of a solve whose reference starts later: for every entry its knot
+    index k, its block's knot count K and stride, and base (the entry's index at knot 0)."""
+
+    def __init__(self, spec: list[tuple[int, int]]) -> None:
+        kk, KK, st = [], [], []
+        for K, width in spec:
+            kk.append(np.repeat(np.arange(K), width)); KK.append(np.full(K * width, K))
+            st.append(np.full(K * width, width))
+        self.k, self.K, self.stride = np.concatenate(kk), np.concatenate(KK), np.concatenate(st)
+        self.base = np.arange(self.k.size) - self.k * self.stride
+        self._idx: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def restricted(self, entries: np.ndarray) -> _KnotShift:
+        """The same maps for the sub-vector ``entries`` (indices into this vector)."""
+        out = object.__new__(_KnotShift)
+        out.k, out.K = self.k[entries], self.K[entries]
+        out.stride, out.base = self.stride[entries], self.base[entries]
+        out._idx = {}
+        return out
+
+    def __call__(self, v: np.ndarray, shift: float) -> np.ndarray:
+        """``v`` resampled ``shift`` knots later: linear interpolation between knots, the last
+        knot held. The gather indices depend only on the whole part of ``shift`` and are kept
+        (the MPC runs at a fixed fraction of dt, so it is the same one every solve)."""
+        i = int(shift)
+        idx = self._idx.get(i)
+        if idx is None:
+            k0 = np.minimum(self.k + i, self.K - 1)
+            k1 = np.minimum(k0 + 1, self.K - 1)
+            idx = self._idx[i] = (self.base + k0 * self.stride, self.base + k1 * self.stride)
+        a = shift - i
+        out = v[idx[0]]
+        out *= 1.0 - a
+        out += a * v[idx[1]]
+        return out
+
+
+class _Qp:
+    """One layout of the QP of (10), with its OSQP instance and preallocated data.
+
+    x_0 = x_init is fixed, so it is no decision variable: z = col{x_1..x_N, du_0..du_{N-1},
+    s_sep, s_obs} and the rows are, in this order,
+        (10b)  Ad_k x_k + Bd_k du_k - x_{k+1} = -cd_k   (k = 0: Ad_0 x_init moved to the bound)
+        (10e), (10f)  du_min <= du_k <= du_max
+        (10c)  n . p_k + s >= r_1 + n . p^quadruped_k,        k = 1..N   (if ``sep``)
+        (10d)  n . p_k + s >= r_2 + radius + n . c_obstacle,  k = 1..N   (``n_obs`` slots)
+        s >= 0
+    ((10b) carries -I on x_{k+1}, so that Ad, Bd enter A as they are). Rows of (10c) without a
+    quadruped trajectory and of empty obstacle slots would be vacuous (l = -inf) but still cost
+    OSQP work in every iteration, so there is one layout per (``sep``, ``n_obs``). ``z_full``,
+    ``y_full`` place this layout's entries in the one with every row and slack (sep, n_obs =
+    max_obstacles), through which warm starts pass from one layout to another.
+    """
+
+    def __init__(self, mpc: QuadrotorMpc, sep: bool, n_obs: int) -> None:
+        N, M = mpc.N, mpc.M
+        self.sep, self.n_obs = sep, n_obs
+        n_sep = N if sep else 0
+        self.nx, self.nu, self.ns = NX * N, NU * N, n_sep + N * n_obs
+        self.nz = self.nx + self.nu + self.ns
+        iu0, is0 = self.nx, self.nx + self.nu
+        # entries of A in the order added; values: constants, or nan where written every solve
+        rows: list[np.ndarray] = []
+        cols: list[np.ndarray] = []
+        vals: list[np.ndarray] = []
+
+        n_entries = [0]
+
+        def add(r: np.ndarray, c: np.ndarray, value: float = np.nan) -> np.ndarray:
+            e0 = n_entries[0]
+            n_entries[0] += np.size(r)
+            rows.append(np.asarray(r)); cols.append(np.asarray(c)); vals.append(np.full(np.size(r), value))
+            return np.arange(e0, n_entries[0])
+
+        ai, aj = np.nonzero(AD_PATTERN)
+        bi, bj = np.nonzero(BD_PATTERN)
+        e_Ad, e_Bd, e_sep, e_obs = [], [], [], []
+        for k in range(N):                                          # (10b)
+            r0 = NX * k
+            add(r0 + np.arange(NX), NX * k + np.arange(NX), -1.0)   # -x_{k+1}
+            if k > 0:
+                e_Ad.append(add(r0 + ai, NX * (k - 1) + aj))        # Ad_k x_k
+            e_Bd.append(add(r0 + bi, iu0 + NU * k + bj))            # Bd_k du_k
+        self.inp_row0 = r = NX * N
+        add(r + np.arange(NU * N), iu0 + np.arange(NU * N), 1.0)    # (10e), (10f)
+        self.sep_row0 = r = r + NU * N
+        for k in range(n_sep):                                      # (10c): n . p_{k+1} + s
+            e_sep.append(add(np.full(3, r + k), NX * k + np.arange(3)))
+            add([r + k], [is0 + k], 1.0)
+        self.obs_row0 = r = r + n_sep
+        for k in range(N):                                          # (10d), slot j
+            for j in range(n_obs):
+                e_obs.append(add(np.full(3, r + k * n_obs + j), NX * k + np.arange(3)))
+                add([r + k * n_obs + j], [is0 + n_sep + k * n_obs + j], 1.0)
+        self.slk_row0 = r = r + N * n_obs
+        add(r + np.arange(self.ns), is0 + np.arange(self.ns), 1.0)  # s >= 0
+        self.nc = r + self.ns
+        rr, cc, vv = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        marker = sp.csc_matrix((np.arange(1, rr.size + 1, dtype=float), (rr, cc)), shape=(self.nc, self.nz))
+        marker.sort_indices()
+        if marker.nnz != rr.size:
+            raise RuntimeError("duplicate entries in the constraint pattern")
+        perm = marker.data.astype(np.int64) - 1          # CSC slot j holds entry perm[j]
+        pos = np.empty(rr.size, dtype=np.int64)
+        pos[perm] = np.arange(rr.size)                   # entry e sits in CSC slot pos[e]
+        self.A_pattern = marker
+        self.Ax = np.nan_to_num(vv[perm])                # CSC values; the per-solve ones follow
+        none = np.zeros(0, dtype=np.int64)
+        cat = lambda xs: np.concatenate(xs) if xs else none  # noqa: E731
+        self.ia_Ad, self.ia_Bd = pos[cat(e_Ad)], pos[cat(e_Bd)]
+        self.ia_sep, self.ia_obs = pos[cat(e_sep)], pos[cat(e_obs)]
+        # ... taken from Ad.ravel(), Bd.ravel() at these indices (knots 1..N-1 of Ad, all of Bd)
+        self.src_Ad = (np.arange(1, N)[:, None] * (NX * NX) + ai * NX + aj).ravel()
+        self.src_Bd = (np.arange(N)[:, None] * (NX * NU) + bi * NU + bj).ravel()
+        # (10a) as weighted squares: P = 2 diag(w) (constant), q = -2 w target, const = w target^2
+        self.w_pos = mpc._w_pos[1:]
+        self.P_diag = np.r_[mpc._P_state[NX:], mpc._P_input, np.full(self.ns, mpc._P_slack)]
+        self.P = sp.diags(self.P_diag, format="csc")
+        self.q = np.zeros(self.nz)
+        self.q[is0:] = mpc.params.slack_weight_lin                # linear slack penalty
+        self.lo = np.zeros(self.nc)
+        self.hi = np.zeros(self.nc)
+        self.hi[self.sep_row0:] = _BIG                             # (10c), (10d), s >= 0: one-sided
+        # views of the parts written every solve
+        self.q_p = self.q[:self.nx].reshape(N, NX)[:, 0:3]
+        self.dyn_lo, self.dyn_hi = self.lo[:NX * N].reshape(N, NX), self.hi[:NX * N].reshape(N, NX)
+        self.inp_lo = self.lo[self.inp_row0:self.sep_row0].reshape(N, NU)
+        self.inp_hi = self.hi[self.inp_row0:self.sep_row0].reshape(N, NU)
+        self.sep_lo = self.lo[self.sep_row0:self.obs_row0]
+        self.obs_lo = self.lo[self.obs_row0:self.slk_row0].reshape(N, n_obs)
+        # place in the full layout: slacks / their rows (10c) k then (10d) (k, j), there of N * (1 + M)
+        s_obs = N + np.arange(N)[:, None] * M + np.arange(n_obs)
+        s_full = np.r_[np.arange(n_sep), s_obs.ravel()].astype(np.int64)
+        n_xu = self.nx + self.nu
+        self.z_full = np.r_[np.arange(n_xu), n_xu + s_full]
+        self.y_full = np.r_[np.arange(n_xu), n_xu + s_full, n_xu + N * (1 + M) + s_full]
+        self.shift_z = mpc._shift_z_full.restricted(self.z_full)
+        self.shift_y = mpc._shift_y_full.restricted(self.y_full)
+        self.solver: osqp.OSQP | None = None
+        self.Ax_sent: np.ndarray | None = None  # constraint values OSQP holds
+
+    def fill(self, lin: LinearisedProblem, mpc: QuadrotorMpc) -> float:
+        """Write this instance's q, l, u and the A values; returns the constant of (10a)."""
+        N = mpc.N
+        # (10a), k = 1..N: w |p - target|^2 = w p^2 - 2 w target . p + w target^2 (the
+        # formation term for k < N only)
+        tgt_w = self.w_pos * lin.p_ref[1:]
+        form = lin.form_target[1:]
+        form_w = mpc.params.w_formation * form
+        const = float(np.vdot(tgt_w, lin.p_ref[1:]) + np.vdot(form_w, form))
+        tgt_w[:N - 1] += form_w
+        np.multiply(tgt_w, -2.0, out=self.q_p)
+        const += mpc._stage0_cost(lin.x_init, lin)                 # x_0 = x_init is fixed
+        # (10b): -cd_k, and -(cd_0 + Ad_0 x_init) for k = 0
+        np.negative(lin.cd, out=self.dyn_lo)
+        self.dyn_lo[0] -= lin.Ad[0] @ lin.x_init
+        self.dyn_hi[:] = self.dyn_lo
+        self.inp_lo[:] = lin.du_lo
+        self.inp_hi[:] = lin.du_hi
+        Ax = self.Ax
+        Ax[self.ia_Ad] = lin.Ad.reshape(-1)[self.src_Ad]
+        Ax[self.ia_Bd] = lin.Bd.reshape(-1)[self.src_Bd]
+        if self.sep:
+            self.sep_lo[:] = lin.sep_rhs
+            Ax[self.ia_sep] = lin.sep_n.reshape(-1)
+        if self.n_obs:
+            self.obs_lo[:] = lin.obs_rhs[:, :self.n_obs]
+            Ax[self.ia_obs] = lin.obs_n[:, :self.n_obs].reshape(-1)
+        return const
 
 
 class QuadrotorMpc:
@@ -387,147 +607,49 @@ class QuadrotorMpc:
         self.M = prm.max_obstacles
         self.u_min, self.u_max = input_bounds(prm.model)
         N, M = self.N, self.M
-        self.nx = NX * (N + 1)
-        self.nu = NU * N
-        self.ns = N * (1 + M)
-        self.nz = self.nx + self.nu + self.ns
         self._knot_dt = prm.dt_s * np.arange(N + 1)
         _disc_constants(N, prm.dt_s, prm.discretisation_order)  # built here, not in the first solve
-        self._build_structure()
-        self._solver: osqp.OSQP | None = None
-        self._Ax_sent: np.ndarray | None = None  # constraint values OSQP holds
-        self._z_prev: np.ndarray | None = None
+        # (10a) as weighted squares: P = 2 diag(w) (constant), q = -2 w target, const = w target^2
+        w_state = np.tile(np.r_[prm.w_pos, prm.w_vel, prm.w_att], (N + 1, 1)).astype(float)
+        w_state[N] *= prm.terminal_scale
+        self._w_state0 = w_state[0].copy()
+        self._w_pos = w_state[:, 0:3].copy()
+        w_state[:N, 0:3] += prm.w_formation                 # formation term, k < N
+        self._P_state = 2.0 * w_state.ravel()
+        self._P_input = 2.0 * np.tile(np.r_[prm.w_thrust, prm.w_rate], N)
+        self._P_slack = 2.0 * prm.slack_weight_quad
+        # warm-start maps on the layout with every row and slack (see _Qp)
+        blocks_z = [(N, NX), (N, NU), (N, 1), (N, M)]
+        blocks_y = [(N, NX), (N, NU), (N, 1), (N, M), (N, 1), (N, M)]
+        self._shift_z_full = _KnotShift([b for b in blocks_z if b[1] > 0])
+        self._shift_y_full = _KnotShift([b for b in blocks_y if b[1] > 0])
+        self._qps: dict[tuple[bool, int], _Qp] = {}
+        for n_obs in range(M + 1):                          # the layouts in flight, not in a solve
+            self._qp_of(True, n_obs)
+        self._solver: osqp.OSQP | None = None               # OSQP instance of the last solve's layout
+        self._z_prev: np.ndarray | None = None              # last solution, full layout
         self._y_prev: np.ndarray | None = None
         self._z_prev_t0: float = -np.inf
         self._last_good: MpcResult | None = None
         self._last_good_t0: float = -np.inf
         self.last_problem: LinearisedProblem | None = None
+        self.last_qp_size: tuple[int, int] = (0, 0)
+        """(variables, constraints) of the QP of the last solve."""
         self.fail_count = 0
 
-    # ------------------------------------------------------------------ structure (once)
-    def _build_structure(self) -> None:
-        prm, N, M = self.params, self.N, self.M
-        iu0, is0 = self.nx, self.nx + self.nu
-        rows: list[np.ndarray] = []
-        cols: list[np.ndarray] = []
-        r = 0
-        # initial state: x_0 = x_init
-        rows.append(np.arange(NX)); cols.append(np.arange(NX)); r += NX
-        # dynamics: x_{k+1} - Ad x_k - Bd u_k = cd. Order per k: I, Ad, Bd (structural nonzeros,
-        # row-major; see AD_PATTERN, BD_PATTERN)
-        self._dyn_row0 = r
-        ai, aj = np.nonzero(AD_PATTERN)
-        bi, bj = np.nonzero(BD_PATTERN)
-        self._ad_sel = ai * NX + aj
-        self._bd_sel = bi * NU + bj
-        for k in range(N):
-            r0 = r + NX * k
-            rows.append(r0 + np.arange(NX)); cols.append(NX * (k + 1) + np.arange(NX))
-            rows.append(r0 + ai); cols.append(NX * k + aj)
-            rows.append(r0 + bi); cols.append(iu0 + NU * k + bj)
-        r += NX * N
-        self._inp_row0 = r
-        rows.append(r + np.arange(NU * N)); cols.append(iu0 + np.arange(NU * N)); r += NU * N
-        # separation (10c), k = 1..N: n . p_k + s >= rhs
-        self._sep_row0 = r
-        for k in range(1, N + 1):
-            rows.append(np.full(4, r + k - 1)); cols.append(np.r_[NX * k + np.arange(3), is0 + k - 1])
-        r += N
-        # obstacles (10d)
-        self._obs_row0 = r
-        for k in range(1, N + 1):
-            for m in range(M):
-                rr = r + (k - 1) * M + m
-                rows.append(np.full(4, rr)); cols.append(np.r_[NX * k + np.arange(3), is0 + N + (k - 1) * M + m])
-        r += N * M
-        # slack >= 0
-        self._slk_row0 = r
-        rows.append(r + np.arange(self.ns)); cols.append(is0 + np.arange(self.ns)); r += self.ns
-        self.nc = r
-        rr = np.concatenate(rows); cc = np.concatenate(cols)
-        nnz = rr.size
-        marker = sp.csc_matrix((np.arange(1, nnz + 1, dtype=float), (rr, cc)), shape=(self.nc, self.nz))
-        marker.sort_indices()
-        if marker.nnz != nnz:
-            raise RuntimeError("duplicate entries in the constraint pattern")
-        # perm[j] = position in our entry order of CSC data element j; pos[e] = CSC slot of entry e
-        self._perm = marker.data.astype(np.int64) - 1
-        self._A_pattern = marker
-        self._nnz = nnz
-        pos = np.empty(nnz, dtype=np.int64)
-        pos[self._perm] = np.arange(nnz)
-        # entry order: x_0 (9), per k [I (9), Ad, Bd], inputs, per k [n (3), 1], per (k, m) [n, 1], slacks
-        na, nb = self._ad_sel.size, self._bd_sel.size
-        e_dyn = NX + (NX + na + nb) * np.arange(N)[:, None]
-        self._ia_Ad = pos[(e_dyn + NX + np.arange(na)).ravel()]
-        self._ia_Bd = pos[(e_dyn + NX + na + np.arange(nb)).ravel()]
-        e_sep = NX + (NX + na + nb) * N + NU * N
-        self._ia_sep = pos[(e_sep + 4 * np.arange(N)[:, None] + np.arange(3)).ravel()]
-        e_obs = e_sep + 4 * N
-        self._ia_obs = pos[(e_obs + 4 * np.arange(N * M)[:, None] + np.arange(3)).ravel()]
-        # CSC values: the constant ones once; Ad, Bd and the normals are written every solve
-        ones = np.ones(nnz)
-        ones[self._ia_Ad] = ones[self._ia_Bd] = ones[self._ia_sep] = ones[self._ia_obs] = 0.0
-        self._Ax_const = ones
-        self._Ax = ones.copy()
-        # P: constant diagonal (cost = sum w (z - target)^2 -> P = 2w, q = -2 w target)
-        wp = np.asarray(prm.w_pos, dtype=float)
-        wv = np.asarray(prm.w_vel, dtype=float)
-        wa = np.asarray(prm.w_att, dtype=float)
-        self._w_state = np.tile(np.r_[wp, wv, wa], (N + 1, 1))
-        self._w_state[N] *= prm.terminal_scale
-        self._w_form = np.zeros(N + 1)
-        self._w_form[:N] = prm.w_formation
-        self._w_u = np.r_[prm.w_thrust, np.asarray(prm.w_rate, dtype=float)]
-        diag = np.zeros(self.nz)
-        ws = self._w_state.copy()
-        ws[:, 0:3] += self._w_form[:, None]
-        diag[: self.nx] = 2.0 * ws.ravel()
-        diag[iu0:is0] = 2.0 * np.tile(self._w_u, N)
-        diag[is0:] = 2.0 * prm.slack_weight_quad
-        self._P_diag = diag
-        self._P = sp.diags(diag, format="csc")
-        self._w_pos = self._w_state[:, 0:3].copy()
-        self._w_form_col = self._w_form[:N, None].copy()
-        self._q, self._lo, self._hi = self._new_vectors()
-        # time-shift maps of the warm start: knot index, knot count and knot stride of every
-        # entry of z and of y (blocks laid out knot after knot)
-        def blocks(spec: list[tuple[int, int]]) -> tuple[np.ndarray, ...]:
-            kk, KK, st = [], [], []
-            for K, width in spec:
-                kk.append(np.repeat(np.arange(K), width)); KK.append(np.full(K * width, K))
-                st.append(np.full(K * width, width))
-            k, K, stride = np.concatenate(kk), np.concatenate(KK), np.concatenate(st)
-            return k, K, stride, np.arange(k.size) - k * stride  # base: entry index at knot 0
-        z_spec = [(N + 1, NX), (N, NU), (N, 1), (N, M)]
-        y_spec = [(1, NX), (N, NX), (N, NU), (N, 1), (N, M), (N, 1), (N, M)]
-        self._shift_z = blocks([b for b in z_spec if b[1] > 0])
-        self._shift_y = blocks([b for b in y_spec if b[1] > 0])
+    def _qp_of(self, sep: bool, n_obs: int) -> _Qp:
+        qp = self._qps.get((sep, n_obs))
+        if qp is None:
+            qp = self._qps[(sep, n_obs)] = _Qp(self, sep, n_obs)
+        return qp
 
-    def _new_vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, l, u with their constant parts set (slack penalty, one-sided rows, slack >= 0)."""
-        N, M = self.N, self.M
-        q = np.zeros(self.nz)
-        q[self.nx + self.nu:] = self.params.slack_weight_lin
-        lo = np.zeros(self.nc)
-        hi = np.zeros(self.nc)
-        hi[self._sep_row0:self._sep_row0 + N] = _BIG
-        hi[self._obs_row0:self._obs_row0 + N * M] = _BIG
-        lo[self._slk_row0:] = 0.0
-        hi[self._slk_row0:] = _BIG
-        return q, lo, hi
-
-    def _constraint_values(self, lin: LinearisedProblem, out: np.ndarray | None = None) -> np.ndarray:
-        """CSC values of the constraint matrix for ``lin``, written into ``out`` (default: a new
-        array) through the index maps built in :meth:`_build_structure`."""
-        if out is None:
-            out = self._Ax_const.copy()
-        N = self.N
-        out[self._ia_Ad] = -lin.Ad.reshape(N, NX * NX)[:, self._ad_sel].reshape(-1)
-        out[self._ia_Bd] = -lin.Bd.reshape(N, NX * NU)[:, self._bd_sel].reshape(-1)
-        out[self._ia_sep] = lin.sep_n.reshape(-1)
-        out[self._ia_obs] = lin.obs_n.reshape(-1)
-        return out
+    def qp_matrices(self, lin: LinearisedProblem) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+        """Constraint matrix A and bounds l, u of the QP of ``lin`` (its layout, see :class:`_Qp`)."""
+        qp = self._qp_of(lin.separation, lin.n_obstacles)
+        qp.fill(lin, self)
+        A = qp.A_pattern.copy()
+        A.data = qp.Ax.copy()
+        return A, qp.lo.copy(), qp.hi.copy()
 
     # ------------------------------------------------------------------ per solve
     def linearise(self, state: QuadrotorState, ref: DesiredTrajectory, estimate: ObserverEstimate | None,
@@ -537,8 +659,7 @@ class QuadrotorMpc:
         keeps the separation constraint (10c) but makes the formation term of (10a) track the
         reference instead (take-off and landing: keep away from the quadruped, no formation)."""
         prm, N, M, dt = self.params, self.N, self.M, self.params.dt_s
-        tau_1 = np.zeros(3)
-        tau_2_term = np.zeros(3)
+        tau_1 = tau_2_term = _ZERO3
         if estimate is not None and estimate.valid and _finite(estimate.tau_1, estimate.tau_2):
             if prm.use_tau_1:
                 tau_1 = np.asarray(estimate.tau_1, dtype=float)
@@ -551,12 +672,11 @@ class QuadrotorMpc:
         ud[:, 1:] = ref.omega[:N]
         du_lo = self.u_min - ud                                     # (10e)
         du_hi = self.u_max - ud                                     # (10f)
-        ts = ref.t0 + self._knot_dt
         # linearisation points for (10c), (10d): previous prediction, else the current position
         # (the reference may lie inside a keep-out zone, where its normal would be arbitrary)
         prev = self._last_good
         if prev is not None and prev.predicted is not None and ref.t0 - prev.predicted.t0 <= prm.max_shift_age_s:
-            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1, ts)
+            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1, self._knot_dt)
         else:
             lin_p = np.empty((N + 1, 3))
             lin_p[:] = x_init[0:3]
@@ -566,68 +686,62 @@ class QuadrotorMpc:
         sep_n = np.zeros((N, 3))
         sep_rhs = np.full(N, -_BIG)
         if qd_ok:
-            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1, ts)
+            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1, self._knot_dt)
             if formation:
                 form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
             d = lin_p[1:] - pq[1:]                                          # (10c), k = 1..N
-            nd = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+            nd = np.sqrt(_SUM(d * d, axis=1))[:, None]
             sep_n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), _E3)
-            sep_rhs = prm.separation_m + np.einsum("ij,ij->i", sep_n, pq[1:])
+            sep_rhs = prm.separation_m + _SUM(sep_n * pq[1:], axis=1)
         obs_n = np.zeros((N, M, 3))
         obs_rhs = np.full((N, M), -_BIG)
-        good = [o for o in obstacles if _finite(o.center_world, o.radius_m)]
-        p0 = x_init[0:3]
-        good.sort(key=lambda o: float(np.linalg.norm((np.asarray(o.center_world) - p0)[:2])) - o.radius_m)
-        for m, o in enumerate(good[:M]):                                    # (10d)
-            c = np.asarray(o.center_world, dtype=float)
-            d = lin_p[1:] - c
-            d[:, 2] = 0.0                                                   # vertical cylinder
-            nd = np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+        px, py = float(x_init[0]), float(x_init[1])
+        good = [(math.hypot(float(o.center_world[0]) - px, float(o.center_world[1]) - py) - float(o.radius_m),
+                 i, o) for i, o in enumerate(obstacles) if _finite(o.center_world, o.radius_m)]
+        good.sort(key=lambda g: g[:2])                                      # nearest surface first
+        if M and good:                                                      # (10d), vertical cylinders
+            sel = [g[2] for g in good[:M]]
+            m = len(sel)
+            c = np.array([o.center_world for o in sel], dtype=float)        # (m, 3)
+            d = lin_p[1:, None, :] - c                                      # (N, m, 3)
+            d[:, :, 2] = 0.0
+            nd = np.sqrt(_SUM(d * d, axis=2))[:, :, None]
             n = np.where(nd > 1e-6, d / np.maximum(nd, 1e-6), _E1)
-            obs_n[:, m] = n
-            obs_rhs[:, m] = o.radius_m + prm.obstacle_margin_m + n @ c
+            obs_n[:, :m] = n
+            r = np.array([o.radius_m for o in sel], dtype=float) + prm.obstacle_margin_m
+            obs_rhs[:, :m] = r + _SUM(n * c, axis=2)
         return LinearisedProblem(Ad, Bd, cd, x_init, ref.p.copy(), form_target, du_lo, du_hi,
-                                 sep_n, sep_rhs, obs_n, obs_rhs)
+                                 sep_n, sep_rhs, obs_n, obs_rhs, qd_ok, min(len(good), M))
 
-    def _fill_vectors(self, lin: LinearisedProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-        """Write the instance-dependent parts of q, l, u (arrays from :meth:`_new_vectors`);
-        returns the constant of (10a)."""
-        N, M = self.N, self.M
-        tgt_w = self._w_pos * lin.p_ref
-        ftw = self._w_form_col * lin.form_target
-        tgt_w[:N] += ftw
-        q[: self.nx].reshape(N + 1, NX)[:, 0:3] = -2.0 * tgt_w
-        const = float(np.sum(self._w_pos * lin.p_ref**2) + np.sum(ftw * lin.form_target))
-        lo[:NX] = hi[:NX] = lin.x_init
-        d0 = self._dyn_row0
-        lo[d0:d0 + NX * N] = hi[d0:d0 + NX * N] = lin.cd.reshape(-1)
-        i0 = self._inp_row0
-        lo[i0:i0 + NU * N] = lin.du_lo.reshape(-1)
-        hi[i0:i0 + NU * N] = lin.du_hi.reshape(-1)
-        s0 = self._sep_row0
-        lo[s0:s0 + N] = lin.sep_rhs
-        o0 = self._obs_row0
-        lo[o0:o0 + N * M] = lin.obs_rhs.reshape(-1)
-        return const
-
-    def _qp_vectors(self, lin: LinearisedProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        q, lo, hi = self._new_vectors()
-        const = self._fill_vectors(lin, q, lo, hi)
-        return q, lo, hi, const
+    def _stage0_cost(self, x0: np.ndarray, lin: LinearisedProblem) -> float:
+        """The k = 0 terms of (10a) at x_0 = ``x0``."""
+        e = x0.copy()
+        e[0:3] -= lin.p_ref[0]
+        f = x0[0:3] - lin.form_target[0]
+        return float(np.vdot(self._w_state0 * e, e) + self.params.w_formation * np.vdot(f, f))
 
     def cost_of(self, z: np.ndarray, lin: LinearisedProblem) -> float:
-        """(10a) at the stacked solution ``z`` for instance ``lin``, constants included."""
-        q, _, _, const = self._qp_vectors(lin)
-        return float(0.5 * np.sum(self._P_diag * z * z) + q @ z + const)
+        """(10a) at ``z`` for instance ``lin``, constants included, from the QP's own cost
+        function. ``z`` is in the reference's stacking (:mod:`mpc_casadi`): col{x_0..x_N,
+        du_0..du_{N-1}, then the slacks of the rows present: s_sep (N, when the quadruped's
+        trajectory is known), s_obs (N x n_obstacles, knot-major)}, i.e. x_0 followed by this
+        layout's QP variables; the terms of x_0 are added."""
+        z = np.asarray(z, dtype=float)
+        qp = self._qp_of(lin.separation, lin.n_obstacles)
+        if z.size != NX + qp.nz:
+            raise ValueError(f"cost_of: z has {z.size} entries, the layout {NX + qp.nz}")
+        const = qp.fill(lin, self) - self._stage0_cost(lin.x_init, lin) + self._stage0_cost(z[:NX], lin)
+        zq = z[NX:]
+        return float(0.5 * np.vdot(qp.P_diag * zq, zq) + np.vdot(qp.q, zq) + const)
 
     def solve(self, t: float, state: QuadrotorState, ref: DesiredTrajectory,
               estimate: ObserverEstimate | None = None, quadruped_traj: PredictedTrajectory | None = None,
               p_d: np.ndarray | None = None, obstacles: Sequence[Obstacle] = (),
               formation: bool = True) -> MpcResult:
         prm, N = self.params, self.N
-        p_d = np.zeros(3) if p_d is None else np.asarray(p_d, dtype=float)
-        q_norm = np.linalg.norm(np.asarray(state.quat_wxyz, dtype=float))
-        if not (np.isfinite(t) and _finite(state.p_world, state.v_world, state.quat_wxyz) and q_norm > 0.5):
+        p_d = _ZERO3 if p_d is None else np.asarray(p_d, dtype=float)
+        quat = np.asarray(state.quat_wxyz, dtype=float)
+        if not (math.isfinite(t) and _finite(state.p_world, state.v_world, quat) and np.vdot(quat, quat) > 0.25):
             return self._fail(t, state, "invalid_input:state")
         if ref.horizon != N or abs(ref.dt - prm.dt_s) > 1e-9 or not ref.is_finite():
             return self._fail(t, state, "invalid_input:reference")
@@ -635,38 +749,38 @@ class QuadrotorMpc:
             return self._fail(t, state, "invalid_input:p_d")
         lin = self.linearise(state, ref, estimate, quadruped_traj, p_d, obstacles, formation)
         self.last_problem = lin
-        # values straight into the preallocated q, l, u and CSC data (constant parts set once)
-        q, lo, hi, Ax = self._q, self._lo, self._hi, self._Ax
-        const = self._fill_vectors(lin, q, lo, hi)
-        self._constraint_values(lin, Ax)
+        qp = self._qp_of(lin.separation, lin.n_obstacles)
+        # values straight into the layout's preallocated q, l, u and CSC data
+        const = qp.fill(lin, self)
+        q, lo, hi, Ax = qp.q, qp.lo, qp.hi, qp.Ax
         if not (_finite(q, Ax, lo, hi) and (lo <= hi).all()):
             return self._fail(t, state, "invalid_input:qp_data")
-        if self._solver is None:
-            self._solver = osqp.OSQP()
-            A = self._A_pattern.copy()
+        self.last_qp_size = (qp.nz, qp.nc)
+        if qp.solver is None:
+            qp.solver = osqp.OSQP()
+            A = qp.A_pattern.copy()
             A.data = Ax.copy()
-            self._solver.setup(self._P, q.copy(), A, lo.copy(), hi.copy(), verbose=False, warm_starting=True,
-                               polishing=False, max_iter=prm.max_iter, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel,
-                               check_termination=10, check_dualgap=False, scaling=_OSQP_SCALING,
-                               adaptive_rho=True)
-            self._Ax_sent = Ax.copy()
+            qp.solver.setup(qp.P, q.copy(), A, lo.copy(), hi.copy(), verbose=False, warm_starting=True,
+                            polishing=False, max_iter=prm.max_iter, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel,
+                            check_termination=_OSQP_CHECK_EVERY, check_dualgap=False, scaling=_OSQP_SCALING,
+                            adaptive_rho=True, adaptive_rho_interval=_OSQP_RHO_INTERVAL,
+                            adaptive_rho_tolerance=_OSQP_RHO_TOLERANCE)
+            qp.Ax_sent = Ax.copy()
+        elif np.array_equal(Ax, qp.Ax_sent):
+            # same matrix (e.g. hovering): skip OSQP's re-scaling and refactorisation
+            qp.solver.update(q=q, l=lo, u=hi)
         else:
-            if np.array_equal(Ax, self._Ax_sent):
-                # same matrix (e.g. hovering): skip OSQP's re-scaling and refactorisation
-                self._solver.update(q=q, l=lo, u=hi)
-            else:
-                self._solver.update(q=q, l=lo, u=hi, Ax=Ax)
-                self._Ax_sent[:] = Ax
-            if self._z_prev is not None:
-                # warm start from the previous solution, moved along the horizon by the time
-                # the reference advanced (fewer iterations than the unshifted one)
-                shift = (ref.t0 - self._z_prev_t0) / prm.dt_s
-                if 0.0 < shift < N:
-                    self._solver.warm_start(x=_shifted(self._z_prev, self._shift_z, shift),
-                                            y=_shifted(self._y_prev, self._shift_y, shift))
-                else:
-                    self._solver.warm_start(x=self._z_prev, y=self._y_prev)
-        res = self._solver.solve(raise_error=False)
+            qp.solver.update(q=q, l=lo, u=hi, Ax=Ax)
+            qp.Ax_sent[:] = Ax
+        self._solver = qp.solver
+        if self._z_prev is not None:
+            # warm start from the previous solution, moved along the horizon by the time the
+            # reference advanced (fewer iterations than the unshifted one)
+            shift = (ref.t0 - self._z_prev_t0) / prm.dt_s
+            if not 0.0 < shift < N:
+                shift = 0.0
+            qp.solver.warm_start(x=qp.shift_z(self._z_prev, shift), y=qp.shift_y(self._y_prev, shift))
+        res = qp.solver.solve(raise_error=False)
         info = res.info
         sv = int(info.status_val)
         good = sv == _SOLVED or (prm.accept_inaccurate and sv == _SOLVED_INACCURATE)
@@ -675,20 +789,32 @@ class QuadrotorMpc:
             return self._fail(t, state, str(info.status), int(info.iter))
         z = np.asarray(res.x, dtype=float)
         y = np.asarray(res.y, dtype=float)
-        if z.shape != (self.nz,) or not _finite(z, y):
+        if z.shape != (qp.nz,) or not _finite(z, y):
             self._z_prev = self._y_prev = None
             return self._fail(t, state, "nonfinite_solution", int(info.iter))
-        self._z_prev, self._y_prev = z.copy(), y.copy()
+        self._z_prev = np.zeros(self._shift_z_full.k.size)
+        self._z_prev[qp.z_full] = z
+        self._y_prev = np.zeros(self._shift_y_full.k.size)
+        self._y_prev[qp.y_full] = y
         self._z_prev_t0 = ref.t0
-        nx, nu = self.nx, self.nu
-        X = z[:nx].reshape(N + 1, NX)
-        U = z[nx:nx + nu].reshape(N, NU) + np.column_stack([ref.thrust_accel[:N], ref.omega[:N]])  # (3b), (3c)
-        u0 = np.clip(U[0], self.u_min, self.u_max)
+        nx, nu = qp.nx, qp.nu
+        X = np.empty((N + 1, NX))
+        X[0] = lin.x_init
+        X[1:] = z[:nx].reshape(N, NX)
+        U = np.empty((N, NU))                                       # (3b), (3c): u^qd + du
+        U[:, 0] = ref.thrust_accel[:N]
+        U[:, 1:] = ref.omega[:N]
+        U += z[nx:nx + nu].reshape(N, NU)
+        u0 = np.minimum(np.maximum(U[0], self.u_min), self.u_max)
         predicted = PredictedTrajectory(ref.t0, ref.dt, X[:, 0:3].copy(), X[:, 3:6] + ref.v)
-        cost = float(0.5 * ((self._P_diag * z) @ z) + q @ z + const)
+        # (10a) with the slacks clipped at 0: OSQP leaves them up to its tolerance below 0
+        # (~1e-5), which the linear penalty (1e3 per m) would count as a cost below the optimum
+        zc = z.copy()
+        np.maximum(zc[nx + nu:], 0.0, out=zc[nx + nu:])
+        cost = float(0.5 * np.vdot(qp.P_diag * zc, zc) + np.vdot(q, zc) + const)
         result = MpcResult(True, str(info.status), QuadrotorCommand(t, float(u0[0]), u0[1:].copy()),
                            predicted, cost, int(info.iter), U, X,
-                           float(max(0.0, z[nx + nu:].max())) if self.ns else 0.0)
+                           max(0.0, float(_MAX(z[nx + nu:]))) if qp.ns else 0.0)
         self._last_good = result
         self._last_good_t0 = ref.t0
         return result

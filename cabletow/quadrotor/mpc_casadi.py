@@ -27,15 +27,27 @@ _INF = 1e19  # IPOPT's nlp_upper_bound_inf default is 1e19
 
 
 class CasadiQuadrotorMpc:
-    """Problem (10) with the same weights as a :class:`QuadrotorMpc` (built once, parametric)."""
+    """Problem (10) with the same weights as a :class:`QuadrotorMpc` (parametric IPOPT).
+
+    Like the OSQP problem it carries the rows of (10c) only when the quadruped's trajectory is
+    known and of (10d) only for the obstacles present: one solver per such layout, built on
+    first use, so both sides solve the same-size problem."""
 
     def __init__(self, params: QuadrotorMpcParams | None = None, ipopt_tol: float = 1e-9) -> None:
-        self.params = prm = params or QuadrotorMpcParams()
-        N, M = prm.horizon, prm.max_obstacles
-        self.N, self.M = N, M
+        self.params = params or QuadrotorMpcParams()
+        self.ipopt_tol = ipopt_tol
+        self.N = self.params.horizon
+        self._solvers: dict[tuple[bool, int], tuple[object, int, int]] = {}
+
+    def _solver(self, separation: bool, n_obs: int) -> tuple[object, int, int]:
+        """(IPOPT solver, number of variables, number of constraints) of one layout."""
+        key = (separation, n_obs)
+        if key in self._solvers:
+            return self._solvers[key]
+        prm, N, M = self.params, self.N, n_obs
         X = ca.SX.sym("X", NX, N + 1)
         U = ca.SX.sym("U", NU, N)
-        Ssep = ca.SX.sym("Ssep", N)
+        Ssep = ca.SX.sym("Ssep", N if separation else 0)
         Sobs = ca.SX.sym("Sobs", N * M)
         Ad = ca.SX.sym("Ad", NX * NX, N)  # column-major reshape per knot
         Bd = ca.SX.sym("Bd", NX * NU, N)
@@ -43,7 +55,7 @@ class CasadiQuadrotorMpc:
         x0 = ca.SX.sym("x0", NX)
         pref = ca.SX.sym("pref", 3, N + 1)
         ftgt = ca.SX.sym("ftgt", 3, N)
-        sepn = ca.SX.sym("sepn", 3, N)
+        sepn = ca.SX.sym("sepn", 3, N if separation else 0)
         obsn = ca.SX.sym("obsn", 3, N * M)
         wp = ca.DM(prm.w_pos)
         wv = ca.DM(prm.w_vel)
@@ -64,8 +76,9 @@ class CasadiQuadrotorMpc:
                 g.append(X[:, k + 1] - (ca.mtimes(A_k, X[:, k]) + ca.mtimes(B_k, U[:, k]) + cd[:, k]))  # (10b)
         S = ca.vertcat(Ssep, Sobs)
         J += prm.slack_weight_lin * ca.sum1(S) + prm.slack_weight_quad * ca.dot(S, S)
-        for k in range(1, N + 1):
-            g.append(ca.dot(sepn[:, k - 1], X[0:3, k]) + Ssep[k - 1])         # (10c)
+        if separation:
+            for k in range(1, N + 1):
+                g.append(ca.dot(sepn[:, k - 1], X[0:3, k]) + Ssep[k - 1])     # (10c)
         for k in range(1, N + 1):
             for m in range(M):
                 j = (k - 1) * M + m
@@ -74,36 +87,41 @@ class CasadiQuadrotorMpc:
         par = ca.vertcat(ca.vec(Ad), ca.vec(Bd), ca.vec(cd), x0, ca.vec(pref), ca.vec(ftgt), ca.vec(sepn),
                          ca.vec(obsn))
         nlp = {"x": z, "f": J, "g": ca.vertcat(*g), "p": par}
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": ipopt_tol,
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": self.ipopt_tol,
                 "ipopt.hessian_constant": "yes", "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes"}
-        self.solver = ca.nlpsol("quadrotor_mpc_ref", "ipopt", nlp, opts)
-        self.nz = int(z.shape[0])
-        self.ng = int(ca.vertcat(*g).shape[0])
+        entry = (ca.nlpsol(f"quadrotor_mpc_ref_{int(separation)}_{M}", "ipopt", nlp, opts),
+                 int(z.shape[0]), int(ca.vertcat(*g).shape[0]))
+        self._solvers[key] = entry
+        return entry
 
     def solve(self, lin: LinearisedProblem) -> tuple[bool, float, np.ndarray]:
-        """Solve one instance; returns (success, cost (10a) incl. constants, z in OSQP's stacking)."""
-        N, M = self.N, self.M
+        """Solve one instance; returns (success, cost (10a) incl. constants, z: X, U, then the
+        slacks of the rows present)."""
+        N, M = self.N, lin.n_obstacles
+        solver, nz, ng = self._solver(lin.separation, M)
         Adv = np.stack([lin.Ad[k].ravel(order="F") for k in range(N)], axis=1)
         Bdv = np.stack([lin.Bd[k].ravel(order="F") for k in range(N)], axis=1)
+        sep_n = lin.sep_n if lin.separation else np.zeros((0, 3))
         par = np.concatenate([Adv.ravel(order="F"), Bdv.ravel(order="F"), lin.cd.T.ravel(order="F"), lin.x_init,
                               lin.p_ref.T.ravel(order="F"), lin.form_target.T.ravel(order="F"),
-                              lin.sep_n.T.ravel(order="F"), lin.obs_n.reshape(N * M, 3).T.ravel(order="F")])
+                              sep_n.T.ravel(order="F"), lin.obs_n[:, :M].reshape(N * M, 3).T.ravel(order="F")])
         nxv, nuv = NX * (N + 1), NU * N
-        lbx = np.full(self.nz, -_INF)
-        ubx = np.full(self.nz, _INF)
+        lbx = np.full(nz, -_INF)
+        ubx = np.full(nz, _INF)
         lbx[nxv:nxv + nuv] = lin.du_lo.ravel()        # (10e)
         ubx[nxv:nxv + nuv] = lin.du_hi.ravel()        # (10f)
         lbx[nxv + nuv:] = 0.0
-        lbg = np.zeros(self.ng)
-        ubg = np.zeros(self.ng)
+        lbg = np.zeros(ng)
+        ubg = np.zeros(ng)
         r = NX * (N + 1)
-        lbg[r:r + N] = np.maximum(lin.sep_rhs, -_INF)
-        ubg[r:r + N] = _INF
-        r += N
-        lbg[r:r + N * M] = np.maximum(lin.obs_rhs.ravel(), -_INF)
+        if lin.separation:
+            lbg[r:r + N] = np.maximum(lin.sep_rhs, -_INF)
+            ubg[r:r + N] = _INF
+            r += N
+        lbg[r:r + N * M] = np.maximum(lin.obs_rhs[:, :M].ravel(), -_INF)
         ubg[r:r + N * M] = _INF
-        sol = self.solver(x0=np.zeros(self.nz), p=par, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        ok = bool(self.solver.stats()["success"])
+        sol = solver(x0=np.zeros(nz), p=par, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        ok = bool(solver.stats()["success"])
         zc = np.asarray(sol["x"]).ravel()
         # CasADi stacks X column-major = knot after knot, like OSQP's z
         return ok, float(sol["f"]), zc
@@ -149,6 +167,7 @@ def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | Non
     prm = params or QuadrotorMpcParams()
     mpc = QuadrotorMpc(prm)
     ref_solver = CasadiQuadrotorMpc(prm)
+    ref_solver._solver(True, 1)   # the instances' layout: CasADi's symbolic setup is not a solve
     t_ours, t_ref, rel = [], [], []
     bench_mpc = QuadrotorMpc(prm)  # same instances, timed separately so the generator's solve is not timed twice
     for t, state, ref, traj, p_d, obs in _instances(mpc, n_instances):
@@ -163,7 +182,8 @@ def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | Non
             rel.append(abs(res.cost - cost_ref) / max(abs(cost_ref), 1e-9))
     p50, p99 = _pct(t_ours)
     r50, r99 = _pct(t_ref)
-    cond = {"horizon": prm.horizon, "dt_s": prm.dt_s, "n_vars": mpc.nz, "n_constraints": mpc.nc,
+    n_vars, n_constraints = bench_mpc.last_qp_size  # the QP OSQP solved (rows of empty slots left out)
+    cond = {"horizon": prm.horizon, "dt_s": prm.dt_s, "n_vars": n_vars, "n_constraints": n_constraints,
             "obstacle_slots": prm.max_obstacles, "instances": n_instances}
     return {
         "quadrotor_mpc.solve": {"p50": p50, "p99": p99, "unit": "ms", **cond,

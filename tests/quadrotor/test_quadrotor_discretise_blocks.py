@@ -79,37 +79,54 @@ def test_entries_outside_the_qp_pattern_are_zero(order):
         assert np.all(Ad[:, ~AD_PATTERN] == 0.0) and np.all(Bd[:, ~BD_PATTERN] == 0.0)
 
 
-def test_qp_matrix_equals_dense_assembly():
-    """Constraint matrix from the index maps equals the stacked dense (10b)-(10d) rows."""
+@pytest.mark.parametrize("with_others", [True, False])
+def test_qp_matrix_equals_dense_assembly(with_others):
+    """Constraint matrix and bounds from the index maps equal the stacked dense (10b)-(10d)
+    rows, x_0 = x_init condensed out; without a quadruped trajectory or obstacles their rows
+    are left out."""
     dut = QuadrotorMpc()
     for i, (t, s, ref, traj, p_d, obs) in enumerate(_instances(QuadrotorMpc(), 25)):
         if i in (0, 24):
+            if not with_others:
+                traj, obs = None, []
             assert dut.solve(t, s, ref, None, traj, p_d, obs).ok
             lin = dut.last_problem
-            A = dut._A_pattern.copy()
-            A.data = dut._constraint_values(lin)
+            A, lo, hi = dut.qp_matrices(lin)
             A = A.toarray()
-            n, m = dut.N, dut.M
-            iu0, is0 = dut.nx, dut.nx + dut.nu
+            n = dut.N
+            n_sep = n if with_others else 0
+            m = len(obs)
+            assert lin.separation == with_others and lin.n_obstacles == m
+            iu0 = NX * n
+            is0 = iu0 + NU * n
+            assert A.shape == (NX * n + NU * n + 2 * (n_sep + n * m), is0 + n_sep + n * m)
             want = np.zeros_like(A)
-            want[0:NX, 0:NX] = np.eye(NX)
-            for k in range(n):
-                r = NX + NX * k
-                want[r:r + NX, NX * (k + 1):NX * (k + 2)] = np.eye(NX)
-                want[r:r + NX, NX * k:NX * (k + 1)] = -lin.Ad[k]
-                want[r:r + NX, iu0 + NU * k:iu0 + NU * (k + 1)] = -lin.Bd[k]
-            r = NX + NX * n
+            want_b = np.zeros(A.shape[0])
+            for k in range(n):                       # Ad_k x_k + Bd_k du_k - x_{k+1} = -cd_k
+                r = NX * k
+                want[r:r + NX, NX * k:NX * (k + 1)] = -np.eye(NX)
+                if k > 0:
+                    want[r:r + NX, NX * (k - 1):NX * k] = lin.Ad[k]
+                want[r:r + NX, iu0 + NU * k:iu0 + NU * (k + 1)] = lin.Bd[k]
+                want_b[r:r + NX] = -lin.cd[k] - (lin.Ad[0] @ lin.x_init if k == 0 else 0.0)
+            r = NX * n
             want[r:r + NU * n, iu0:is0] = np.eye(NU * n)
+            np.testing.assert_array_equal(lo[r:r + NU * n], lin.du_lo.ravel())
+            np.testing.assert_array_equal(hi[r:r + NU * n], lin.du_hi.ravel())
             r += NU * n
-            for k in range(1, n + 1):
-                want[r + k - 1, NX * k:NX * k + 3] = lin.sep_n[k - 1]
-                want[r + k - 1, is0 + k - 1] = 1.0
-            r += n
-            for k in range(1, n + 1):
+            for k in range(n_sep):
+                want[r + k, NX * k:NX * k + 3] = lin.sep_n[k]
+                want[r + k, is0 + k] = 1.0
+            np.testing.assert_array_equal(lo[r:r + n_sep], lin.sep_rhs[:n_sep])
+            r += n_sep
+            for k in range(n):
                 for j in range(m):
-                    rr = r + (k - 1) * m + j
-                    want[rr, NX * k:NX * k + 3] = lin.obs_n[k - 1, j]
-                    want[rr, is0 + n + (k - 1) * m + j] = 1.0
+                    rr = r + k * m + j
+                    want[rr, NX * k:NX * k + 3] = lin.obs_n[k, j]
+                    want[rr, is0 + n_sep + k * m + j] = 1.0
+            np.testing.assert_array_equal(lo[r:r + n * m], lin.obs_rhs[:, :m].ravel())
             r += n * m
-            want[r:, is0:] = np.eye(dut.ns)
+            want[r:, is0:] = np.eye(n_sep + n * m)
             np.testing.assert_array_equal(A, want)
+            np.testing.assert_allclose(lo[:NX * n], want_b[:NX * n], rtol=0, atol=1e-15)
+            np.testing.assert_array_equal(hi[:NX * n], lo[:NX * n])

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cabletow.math.so3 import Exp, Log
-from cabletow.quadrotor.mpc import discretise, error_state
+from cabletow.math.so3 import Exp, Log, quat_to_rot, rot_to_quat
+from cabletow.quadrotor.mpc import attitude_error, discretise, error_state
 from cabletow.quadrotor.reference import flat_reference
 from tests.quadrotor.quadrotor_sim_helpers import make_state, step_plant
 
@@ -93,3 +93,21 @@ def test_wrong_sign_would_be_detected():
                             ref.omega[0], DT, substeps=400)
     true_dv = v1 - ref.v[1]
     assert np.linalg.norm(good[3:6] - true_dv) < 0.1 * np.linalg.norm(bad[3:6] - true_dv)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-7, 1e-3, 0.5, 2.0, np.pi - 2e-3, np.pi - 5e-4, np.pi])
+def test_attitude_error_equals_so3_log(angle):
+    """The float version of (3d) in error_state is Log(R_ref^T R(q)) of cabletow.math.so3, for
+    quaternions of any norm, near 0 and near pi (at pi the axis sign is arbitrary: compared
+    as rotations)."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        axis = rng.normal(size=3)
+        R_ref = Exp(rng.normal(size=3))
+        q = rot_to_quat(R_ref @ Exp(angle * axis / np.linalg.norm(axis))) * rng.uniform(0.5, 2.0)
+        want = Log(R_ref.T @ quat_to_rot(q))
+        got = np.array(attitude_error(q.tolist(), R_ref.tolist()))
+        if angle < np.pi:
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-11)
+        else:
+            np.testing.assert_allclose(Exp(got), Exp(want), rtol=0, atol=1e-11)
