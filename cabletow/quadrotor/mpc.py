@@ -676,7 +676,7 @@ class QuadrotorMpc:
         # (the reference may lie inside a keep-out zone, where its normal would be arbitrary)
         prev = self._last_good
         if prev is not None and prev.predicted is not None and ref.t0 - prev.predicted.t0 <= prm.max_shift_age_s:
-            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1, self._knot_dt)
+            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1, ref.t0 + self._knot_dt)
         else:
             lin_p = np.empty((N + 1, 3))
             lin_p[:] = x_init[0:3]
@@ -686,7 +686,7 @@ class QuadrotorMpc:
         sep_n = np.zeros((N, 3))
         sep_rhs = np.full(N, -_BIG)
         if qd_ok:
-            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1, self._knot_dt)
+            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1, ref.t0 + self._knot_dt)
             if formation:
                 form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
             d = lin_p[1:] - pq[1:]                                          # (10c), k = 1..N

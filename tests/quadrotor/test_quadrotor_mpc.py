@@ -171,3 +171,27 @@ def test_hover_command_levels():
     s = QuadrotorState(0.0, np.zeros(3), np.zeros(3), np.array([np.cos(ang / 2), np.sin(ang / 2), 0, 0]))
     u = dut.hover_command(0.0, s)
     assert u.body_rates[0] < 0 and u.thrust_accel > GRAVITY_M_S2
+
+
+@pytest.mark.parametrize("traj_dt", [0.05, 0.03])
+def test_formation_target_is_the_quadruped_trajectory_at_the_knot_times(traj_dt):
+    """(10a)'s formation target and (10c)'s trajectory are the quadruped's predicted positions
+    at t0 + k dt, also when its trajectory has another step than the MPC (the quadruped's
+    MPC runs at 0.03 s; that path once sampled it at k dt from time zero, and the quadrotor
+    trailed its formation point by 46 mm)."""
+    from cabletow.quadrotor.reference import sample_positions
+
+    prm = QuadrotorMpcParams()
+    mpc = QuadrotorMpc(prm)
+    N, dt = prm.horizon, prm.dt_s
+    t = 7.31
+    ts = t - 0.01 + traj_dt * np.arange(40)
+    v = np.array([0.3, 0.05, 0.0])
+    traj = PredictedTrajectory(t - 0.01, traj_dt, np.array([1.0, 0.0, 0.3]) + np.outer(ts - ts[0], v),
+                               np.tile(v, (40, 1)))
+    p_d = np.array([1.5, 0.0, -1.45])
+    state = make_state(t, [-0.5, 0.0, 1.75], [0.3, 0.0, 0.0], np.eye(3))
+    ref, _ = formation_reference(traj, p_d, t, dt, N, state)
+    lin = mpc.linearise(state, ref, None, traj, p_d, [])
+    expected = sample_positions(traj, ref.t0 + dt * np.arange(N + 1))
+    np.testing.assert_allclose(lin.form_target, expected[:N] - p_d, atol=1e-9)
