@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-_SMALL_ANGLE_RAD = 1e-6
+SMALL_ANGLE_RAD = 1e-6
 """Below this rotation angle [rad] Taylor expansions replace the closed forms."""
-_NEAR_PI_RAD = 1e-3
+NEAR_PI_RAD = 1e-3
 """Within this distance of pi [rad] Log uses the symmetric-part formula."""
 
 
@@ -34,7 +34,7 @@ def Exp(w: np.ndarray) -> np.ndarray:
     th2 = float(w @ w)
     th = np.sqrt(th2)
     W = hat(w)
-    if th < _SMALL_ANGLE_RAD:
+    if th < SMALL_ANGLE_RAD:
         a = 1.0 - th2 / 6.0
         b = 0.5 - th2 / 24.0
     else:
@@ -50,10 +50,10 @@ def Log(R: np.ndarray) -> np.ndarray:
     c = min(1.0, max(-1.0, c))
     # atan2 of (sin, cos) is well conditioned at both ends, unlike arccos(c) near +-1
     th = float(np.arctan2(np.linalg.norm(vee(R)), c))
-    if th < _SMALL_ANGLE_RAD:
+    if th < SMALL_ANGLE_RAD:
         # R ~ I + [w]x: first-order with the second-order correction of sin(th)/th.
         return vee(R) * (1.0 + th * th / 6.0)
-    if np.pi - th < _NEAR_PI_RAD:
+    if np.pi - th < NEAR_PI_RAD:
         # R = I + 2 n n^T - ... near pi: recover the axis from the symmetric part
         # (R + R^T)/2 = cos(th) I + (1 - cos(th)) n n^T, sign from the antisymmetric part.
         S = 0.5 * (R + R.T) - c * np.eye(3)
@@ -74,7 +74,7 @@ def right_jacobian(w: np.ndarray) -> np.ndarray:
     th2 = float(w @ w)
     th = np.sqrt(th2)
     W = hat(w)
-    if th < _SMALL_ANGLE_RAD:
+    if th < SMALL_ANGLE_RAD:
         return np.eye(3) - 0.5 * W + (W @ W) / 6.0
     return (
         np.eye(3)
@@ -137,7 +137,7 @@ def Exp_batch(w: np.ndarray) -> np.ndarray:
     w = np.asarray(w, dtype=float).reshape(-1, 3)
     th2 = np.einsum("ij,ij->i", w, w)
     th = np.sqrt(th2)
-    small = th < _SMALL_ANGLE_RAD
+    small = th < SMALL_ANGLE_RAD
     ths = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))

@@ -73,7 +73,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from cabletow.math.so3 import Log, quat_to_rot
+from cabletow.math.so3 import NEAR_PI_RAD, SMALL_ANGLE_RAD, Log, quat_to_rot
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
 from cabletow.quadrotor.observer import ObserverEstimate
 from cabletow.quadrotor.reference import DesiredTrajectory, input_bounds, sample_positions
@@ -89,8 +89,6 @@ _ZERO3 = np.zeros(3)
 # wrappers first, which on arrays of a few dozen entries cost more than the arithmetic
 _SUM, _MIN, _MAX = np.add.reduce, np.minimum.reduce, np.maximum.reduce
 _ZERO3.flags.writeable = False
-_SMALL_ANGLE_RAD = 1e-6  # as cabletow.math.so3
-_NEAR_PI_RAD = 1e-3      # as cabletow.math.so3
 
 
 def _block_pattern(nonzero: dict[tuple[int, int], str], ncols: int) -> np.ndarray:
@@ -320,14 +318,14 @@ def discretise(ref: DesiredTrajectory, tau_1: np.ndarray, tau_2_term: np.ndarray
     # Exp(W dt): alpha = dt sin(th)/th, beta = dt^2 (1 - cos th)/th^2, th = |omega| dt
     th2 = _SUM(w * w, axis=1) * (dt * dt)
     th = np.sqrt(th2)
-    if _MIN(th) >= _SMALL_ANGLE_RAD:
+    if _MIN(th) >= SMALL_ANGLE_RAD:
         sa = np.sin(th) / th
         sb = (1.0 - np.cos(th)) / th2
-    elif _MAX(th) < _SMALL_ANGLE_RAD:
+    elif _MAX(th) < SMALL_ANGLE_RAD:
         sa = 1.0 - th2 / 6.0
         sb = 0.5 - th2 / 24.0
     else:
-        small = th < _SMALL_ANGLE_RAD
+        small = th < SMALL_ANGLE_RAD
         ths = np.where(small, 1.0, th)
         sa = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
         sb = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
@@ -377,10 +375,10 @@ def attitude_error(q_wxyz: Sequence[float], R_ref: Sequence[Sequence[float]]) ->
     vx, vy, vz = 0.5 * (E[2][1] - E[1][2]), 0.5 * (E[0][2] - E[2][0]), 0.5 * (E[1][0] - E[0][1])
     c = min(1.0, max(-1.0, 0.5 * (E[0][0] + E[1][1] + E[2][2] - 1.0)))
     th = math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), c)
-    if math.pi - th < _NEAR_PI_RAD:
+    if math.pi - th < NEAR_PI_RAD:
         wx, wy, wz = Log(np.array(E))
         return float(wx), float(wy), float(wz)
-    f = 1.0 + th * th / 6.0 if th < _SMALL_ANGLE_RAD else th / math.sin(th)
+    f = 1.0 + th * th / 6.0 if th < SMALL_ANGLE_RAD else th / math.sin(th)
     return vx * f, vy * f, vz * f
 
 
