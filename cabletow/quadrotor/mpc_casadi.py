@@ -163,18 +163,24 @@ def _pct(x: list[float]) -> tuple[float, float]:
 
 def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | None = None) -> dict[str, dict]:
     """Times OSQP (linearise + update + solve, warm-started, closed loop) vs IPOPT on the same
-    instances; returns {"quadrotor_mpc.solve": ..., "ratio.quadrotor_mpc_vs_casadi_ipopt": ...}."""
+    instances, each solver in its own pass; returns {"quadrotor_mpc.solve": ..., "ratio.quadrotor_mpc_vs_casadi_ipopt": ...}."""
     prm = params or QuadrotorMpcParams()
     mpc = QuadrotorMpc(prm)
     ref_solver = CasadiQuadrotorMpc(prm)
     ref_solver._solver(True, 1)   # the instances' layout: CasADi's symbolic setup is not a solve
-    t_ours, t_ref, rel = [], [], []
-    bench_mpc = QuadrotorMpc(prm)  # same instances, timed separately so the generator's solve is not timed twice
-    for t, state, ref, traj, p_d, obs in _instances(mpc, n_instances):
+    instances = list(_instances(mpc, n_instances))  # the generator's own MPC closes the loop
+    # Each solver is timed in a pass of its own over the same instances, as each runs in a
+    # process of its own: solved alternately, IPOPT's working set evicted OSQP's from the caches
+    # between solves (ours read 0.81 ms p50 that way against 0.50 ms alone on a quiet machine).
+    bench_mpc = QuadrotorMpc(prm)  # a second instance, so the generator's solves are not timed
+    t_ours, solved = [], []
+    for t, state, ref, traj, p_d, obs in instances:
         t1 = time.perf_counter()
         res = bench_mpc.solve(t, state, ref, None, traj, p_d, obs)
         t_ours.append((time.perf_counter() - t1) * 1e3)
-        lin = bench_mpc.last_problem
+        solved.append((res, bench_mpc.last_problem))
+    t_ref, rel = [], []
+    for res, lin in solved:
         t1 = time.perf_counter()
         ok, cost_ref, _ = ref_solver.solve(lin)
         t_ref.append((time.perf_counter() - t1) * 1e3)
