@@ -33,7 +33,7 @@ from cabletow.types import BaseState
 
 LOW_STATE, ODOM, CLOUD = "LOW_STATE", "QUADRUPED_ODOM", "QUADRUPED_CLOUD"
 BASE_STATE, OBSTACLES = "BASE_STATE", "OBSTACLES"
-QUADROTOR_TRAJECTORY = "QUADROTOR_TRAJECTORY"
+QUADROTOR_TRAJECTORY, OWN_TRAJECTORY = "QUADROTOR_TRAJECTORY", "QUADRUPED_TRAJECTORY"
 
 
 def _state_msg(base: BaseState) -> msgs.base_state_t:
@@ -56,6 +56,12 @@ class QuadrupedEstimatorNodeParams:
     """Cloud points this close to the quadrotor are the quadrotor, not an obstacle [m]."""
     other_robot_max_age_s: float = 0.5
     """An older quadrotor trajectory is not used to mask the cloud [s]."""
+    prior_max_age_s: float = 0.2
+    """A restarted estimator starts from the quadruped's own predicted CoM trajectory if it is
+    at most this old [s] (else from ``estimator.initial_xy_m`` at rest)."""
+    prior_xy_std_m: float = 0.05
+    """Std of that start position [m]: the CoM is a few cm from the trunk origin, and the
+    prediction is not the state."""
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     contact_forces: MomentumObserverParams = field(default_factory=MomentumObserverParams)
     obstacle_map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
@@ -74,6 +80,7 @@ class QuadrupedEstimatorNode(Node):
             Input(ODOM, params.odom_max_age_s, history=True),
             Input(CLOUD, params.cloud_max_age_s, history=True),
             Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s),
+            Input(OWN_TRAJECTORY, params.prior_max_age_s),
         )
         self.estimator = QuadrupedEstimator(params.estimator)
         self.contact_forces = MomentumContactObserver(params.contact_forces, self.estimator.kin)
@@ -83,6 +90,7 @@ class QuadrupedEstimatorNode(Node):
         self.n_odom_fused = 0
         self.n_clouds = 0
         self.n_extrapolated = 0
+        self.n_priors = 0
         self._low_state_utime: int | None = None
 
     def step(self, t: float, inbox: Inbox) -> Outputs:
@@ -94,6 +102,12 @@ class QuadrupedEstimatorNode(Node):
             return self._extrapolated(t)
         self._low_state_utime = ls_msg.utime
         ls = codec.low_state_from_msg(ls_msg)
+        own = inbox.get(OWN_TRAJECTORY)
+        if self.estimator.t_prev is None and own is not None and own.n > 0:
+            # a restart mid-run: start where the robot's own MPC predicted it to be
+            p, v = codec.trajectory_from_msg(own).at(ls.t)
+            if self.estimator.set_prior(p[:2], v, self.params.prior_xy_std_m):
+                self.n_priors += 1
         base = self.estimator.update_low_state(ls)
         if not self.estimator.last_ok:
             self.fallback = "rejected_low_state"
@@ -138,4 +152,5 @@ class QuadrupedEstimatorNode(Node):
         return {"odom_fused": float(self.n_odom_fused), "clouds": float(self.n_clouds),
                 "rejected_samples": float(self.estimator.n_rejected),
                 "extrapolated_samples": float(self.n_extrapolated),
+                "started_from_prediction": float(self.n_priors),
                 "ground_z_m": float(self.estimator.ground_z_m)}

@@ -153,6 +153,7 @@ class QuadrupedEstimator:
         self.n_odom = 0
         self.last_ok = True
         self._last: BaseState | None = None
+        self._prior: tuple[np.ndarray, np.ndarray, float] | None = None   # see set_prior
         # Constant measurement matrix: [p_rel (12); v (3, fused); foot z (4)].
         h = np.zeros((N_Z, self.N_X))
         for i in range(4):
@@ -173,20 +174,38 @@ class QuadrupedEstimator:
         self._noise: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, tuple[float, ...]]] = {}
 
     # ------------------------------------------------------------------ helpers
+    def set_prior(self, xy_world: np.ndarray, v_world: np.ndarray, xy_std_m: float) -> bool:
+        """Start from this base x, y [m] (std ``xy_std_m``) and velocity [m/s], world, instead
+        of ``initial_xy_m`` at rest: a restarted estimator on a walking robot, seeded from the
+        robot's own predicted trajectory, would otherwise publish the start-up position and
+        zero velocity until odometry arrives (the MPC sprinted back to it and the A1 fell).
+        Only before the first sample; returns True if taken."""
+        xy = np.asarray(xy_world, dtype=float).reshape(-1)[:2]
+        v = np.asarray(v_world, dtype=float).reshape(3)
+        if self.t_prev is not None or not (np.all(np.isfinite(xy)) and np.all(np.isfinite(v))
+                                           and math.isfinite(xy_std_m) and xy_std_m > 0.0):
+            return False
+        self._prior = (xy.copy(), v.copy(), float(xy_std_m))
+        return True
+
     def _initialise(self, rot: np.ndarray, r_body: np.ndarray) -> None:
         p = self.params
         r_world = r_body @ rot.T
         z = self.ground_z_m + a1.FOOT_RADIUS_M - float(np.mean(r_world[:, 2]))
-        base = np.array([p.initial_xy_m[0], p.initial_xy_m[1], z])
+        if self._prior is None:
+            xy, v, xy_std = np.asarray(p.initial_xy_m, dtype=float), np.zeros(3), p.initial_xy_std_m
+        else:
+            xy, v, xy_std = self._prior
+        base = np.array([xy[0], xy[1], z])
         x = np.empty(self.N_X)
         x[0:3] = base
-        x[3:6] = 0.0
+        x[3:6] = v
         x[6:] = (base + r_world).ravel()
         self.x = x
         var = np.full(self.N_X, 0.05**2)
-        var[0:2] = p.initial_xy_std_m**2
+        var[0:2] = xy_std**2
         var[3:6] = 0.1**2
-        var[6:] = np.tile([p.initial_xy_std_m**2, p.initial_xy_std_m**2, 0.05**2], 4)
+        var[6:] = np.tile([xy_std**2, xy_std**2, 0.05**2], 4)
         self.P = np.diag(var)
 
     def _detect_contact(self, foot_force: list[float], foot_z: list[float]) -> None:

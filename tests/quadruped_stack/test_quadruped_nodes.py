@@ -260,3 +260,32 @@ def test_estimator_publishes_the_feet_forces_of_a_standing_robot():
     assert np.all(forces[:, 2] > 0.1 * weight / 4) and np.abs(forces[:, :2]).max() < 0.1 * weight
     bridged = node.step(plant.time + 0.002, Inbox({"LOW_STATE": codec.low_state_to_msg(plant.low_state())}, {}))
     np.testing.assert_array_equal(bridged["BASE_STATE"].foot_force, out["BASE_STATE"].foot_force)
+
+
+def test_restarted_estimator_starts_from_the_robots_own_prediction():
+    """An estimator (re)started mid-run, with the quadruped's own predicted trajectory on the
+    bus, publishes its first state there, moving, not at its start-up position at rest (the
+    MPC used to sprint back to the start-up position and the A1 fell)."""
+    from cabletow.sim import plant as P
+    from cabletow.types import PredictedTrajectory
+
+    plant = P.Plant(P.PlantParams(), seed=0)
+    plant.step(2)
+    ls = codec.low_state_to_msg(plant.low_state())
+    t = plant.time
+    n = 11
+    ts = t + 0.03 * np.arange(n) - 0.01
+    p = np.c_[2.5 + 0.3 * (ts - t), np.full(n, 0.4), np.full(n, 0.3)]
+    traj = codec.trajectory_to_msg(PredictedTrajectory(float(ts[0]), 0.03, p, np.tile([0.3, 0.0, 0.0], (n, 1))), 0)
+    node = build("quadruped_estimator")
+    out = node.step(t, Inbox({"LOW_STATE": ls, "QUADRUPED_TRAJECTORY": traj}, {}))
+    first = out["BASE_STATE"]
+    assert np.allclose(first.p[:2], [2.5, 0.4], atol=0.05), first.p
+    assert first.v[0] > 0.15, first.v
+    assert node.status_values()["started_from_prediction"] == 1.0
+    # without it (a cold start), the start-up position at rest, as before
+    cold = build("quadruped_estimator").step(t, Inbox({"LOW_STATE": ls}, {}))["BASE_STATE"]
+    assert np.allclose(cold.p[:2], [0.0, 0.0], atol=0.05) and abs(cold.v[0]) < 0.05
+    # a prediction that arrives later does not move a running estimator
+    node.step(t + 0.002, Inbox({"LOW_STATE": codec.low_state_to_msg(plant.low_state()), "QUADRUPED_TRAJECTORY": traj}, {}))
+    assert node.status_values()["started_from_prediction"] == 1.0
