@@ -382,16 +382,16 @@ def attitude_error(q_wxyz: Sequence[float], R_ref: Sequence[Sequence[float]]) ->
     return vx * f, vy * f, vz * f
 
 
-def _sample_knots(traj: PredictedTrajectory, t0: float, dt: float, n: int, ts: np.ndarray) -> np.ndarray:
-    """:func:`sample_positions` at ``ts`` = t0 + dt * arange(n); when ``traj`` has the same step
-    and starts no later than t0 the fractional position is the same at every knot, so the
-    interpolation is two slices (no fancy indexing), the knots past its end extrapolated with its
-    last velocity as there."""
+def _sample_knots(traj: PredictedTrajectory, t0: float, dt: float, n: int) -> np.ndarray:
+    """:func:`sample_positions` at the knot times t0 + dt * arange(n) [s]; when ``traj`` has
+    the same step and starts no later than t0 the fractional position is the same at every
+    knot, so the interpolation is two slices (no fancy indexing), the knots past its end
+    extrapolated with its last velocity as there."""
     P = traj.p_world
     s0 = (t0 - traj.t0) / traj.dt
     if not (isinstance(P, np.ndarray) and P.ndim == 2 and P.shape[0] >= 2 and abs(traj.dt - dt) <= 1e-12 * dt
             and s0 >= 0.0):
-        return sample_positions(traj, ts)
+        return sample_positions(traj, t0 + dt * np.arange(n))
     nP = P.shape[0]
     i0 = int(s0)
     a = s0 - i0
@@ -605,7 +605,6 @@ class QuadrotorMpc:
         self.M = prm.max_obstacles
         self.u_min, self.u_max = input_bounds(prm.model)
         N, M = self.N, self.M
-        self._knot_dt = prm.dt_s * np.arange(N + 1)
         _disc_constants(N, prm.dt_s, prm.discretisation_order)  # built here, not in the first solve
         # (10a) as weighted squares: P = 2 diag(w) (constant), q = -2 w target, const = w target^2
         w_state = np.tile(np.r_[prm.w_pos, prm.w_vel, prm.w_att], (N + 1, 1)).astype(float)
@@ -674,7 +673,7 @@ class QuadrotorMpc:
         # (the reference may lie inside a keep-out zone, where its normal would be arbitrary)
         prev = self._last_good
         if prev is not None and prev.predicted is not None and ref.t0 - prev.predicted.t0 <= prm.max_shift_age_s:
-            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1, ref.t0 + self._knot_dt)
+            lin_p = _sample_knots(prev.predicted, ref.t0, dt, N + 1)
         else:
             lin_p = np.empty((N + 1, 3))
             lin_p[:] = x_init[0:3]
@@ -684,7 +683,7 @@ class QuadrotorMpc:
         sep_n = np.zeros((N, 3))
         sep_rhs = np.full(N, -_BIG)
         if qd_ok:
-            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1, ref.t0 + self._knot_dt)
+            pq = _sample_knots(quadruped_traj, ref.t0, dt, N + 1)
             if formation:
                 form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
             d = lin_p[1:] - pq[1:]                                          # (10c), k = 1..N

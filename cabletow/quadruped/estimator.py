@@ -284,13 +284,10 @@ class QuadrupedEstimator:
         # foot positions r_i and omega x r_i + J_i dq_i, body axes
         rho = p.rolling_radius_m
         contact_offset = None if rho == 0.0 else [-rho * r20, -rho * r21, -rho * r22]  # R^T (0, 0, -rho)
-        if contact_offset is None:
-            r_body, v_body = self.kin.feet_in_body_motion(ql, dql, om)
-            rel = None
-        else:
-            # the contact point's velocity (at rest in stance) and its velocity relative to
-            # the foot centre, rel_i = w_i x d: the centre rolls at -R rel_i (world)
-            r_body, v_body, rel = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
+        # with the offset: the contact point's velocity (at rest in stance) and its velocity
+        # relative to the foot centre, rel_i = w_i x d: the centre rolls at -R rel_i (world)
+        r_body, v_body, *more = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
+        rel = more[0] if more else None
         r_world = [(r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
                     r20 * bx + r21 * by + r22 * bz) for bx, by, bz in r_body]
         if self.t_prev is None:

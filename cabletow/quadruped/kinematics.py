@@ -206,24 +206,20 @@ class A1Kinematics:
         pin.forwardKinematics(m, d, self._q_motion, self._v_motion)
         place, frame_vel = pin.updateFramePlacement, pin.getFrameVelocity
         rf = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        pos = []
-        vel = []
-        if point_offset is None:
-            for fid in self.foot_ids:  # only the 4 foot frames are placed
-                pos.append(place(m, d, fid).translation.tolist())
-                vel.append(frame_vel(m, d, fid, rf).linear.tolist())
-            return pos, vel
-        rel = []
-        ox, oy, oz = point_offset
-        for fid in self.foot_ids:
+        pos, vel, rel = [], [], []
+        for fid in self.foot_ids:  # only the 4 foot frames are placed
             pos.append(place(m, d, fid).translation.tolist())
             fv = frame_vel(m, d, fid, rf)
+            if point_offset is None:
+                vel.append(fv.linear.tolist())
+                continue
+            ox, oy, oz = point_offset
             vx, vy, vz = fv.linear.tolist()
             wx, wy, wz = fv.angular.tolist()
             rx, ry, rz = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
             vel.append([vx + rx, vy + ry, vz + rz])
             rel.append((rx, ry, rz))
-        return pos, vel, rel
+        return (pos, vel) if point_offset is None else (pos, vel, rel)
 
 
 _pin_order = operator.itemgetter(*a1.PIN_TO_UNITREE.tolist())   # a1.unitree_to_pin on a list
