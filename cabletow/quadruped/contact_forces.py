@@ -10,7 +10,12 @@ estimation, e.g. Bledt et al. 2018)
 
     r = K (p - p(0) - int_0^t (S^T tau + C^T v - g + r) ds)
 
-is a first-order filter of tau_ext with bandwidth K [1/s]. The cable pulls on the trunk, so a
+is a first-order filter of tau_ext with bandwidth K [1/s]. Sampled, it is stepped exactly,
+
+    r_k = a r_(k-1) + (1 - a) (Delta p / dt - (S^T tau + C^T v - g)),   a = exp(-K dt),
+
+stable at any dt (an explicit Euler step, a = 1 - K dt, diverges once dt > 2 / K: 2.5 ms at
+K = 800, one late sample's gap). The cable pulls on the trunk, so a
 leg's three rows of tau_ext hold only its own foot's contact force: r_leg_i = J_i^T f_i, with
 J_i the leg's (3, 3) block of the contact point's linear Jacobian. The contact point is the
 bottom of the foot sphere (one foot radius below its centre, world z), where the ground force
@@ -41,8 +46,9 @@ from cabletow.quadruped.kinematics import A1Kinematics, leg_velocity_columns
 
 @dataclass(frozen=True)
 class MomentumObserverParams:
-    gain_1_s: float = 400.0
-    """Residual bandwidth K [1/s]: the forces are tau_ext through 1/(1 + s/K)."""
+    gain_1_s: float = 800.0
+    """Residual bandwidth K [1/s]: the forces are tau_ext through 1/(1 + s/K) (at the A1's
+    2 ms samples, a = 0.20: each sample's force is 80 % new)."""
     dt_min_s: float = 1e-4
     """Lower clamp of the sample interval [s]."""
     dt_max_s: float = 0.02
@@ -69,8 +75,7 @@ class MomentumContactObserver:
     def reset(self) -> None:
         """Restart: the next sample sets p(0) and the forces restart from zero."""
         self._t_prev: float | None = None
-        self._p0 = np.zeros(self.model.nv)
-        self._integral = np.zeros(self.model.nv)
+        self._p_prev = np.zeros(self.model.nv)
         self._r = np.zeros(self.model.nv)
         self.forces_world = np.zeros((4, 3))
 
@@ -89,15 +94,18 @@ class MomentumContactObserver:
         dt = None if self._t_prev is None else t - self._t_prev
         if dt is None or dt <= 0.0 or dt > p.dt_max_s:
             # first sample, or a gap too long to integrate over: restart from here
-            self._p0, self._integral[:] = momentum, 0.0
+            self._p_prev = momentum
             self._r[:] = 0.0
             self._t_prev = float(t)
             self.forces_world = np.zeros((4, 3))
             return self.forces_world.copy()
         dt = max(dt, p.dt_min_s)
         coriolis = pin.computeCoriolisMatrix(m, d, q, v)
-        self._integral += (tau + v @ coriolis - gravity + self._r) * dt   # v C = C^T v
-        self._r = p.gain_1_s * (momentum - self._p0 - self._integral)
+        # tau_ext over the interval = Delta p / dt - (S^T tau + C^T v - g), through the lag
+        tau_ext = (momentum - self._p_prev) / dt - (tau + v @ coriolis - gravity)   # v C = C^T v
+        a = math.exp(-p.gain_1_s * dt)
+        self._r = a * self._r + (1.0 - a) * tau_ext
+        self._p_prev = momentum
         self._t_prev = float(t)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacements(m, d)

@@ -3,16 +3,21 @@
 Orientation and angular rate come straight from the IMU (quaternion body->world, gyro). The
 filter state, all in world axes, is
 
-    x = [p_base (3), v_base (3), p_foot_FR, p_foot_FL, p_foot_RR, p_foot_RL (3 each)]  (18,)
+    x = [p_base (3), v_base (3), p_foot_FR, p_foot_FL, p_foot_RR, p_foot_RL (3 each),
+         c (3)]                                                                      (21,)
 
 Process model (dt from the LowState stamps, clamped): the accelerometer's specific force,
 rotated to world, plus gravity drives v; feet are constant (random walk, small when in
 stance, huge in swing so a swinging foot's state simply follows the kinematics), except that a
-stance foot's centre rolls along with its calf about the contact point (``rolling_radius_m``).
+stance foot's centre rolls along with its calf about the contact point (``rolling_radius_m``)
+and creeps at c, the stance feet's common contact-point velocity (slow, Gauss-Markov). The
+rolling model is first order and its error depends on load and gait (towing a payload it left
+v 7 mm/s slow and p 8 mm behind while walking): c takes up what it misses, observable because
+the lidar odometry pins the position the creeping feet carry.
 Measurements every sample:
   * p_foot_i - p_base = R r_i(q)                     leg kinematics, pinocchio (12 rows)
-  * v_base = -R (omega x r_i + J_i(q) dq_i + w_i x d)  stance foot's contact point at rest
-                                                      (d: rolling_radius_m below the foot
+  * v_base - c = -R (omega x r_i + J_i(q) dq_i + w_i x d)  stance foot's contact point moves
+                                                      at c (d: rolling_radius_m below the foot
                                                       centre; 3 rows per leg; variance
                                                       inflated off contact)
   * p_foot_i,z = ground height + foot radius          (1 row per leg; inflated off contact)
@@ -109,13 +114,23 @@ class EstimatorParams:
     """Samples after a touchdown during which the foot's velocity is barely trusted [-]."""
     touchdown_inflation: float = 100.0
     """Variance multiplier of a settling foot's velocity measurement [-]."""
+    creep_std_m_s: float = 0.02
+    """Steady-state std of the stance feet's creep velocity c [m/s] (a first-order Gauss-Markov
+    process, mean 0; also its std at start-up, where c = 0)."""
+    creep_time_constant_s: float = 10.0
+    """Correlation time of c [s]: long against a stride, so the odometry and not the gait's
+    ripple sets c; finite, so a one-off correction (a slip) does not leave the feet creeping."""
 
 
 N_Z = 19
 """Rows of the per-sample measurement update (module docstring): the 12 kinematic foot
 positions, the 4 stance-foot velocity measurements fused into one of v_base (3), the 4 foot
 heights."""
-_ONES_X2 = np.ones(18 * 18)   # sum of an (18, 18) array as one dot (its finiteness check)
+N_X = 21
+"""States: p_base, v_base, the four feet, the creep velocity c (module docstring)."""
+C = slice(18, 21)
+"""Where c sits in the state."""
+_ONES_X2 = np.ones(N_X * N_X)   # sum of an (N_X, N_X) array as one dot (its finiteness check)
 
 
 class QuadrupedEstimator:
@@ -133,7 +148,7 @@ class QuadrupedEstimator:
     overhead dominated it; bench ``estimator.step``).
     """
 
-    N_X = 18
+    N_X = N_X
 
     def __init__(self, params: EstimatorParams = EstimatorParams(),
                  kinematics: A1Kinematics | None = None) -> None:
@@ -161,15 +176,18 @@ class QuadrupedEstimator:
             h[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = np.eye(3)
             h[15 + i, 8 + 3 * i] = 1.0
         h[12:15, 3:6] = np.eye(3)
+        h[12:15, C] = -np.eye(3)
         self.H = h
         self.HT = h.T.copy()
-        # F of the prediction, [[I, dt I, 0], [0, I, 0], [0, 0, I]]: its dt entries F[i, 3 + i]
-        # (flat 3, 22, 41) are set per sample
+        # F of the prediction: p += v dt, a stance foot += c dt, the rest identity. Its dt
+        # entries F[i, 3 + i] are set per sample, and F[foot_i, c] = dt for the stance feet
         self._f = np.eye(self.N_X)
         self._f_dt = self._f.reshape(-1)[3:3 * self.N_X:self.N_X + 1]
-        # (19, 19) work buffer of _legs_update: rows 0..17 P H^T, row 18 the innovation
-        self._work = np.empty((N_Z, N_Z))
-        # per contact set (4 bools): process-noise rates (18,) [x^2/s], measurement variances
+        self._f_creep = [self._f[6 + 3 * i:9 + 3 * i, C] for i in range(4)]   # (3, 3) views
+        self._f_key: tuple[tuple[bool, ...], float] | None = None
+        # (N_X + 1, 19) work buffer of _legs_update: rows 0..N_X-1 P H^T, the last the innovation
+        self._work = np.empty((self.N_X + 1, N_Z))
+        # per contact set (4 bools): process-noise rates (N_X,) [x^2/s], measurement variances
         # (19,) and the weights of the four velocity measurements in their fused mean
         self._noise: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, tuple[float, ...]]] = {}
 
@@ -200,12 +218,14 @@ class QuadrupedEstimator:
         x = np.empty(self.N_X)
         x[0:3] = base
         x[3:6] = v
-        x[6:] = (base + r_world).ravel()
+        x[6:18] = (base + r_world).ravel()
+        x[C] = 0.0
         self.x = x
         var = np.full(self.N_X, 0.05**2)
         var[0:2] = xy_std**2
         var[3:6] = 0.1**2
-        var[6:] = np.tile([xy_std**2, xy_std**2, 0.05**2], 4)
+        var[6:18] = np.tile([xy_std**2, xy_std**2, 0.05**2], 4)
+        var[C] = p.creep_std_m_s**2
         self.P = np.diag(var)
 
     def _detect_contact(self, foot_force: list[float], foot_z: list[float]) -> None:
@@ -232,7 +252,7 @@ class QuadrupedEstimator:
 
     def _noise_of(self, key: tuple[bool, ...]
                   ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
-        """(process-noise rates q (18,), measurement variances r (19,), velocity weights (4,))
+        """(process-noise rates q (N_X,), measurement variances r (19,), velocity weights (4,))
         for a contact set and its settled feet (``key``: 4 contact flags, then 4 settled
         flags): Q = q dt; stance feet: slip random walk and the nominal velocity/height
         variances (a velocity not yet settled: x touchdown_inflation), swing feet: the large
@@ -247,8 +267,9 @@ class QuadrupedEstimator:
             q = np.empty(self.N_X)
             q[0:3] = p.pos_process_std_m_sqrt_s**2
             q[3:6] = p.accel_noise_std_m_s2**2
-            q[6:] = np.repeat(np.where(contact, p.foot_stance_std_m_sqrt_s**2,
-                                       p.foot_swing_std_m_sqrt_s**2), 3)
+            q[6:18] = np.repeat(np.where(contact, p.foot_stance_std_m_sqrt_s**2,
+                                         p.foot_swing_std_m_sqrt_s**2), 3)
+            q[C] = 2.0 * p.creep_std_m_s**2 / p.creep_time_constant_s
             infl = np.where(contact, 1.0, p.swing_inflation)
             vel_infl = np.where(contact & ~settled, p.touchdown_inflation, infl)
             info = (1.0 / (vel_infl * p.kin_vel_std_m_s**2)).tolist()
@@ -310,17 +331,25 @@ class QuadrupedEstimator:
             p0, p1, p2, v0, v1, v2 = xs[0:6]
             xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
                        p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
-            if rel is not None:   # a stance foot's centre rolls along: x_foot -= R rel_i dt
-                for i, in_contact in enumerate(self._contact_key):
-                    if in_contact:
-                        j = 6 + 3 * i
-                        bx, by, bz = rel[i]
-                        xs[j:j + 3] = (xs[j] - (r00 * bx + r01 * by + r02 * bz) * dt,
-                                       xs[j + 1] - (r10 * bx + r11 * by + r12 * bz) * dt,
-                                       xs[j + 2] - (r20 * bx + r21 * by + r22 * bz) * dt)
-            # F P F^T + Q dt with F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]
+            # a stance foot's centre rolls along and creeps: x_foot += (c - R rel_i) dt
+            c0, c1, c2 = xs[18:21]
+            decay = math.exp(-dt / p.creep_time_constant_s)   # c decays to 0 (Gauss-Markov)
+            xs[18:21] = (c0 * decay, c1 * decay, c2 * decay)
+            for i, in_contact in enumerate(self._contact_key):
+                if in_contact:
+                    j = 6 + 3 * i
+                    bx, by, bz = rel[i] if rel is not None else (0.0, 0.0, 0.0)
+                    xs[j:j + 3] = (xs[j] + (c0 - (r00 * bx + r01 * by + r02 * bz)) * dt,
+                                   xs[j + 1] + (c1 - (r10 * bx + r11 * by + r12 * bz)) * dt,
+                                   xs[j + 2] + (c2 - (r20 * bx + r21 * by + r22 * bz)) * dt)
+            # F P F^T + Q dt with F: p += v dt, stance foot += c dt, c *= decay
             f = self._f
             self._f_dt[:] = dt
+            if self._f_key != (self._contact_key, dt):
+                self._f_key = (self._contact_key, dt)
+                for block, in_contact in zip(self._f_creep, self._contact_key):
+                    np.fill_diagonal(block, dt if in_contact else 0.0)
+                np.fill_diagonal(self._f[C, C], decay)
             P = (f @ P) @ f.T                         # a new C-contiguous array
             P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._noise_key)[0] * dt
             self.P = P
@@ -337,13 +366,14 @@ class QuadrupedEstimator:
         for i, (zx, zy, zz) in enumerate(r_world):   # p_foot_i - p_base = R r_i
             j = 6 + 3 * i
             innov += (zx - (xs[j] - px), zy - (xs[j + 1] - py), zz - (xs[j + 2] - pz))
-        # v_base = -R (omega x r_i + J_i dq_i), fused over the legs: -R sum_i w_i (...)
+        # v_base - c = -R (omega x r_i + J_i dq_i), fused over the legs: -R sum_i w_i (...)
         (ax, ay, az), (bx, by, bz), (cx, cy, cz), (dx, dy, dz) = v_body
         ux = w0 * ax + w1 * bx + w2 * cx + w3 * dx
         uy = w0 * ay + w1 * by + w2 * cy + w3 * dy
         uz = w0 * az + w1 * bz + w2 * cz + w3 * dz
-        innov += (-(r00 * ux + r01 * uy + r02 * uz) - xs[3], -(r10 * ux + r11 * uy + r12 * uz) - xs[4],
-                  -(r20 * ux + r21 * uy + r22 * uz) - xs[5])
+        innov += (-(r00 * ux + r01 * uy + r02 * uz) - (xs[3] - xs[18]),
+                  -(r10 * ux + r11 * uy + r12 * uz) - (xs[4] - xs[19]),
+                  -(r20 * ux + r21 * uy + r22 * uz) - (xs[5] - xs[20]))
         ground = self.ground_z_m + a1.FOOT_RADIUS_M   # p_foot_i,z = ground + foot radius
         innov += (ground - xs[8], ground - xs[11], ground - xs[14], ground - xs[17])
         xs = self._legs_update(P, xs, innov, r_var)
@@ -385,8 +415,8 @@ class QuadrupedEstimator:
             z = np.array(innov) + self.H @ self.x
             self._kf_update(self.H, self.HT, z, r_var)
             return self.x.tolist()
-        ww = _dtrsm(1.0, chol, b.T, lower=1, overwrite_b=1)   # [W | w], (19, 19) F-ordered
-        g = ww.T[:self.N_X] @ ww                               # [W^T W | W^T w], (18, 19)
+        ww = _dtrsm(1.0, chol, b.T, lower=1, overwrite_b=1)   # [W | w], (19, N_X + 1) F-ordered
+        g = ww.T[:self.N_X] @ ww                               # [W^T W | W^T w], (N_X, N_X + 1)
         p_new = P - g[:, :self.N_X]
         p_new = 0.5 * (p_new + p_new.T)
         x_arr = g[:, self.N_X] + xs

@@ -67,6 +67,48 @@ def test_constant_velocity_tracked():
     assert np.linalg.norm(est.p_world - p) < 0.02
 
 
+def _creeping_walk(params, creep, seconds=8.0, speed=(0.005, 0.0, 0.0)):
+    """All four feet in stance sliding at ``creep`` [m/s] (world) while the base moves at
+    ``speed``; lidar odometry of the true position at 10 Hz. Returns (v error, p error) of
+    the estimate averaged over the last 2 s."""
+    rng = np.random.default_rng(3)
+    speed, creep = np.asarray(speed), np.asarray(creep)
+    feet0 = R_STAND + np.array([0, 0, Z_STAND])
+    dut = QuadrupedEstimator(params)
+    q_prev = _ik(R_STAND, a1.STAND_JOINT_POSITIONS_RAD)
+    dv, dp = [], []
+    n = int(seconds / DT)
+    for k in range(n):
+        t = k * DT
+        p = np.array([0.0, 0.0, Z_STAND]) + speed * t
+        q = _ik(feet0 + creep * t - p, q_prev)
+        dq = (q - q_prev) / DT if k else np.zeros(12)
+        q_prev = q
+        ls = LowState(t=t, imu_accel=np.array([0, 0, G]) + rng.normal(0, 0.3, 3),
+                      imu_gyro=rng.normal(0, 0.005, 3), q=q + rng.normal(0, 0.001, 12),
+                      dq=dq + rng.normal(0, 0.05, 12), foot_force=np.full(4, 35.0))
+        est = dut.update_low_state(ls)
+        if k % 50 == 0:
+            dut.update_odometry(t, p + rng.normal(0, 0.01, 3))
+        if t >= seconds - 2.0:
+            dv.append(est.v_world - speed)
+            dp.append(est.p_world - p)
+    return np.mean(dv, axis=0), np.mean(dp, axis=0)
+
+
+def test_creeping_feet_do_not_bias_the_velocity():
+    """Stance feet that creep (a rolling-model error: their contact point is not at rest)
+    make the leg-odometry velocity read low by the creep; the creep state c, pinned by the
+    lidar odometry, takes it up. The same walk with c frozen keeps the bias."""
+    creep = np.array([0.01, 0.0, 0.0])   # 10 mm/s, like the sim's towing gait's bias
+    plain = dict(rolling_radius_m=0.0, initial_xy_std_m=0.01)
+    dv, dp = _creeping_walk(EstimatorParams(**plain), creep)
+    dv_frozen, dp_frozen = _creeping_walk(EstimatorParams(creep_std_m_s=1e-9, **plain), creep)
+    assert dv_frozen[0] < -0.006          # the test must be able to fail: the bias is there
+    assert abs(dv[0]) < 0.002 and abs(dp[0]) < 0.003
+    assert abs(dp_frozen[0]) > 2 * abs(dp[0])
+
+
 def test_odometry_pulls_drifted_position_back():
     # the estimate starts 0.3 m off (as after slipping feet) and is confident about it
     dut = QuadrupedEstimator(EstimatorParams(initial_xy_m=(0.3, -0.2), initial_xy_std_m=0.01))
@@ -182,18 +224,21 @@ def test_update_equals_the_dense_28_row_filter():
     """The fused 19-row Cholesky update is the module docstring's 28-row KF (12 kinematic,
     12 stance-velocity, 4 height rows, K = P H^T S^-1), up to rounding, on a trot-like
     sequence: two diagonal feet in swing, rotating trunk, moving joints. A foot's velocity
-    rows carry x touchdown_inflation for its first touchdown_settle_samples in contact."""
+    rows carry x touchdown_inflation for its first touchdown_settle_samples in contact. The
+    stance feet creep at c (state 18..20, Gauss-Markov), which the velocity rows see as -c."""
     from cabletow.quadruped.kinematics import quat_to_rot
 
     p = EstimatorParams(rolling_radius_m=0.0)   # the foot centre at rest, as written below
     dut = QuadrupedEstimator(p)
     rng = np.random.default_rng(6)
     q0 = a1.STAND_JOINT_POSITIONS_RAD
-    h = np.zeros((28, 18))
+    n_x = 21
+    h = np.zeros((28, n_x))
     for i in range(4):
         h[3 * i:3 * i + 3, 0:3] = -np.eye(3)
         h[3 * i:3 * i + 3, 6 + 3 * i:9 + 3 * i] = np.eye(3)
         h[12 + 3 * i:15 + 3 * i, 3:6] = np.eye(3)
+        h[12 + 3 * i:15 + 3 * i, 18:21] = -np.eye(3)
         h[24 + i, 8 + 3 * i] = 1.0
     n_checked = 0
     stance_samples = np.zeros(4, int)
@@ -217,10 +262,18 @@ def test_update_equals_the_dense_28_row_filter():
         x = x0.copy()
         x[0:3] += x0[3:6] * DT + 0.5 * a * DT * DT
         x[3:6] += a * DT
-        f = np.eye(18)
+        decay = np.exp(-DT / p.creep_time_constant_s)
+        for i in np.flatnonzero(c):   # the stance feet creep at c
+            x[6 + 3 * i:9 + 3 * i] += x0[18:21] * DT
+        x[18:21] *= decay
+        f = np.eye(n_x)
         f[0:3, 3:6] = DT * np.eye(3)
+        for i in np.flatnonzero(c):
+            f[6 + 3 * i:9 + 3 * i, 18:21] = DT * np.eye(3)
+        f[18:21, 18:21] = decay * np.eye(3)
         qrate = np.r_[np.full(3, p.pos_process_std_m_sqrt_s**2), np.full(3, p.accel_noise_std_m_s2**2),
-                      np.repeat(np.where(c, p.foot_stance_std_m_sqrt_s, p.foot_swing_std_m_sqrt_s)**2, 3)]
+                      np.repeat(np.where(c, p.foot_stance_std_m_sqrt_s, p.foot_swing_std_m_sqrt_s)**2, 3),
+                      np.full(3, 2.0 * p.creep_std_m_s**2 / p.creep_time_constant_s)]
         pm = f @ p0 @ f.T + np.diag(qrate * DT)
         infl = np.where(c, 1.0, p.swing_inflation)
         settling = c & (stance_samples <= p.touchdown_settle_samples)
