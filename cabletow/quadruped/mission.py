@@ -29,8 +29,14 @@ class TowMissionParams:
     payload_standoff_m: float = 1.2
     """Horizontal CoM-to-payload distance with the tether taut [m] (tether length 1.0 m plus
     the attachment's offset behind the CoM)."""
-    formation_tolerance_m: float = 0.35
-    """The quadrotor counts as formed up within this distance of p - p^d [m]."""
+    formation_tolerance_m: float = 0.05
+    """The quadrotor counts as formed up within this distance of p - p^d [m] (towing while
+    it still closes in puts its approach into the formation error: 0.3 m at 0.35)."""
+    formation_settled_tolerance_m: float = 0.35
+    """...or within this distance if its predicted trajectory has stopped closing in: it will
+    get no closer (e.g. sagging under the payload without its observer) [m]."""
+    formation_settled_motion_m: float = 0.02
+    """Settled: its predicted position moves less than this over its horizon [m]."""
     formation_timeout_s: float = 20.0
     """Tow anyway after waiting this long for the quadrotor [s]."""
     accel_m_s2: float = 0.25
@@ -170,9 +176,16 @@ class TowMission:
                 traj: PredictedTrajectory | None, p_d: np.ndarray | None) -> bool:
         if traj is None or p_d is None:
             return False
+        prm = self.params
         p_q, _ = traj.at(t)
         spot = np.array([p_com_xy[0], p_com_xy[1], p_com_z]) - np.asarray(p_d, float)
-        return bool(np.all(np.isfinite(p_q)) and np.linalg.norm(p_q - spot) <= self.params.formation_tolerance_m)
+        if not np.all(np.isfinite(p_q)):
+            return False
+        dist = float(np.linalg.norm(p_q - spot))
+        if dist <= prm.formation_tolerance_m:
+            return True
+        moving = float(np.linalg.norm(traj.p_world[-1] - p_q))
+        return dist <= prm.formation_settled_tolerance_m and moving < prm.formation_settled_motion_m
 
     def _hold(self, p_xy: np.ndarray) -> Reference:
         return Reference(np.asarray(p_xy, float).copy(), np.zeros(2), self.state)

@@ -38,6 +38,26 @@ def test_waits_for_the_formation_then_tows_at_the_commanded_speed_and_stops():
     assert np.allclose(com, [3.0 + m.params.payload_standoff_m, 0.0], atol=0.02)
 
 
+def test_tows_only_once_the_quadrotor_is_in_formation_or_as_close_as_it_gets():
+    """Within formation_tolerance_m: formed. A quadrotor further off but still closing in (its
+    predicted trajectory ends nearer the spot) is waited for; one that has settled short of
+    the spot (its prediction no longer moves: sagging under the load) is taken as formed."""
+    spot = np.array([-1.5, 0.0, 1.73])   # CoM (0, 0, 0.28) - p^d
+    p_d = np.array([1.5, 0, -1.45])
+
+    def state_after(traj):
+        m = TowMission(TowMissionParams(formation_timeout_s=100.0))
+        for k in range(10):
+            ref = m.update(0.03 * k, np.zeros(2), goal(), traj, p_d, 0.28)
+        return ref.state
+
+    closing_in = np.linspace(spot + [0.0, 0.2, 0.0], spot, 100)   # 0.2 m off, arriving
+    assert state_after(PredictedTrajectory(0.0, 1.0, closing_in, np.zeros((100, 3)))) == "form_up"
+    assert state_after(hovering_at(spot + [0.0, 0.2, 0.0])) == "tow"        # settled 0.2 m off
+    assert state_after(hovering_at(spot + [0.0, 0.0, -0.04])) == "tow"      # within tolerance
+    assert state_after(hovering_at(spot + [0.0, 0.5, 0.0])) == "form_up"    # settled, too far
+
+
 def test_reference_waits_for_a_robot_that_falls_behind():
     m = TowMission(TowMissionParams(formation_timeout_s=0.0))
     stuck = np.zeros(2)
