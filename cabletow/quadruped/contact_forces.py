@@ -73,7 +73,7 @@ class MomentumContactObserver:
         self.reset()
 
     def reset(self) -> None:
-        """Restart: the next sample sets p(0) and the forces restart from zero."""
+        """Restart: the next sample is the starting momentum; the forces restart from zero."""
         self._t_prev: float | None = None
         self._p_prev = np.zeros(self.model.nv)
         self._r = np.zeros(self.model.nv)
