@@ -138,7 +138,9 @@ class QuadrotorMpcNode(Node):
             Input(OBSERVER, params.observer_max_age_s, period_s=params.state_period_s),
             Input(QUADRUPED_TRAJECTORY, max(params.traj_max_age_s, 1.0), period_s=params.quadruped_period_s,
                   lag=True),
-            Input(OBSTACLES, params.obstacles_max_age_s),
+            # the estimator's map, from before this tick: whether this tick's had arrived
+            # when the step ran would differ between two lockstep runs
+            Input(OBSTACLES, params.obstacles_max_age_s, lag=True),
             Input(GOAL, 1e9),
         )
         self.mpc = QuadrotorMpc(params.mpc)

@@ -56,6 +56,10 @@ class QuadrupedEstimatorNodeParams:
     """Cloud points this close to the quadrotor are the quadrotor, not an obstacle [m]."""
     other_robot_max_age_s: float = 0.5
     """An older quadrotor trajectory is not used to mask the cloud [s]."""
+    other_robot_period_s: float = 0.01
+    """The quadrotor MPC's period [s]. Its trajectory is used one period late: in lockstep the
+    quadrotor's tick at this very step may still be solving, and a mask that depends on whether
+    it finished in time would make two runs differ."""
     prior_max_age_s: float = 0.2
     """A restarted estimator starts from the quadruped's own predicted CoM trajectory if it is
     at most this old [s] (else from ``estimator.initial_xy_m`` at rest)."""
@@ -79,8 +83,9 @@ class QuadrupedEstimatorNode(Node):
             Input(LOW_STATE, params.low_state_max_age_s, period_s=params.period_s),
             Input(ODOM, params.odom_max_age_s, history=True),
             Input(CLOUD, params.cloud_max_age_s, history=True),
-            Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s),
-            Input(OWN_TRAJECTORY, params.prior_max_age_s),
+            Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s, period_s=params.other_robot_period_s,
+                  delay_s=params.other_robot_period_s),
+            Input(OWN_TRAJECTORY, params.prior_max_age_s, lag=True),
         )
         self.estimator = QuadrupedEstimator(params.estimator)
         self.contact_forces = MomentumContactObserver(params.contact_forces, self.estimator.kin)
@@ -122,7 +127,9 @@ class QuadrupedEstimatorNode(Node):
         # the feet's ground reaction forces from the joint torques, at the fused state
         forces = self.contact_forces.update(base.t, *configuration(base), ls.tau_est)
         base = self._published = dataclasses.replace(base, foot_force_world=forces)
-        out: Outputs = {BASE_STATE: _state_msg(base)}
+        # OBSTACLES goes out before BASE_STATE: a node that waits for this tick's BASE_STATE
+        # (and every one downstream of it) then has the map of this tick too
+        out: Outputs = {}
         clouds = inbox.all(CLOUD)
         if clouds:
             cloud = clouds[-1]
@@ -135,6 +142,7 @@ class QuadrupedEstimatorNode(Node):
             obstacles = self.map.update(stamp, pts, np.asarray(cloud.origin, float))
             self.n_clouds += 1
             out[OBSTACLES] = codec.obstacles_to_msg(stamp, obstacles)
+        out[BASE_STATE] = _state_msg(base)
         return out
 
     def _extrapolated(self, t: float) -> Outputs:

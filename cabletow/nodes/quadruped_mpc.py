@@ -79,7 +79,9 @@ class QuadrupedMpcNode(Node):
             Input(BASE_STATE, params.state_max_age_s, period_s=params.state_period_s),
             Input(OBSERVER, params.observer_max_age_s, period_s=params.state_period_s),
             Input(QUADROTOR_TRAJECTORY, params.traj_max_age_s, period_s=params.quadrotor_period_s, lag=True),
-            Input(OBSTACLES, params.obstacles_max_age_s),
+            # the estimator's map, from before this tick: whether this tick's had arrived
+            # when the step ran would differ between two lockstep runs
+            Input(OBSTACLES, params.obstacles_max_age_s, lag=True),
             Input(GOAL, 1e9),
         )
         self.mpc = QuadrupedMpc(params.mpc)

@@ -364,8 +364,10 @@ class Px4LinkLogic:
             if self._link_ok and not self._streams_requested:
                 self._streams_requested = True
                 out += [self._interval_request(mid, hz) for mid, hz in self.params.stream_requests_hz]
-            self._setpoint(t, command, out)
             self._pursue_requests(t, out)
+            # the setpoint goes last: a lockstep autopilot (the sim's emulator) takes it as the
+            # end of this step's frames, so a command sent with it is read at the same tick
+            self._setpoint(t, command, out)
         self.counters["sent"] += len(out)
         state = self._state(t) if new_state else None
         return LinkOutput(out, state, self.status())

@@ -7,7 +7,8 @@ select inputs by exactly the same rule:
 * every payload is decoded strictly (:func:`cabletow.runtime.wire.decode`); rejects are
   counted by reason and dropped;
 * at a step at time t the node sees, per input, the newest message with ``utime <= t``
-  (``< t`` for ``lag`` inputs); older than ``max_age_s`` it sees ``None`` and ``stale`` counts;
+  (``< t`` for ``lag`` inputs, ``<= t - delay_s`` for delayed ones); older than
+  ``max_age_s`` it sees ``None`` and ``stale`` counts;
 * an exception in ``step`` or a non-finite output is counted and replaced by the node's
   ``safe_output``; if that fails too, nothing is published for the step.
 """
@@ -45,6 +46,11 @@ class Counters:
     deadline_misses: int = 0
     lockstep_timeouts: int = 0
     by_reason: dict[str, int] = field(default_factory=dict)
+
+
+def _selection_bound(spec: Input, utime: int) -> int:
+    """Latest message stamp [us] the step at ``utime`` may use on ``spec``."""
+    return utime - to_utime(spec.delay_s) - (1 if spec.lag else 0)
 
 
 class NodeDriver:
@@ -111,10 +117,7 @@ class NodeDriver:
         p = to_utime(spec.period_s)
         if p <= 0:
             return None
-        if spec.lag:
-            tick = ((utime - 1) // p) * p
-        else:
-            tick = (utime // p) * p
+        tick = (_selection_bound(spec, utime) // p) * p
         return tick if tick >= 0 else None
 
     def missing(self, utime: int, dead: Iterable[str] = (), shift_us: dict[str, int] | None = None) -> list[str]:
@@ -135,7 +138,7 @@ class NodeDriver:
         latest: dict[str, Any] = {}
         ages: dict[str, float] = {}
         for c, spec in self.inputs.items():
-            bound = utime - 1 if spec.lag else utime
+            bound = _selection_bound(spec, utime)
             chosen = None
             for u, m in reversed(self.history[c]):
                 if u <= bound:

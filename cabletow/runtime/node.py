@@ -27,8 +27,13 @@ class Input:
         the node sees ``None`` [s].
     period_s: the producer's period [s]; in lockstep the runner waits for the producer's tick
         at or before the step time. ``None`` for event inputs (never waited for).
-    lag: in lockstep, use the producer's tick strictly *before* the step time (breaks cycles
-        such as the two MPCs exchanging trajectories).
+    lag: use the producer's tick strictly *before* the step time (breaks cycles such as the
+        two MPCs exchanging trajectories). An event input published by another control process
+        needs it to be deterministic in lockstep: a message stamped with the step's own tick
+        may or may not have arrived when the step runs.
+    delay_s: use (and in lockstep wait for) the producer's tick at or before the step time minus
+        this [s]: for an input that is not worth waiting on its producer's current tick for,
+        but must still be the same in every lockstep run.
     history: the node sees every message since its previous step (``inbox.all(channel)``)
         instead of only the newest.
     """
@@ -37,7 +42,13 @@ class Input:
     max_age_s: float
     period_s: float | None = None
     lag: bool = False
+    delay_s: float = 0.0
     history: bool = False
+
+    @property
+    def before_step(self) -> bool:
+        """Whether the step uses only messages from before its own time (lag or delay)."""
+        return self.lag or self.delay_s > 0.0
 
 
 class Inbox:

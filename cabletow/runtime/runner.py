@@ -52,7 +52,7 @@ CLOCK_JUMP_US = 10_000_000
 CLOCK_RESTART_US = 1_000_000
 """A tick further behind the newest than this starts a new timeline (plant restarted) [us]."""
 LAG_WAIT_S = 1.0
-"""Longest wall-clock wait for a ``lag`` input in lockstep [s] (see ``_wait_inputs``)."""
+"""Longest wall-clock wait for a ``lag`` or delayed input in lockstep [s] (see ``_wait_inputs``)."""
 
 
 def lockstep_timeout_default() -> float:
@@ -241,12 +241,14 @@ class LcmRunner:
                 continue
             if self.lockstep:
                 self._wait_inputs(utime)
+                if self.stop_event.is_set():
+                    break  # stopped while waiting: a step without its inputs is not a step to publish
             self._step(utime)
 
     def _wait_inputs(self, utime: int) -> None:
         start = time.monotonic()
         deadline = start + self.lockstep_timeout_s
-        lag_channels = {i.channel for i in self.node.inputs if i.lag}
+        lag_channels = {i.channel for i in self.node.inputs if i.before_step}
         while not self.stop_event.is_set():
             delays = self.faults.delays(utime / 1e6, self.driver.inputs) if self.faults else {}
             shift = {c: to_utime(d) for c, d in delays.items()}

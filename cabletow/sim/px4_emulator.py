@@ -70,12 +70,15 @@ _DEFAULT_STREAMS_HZ = (
 )
 _STREAM_IDS = {
     "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
-    "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
-    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
 }
+"""The streams, in the order a poll sends those due together: the pose last. A lockstep client
+(px4_link in simulation) takes a tick's ATTITUDE_QUATERNION and LOCAL_POSITION_NED as that
+tick's telemetry being complete, so everything else of the tick must already be on the wire."""
 _SUPPORTED_MODES = (MODE_POSCTL, MODE_OFFBOARD, MODE_LOITER, MODE_LAND)
 _RATE_FIELDS_IGNORE = (
     mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -542,7 +545,10 @@ class Px4Logic:
     def due_messages(self, t: float) -> list:
         """Status texts and the telemetry streams due at ``t`` [s], ready to send."""
         out, self._outbox = self._outbox, []
-        for name, interval in self._interval.items():
+        for name in _STREAM_IDS:
+            interval = self._interval.get(name)
+            if interval is None:
+                continue
             if self._next_due[name] > t + 1e-9:
                 continue
             nxt = self._next_due[name] + interval

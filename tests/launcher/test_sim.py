@@ -11,9 +11,10 @@ import time
 import pytest
 from mcap.reader import make_reader
 
+from cabletow import channels
 from cabletow.launcher import split
 from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
-from cabletow.runtime import netns
+from cabletow.runtime import netns, wire
 from tests.launcher.helpers import TOYS, fault_events, sim, sim_popen, status_pids, summary
 
 needs_netns = pytest.mark.skipif(not netns.available(), reason="needs unshare -rn")
@@ -215,19 +216,35 @@ def test_full_stack_lockstep_runs_are_identical_message_for_message(tmp_path: pa
     if missing:
         pytest.skip(f"node modules not there yet: {', '.join(missing)}")
 
-    def payloads(log: pathlib.Path) -> dict[str, list[bytes]]:
-        out: dict[str, list[bytes]] = collections.defaultdict(list)
+    duration_s, tail_s = 1.5, 0.1
+
+    def payloads(log: pathlib.Path) -> dict[str, list[tuple[int, bytes]]]:
+        """Per channel, (stamp, payload) in log order, up to the shutdown tail (where a process
+        may be stopped before its last step), a tick's repeats (the plant repeats a tick it
+        waits long for, and every node then says its last thing again) counted once."""
+        out: dict[str, list[tuple[int, bytes]]] = collections.defaultdict(list)
         for m in iter_lcm_messages(log):
-            if not m.channel.startswith("STATUS_") and m.channel != "LCM_SELF_TEST":  # pids, timings
-                out[m.channel].append(m.data)
+            if m.channel.startswith("STATUS_") or m.channel == "LCM_SELF_TEST":  # pids, timings
+                continue
+            stamp = wire.stamp_of(m.data, channels.type_of(m.channel))
+            if stamp is None or stamp > (duration_s - tail_s) * 1e6:
+                continue
+            if out[m.channel] and out[m.channel][-1][1] == m.data:
+                continue
+            out[m.channel].append((stamp, m.data))
         return out
 
     runs = []
     for k in range(2):
         log = tmp_path / f"det{k}.mcap"
-        out = sim(["indoor", "--duration", "1.5", "--log", str(log), "--seed", "4"], timeout=600)
+        out = sim(["indoor", "--duration", str(duration_s), "--log", str(log), "--seed", "4"], timeout=600)
         assert out.returncode == 0, out.stderr[-3000:]
         runs.append(payloads(log))
     assert runs[0].keys() == runs[1].keys() and "QUADRUPED_TRAJECTORY" in runs[0]
-    for channel in runs[0]:
-        assert runs[0][channel] == runs[1][channel], channel
+    first_differences = []
+    for channel, a in runs[0].items():
+        b = runs[1][channel]
+        k = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+        if k < max(len(a), len(b)):
+            first_differences.append((min(a[k:k + 1] + b[k:k + 1])[0] / 1e6, channel, k, len(a), len(b)))
+    assert not first_differences, sorted(first_differences)[:5]  # (t [s], channel, index, lengths)

@@ -12,6 +12,7 @@ from cabletow import frames
 from cabletow.models.quadrotor import DEFAULT, GRAVITY_M_S2
 from cabletow.quadrotor.px4_link import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, decode_custom_mode
 from cabletow.sim.px4_emulator import Px4EmulatorParams, Px4Logic
+from cabletow.types import QuadrotorState
 
 from .harness import EmulatorRig
 from .rigid_body import RigidBody
@@ -251,3 +252,14 @@ def test_last_setpoint_time_and_wait_for_input(rig):
     assert rig.emu.wait_for_input(1.0)
     rig.emu.poll(rig.t)
     assert rig.emu.last_setpoint_time_boot_ms == 1234
+
+
+def test_a_ticks_streams_go_out_with_the_pose_last():
+    # px4_link in lockstep takes this tick's ATTITUDE_QUATERNION and LOCAL_POSITION_NED as the
+    # tick's telemetry being complete: nothing of the tick may follow them
+    dut = Px4Logic()
+    dut.observe(0.0, QuadrotorState(t=0.0, p_world=np.zeros(3), v_world=np.zeros(3),
+                                    quat_wxyz=np.array([1.0, 0.0, 0.0, 0.0])))
+    types = [m.get_type() for m in dut.due_messages(0.0)]
+    assert set(types) >= {"HEARTBEAT", "EXTENDED_SYS_STATE", "HIGHRES_IMU", "ATTITUDE"}
+    assert types[-2:] == ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"]

@@ -243,3 +243,15 @@ def test_command_conversion_thrust_curve_and_frd_rates():
 def test_bench_px4_link_step_reports_percentiles():
     r = bench_px4_link_step(n=200)
     assert set(r) >= {"p50", "p99", "unit"} and 0 < r["p50"] <= r["p99"]
+
+
+def test_the_setpoint_is_the_last_frame_of_a_step_that_also_sends_a_command():
+    # the sim's emulator in lockstep reads a step's frames up to its setpoint; a command sent
+    # after it would be read a physics step later or not, as the scheduler pleases
+    dut = Px4LinkLogic()
+    dut.step(0.0, [heartbeat()], None)
+    dut.request("arm")
+    out = dut.step(0.01, [heartbeat()], QuadrotorCommand(t=0.01, thrust_accel=G, body_rates=np.zeros(3)))
+    types = [m.get_type() for m in out.messages]
+    assert "COMMAND_LONG" in types and types[-1] == "SET_ATTITUDE_TARGET"
+    assert types.count("SET_ATTITUDE_TARGET") == 1

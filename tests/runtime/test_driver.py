@@ -5,7 +5,7 @@ import math
 from cabletow import msgs
 from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, ToyFilter
 from cabletow.runtime.driver import NodeDriver
-from cabletow.runtime.node import to_utime
+from cabletow.runtime.node import Input, to_utime
 from cabletow.runtime import wire
 
 
@@ -92,6 +92,19 @@ def test_lockstep_missing_reports_the_input_until_its_tick_arrives() -> None:
     assert dut.missing(10_000) == [SIGNAL]
     dut.on_message(SIGNAL, signal(10_000, 0))
     assert dut.missing(10_000) == []
+
+
+def test_a_delayed_input_waits_for_and_uses_the_producer_tick_one_delay_back() -> None:
+    node = ToyFilter(FilterParams(alpha=1.0))
+    node.inputs = (Input(SIGNAL, 0.05, period_s=0.01, delay_s=0.01),)
+    dut = NodeDriver(node)
+    dut.on_message(SIGNAL, signal(0, 0, 1.0))
+    assert dut.missing(15_000) == []  # needs the tick at or before 5 ms: the one at 0
+    assert dut.missing(20_000) == [SIGNAL]  # needs the tick at 10 ms
+    dut.on_message(SIGNAL, signal(10_000, 1, 2.0))
+    dut.on_message(SIGNAL, signal(20_000, 2, 3.0))  # this step's own tick: not used
+    assert dut.missing(20_000) == []
+    assert filtered_value(dut.step(20_000)) == 2.0
 
 
 def test_status_message_carries_counters() -> None:
