@@ -63,6 +63,11 @@ class QuadrupedEstimatorNodeParams:
     prior_max_age_s: float = 0.2
     """A restarted estimator starts from the quadruped's own predicted CoM trajectory if it is
     at most this old [s] (else from ``estimator.initial_xy_m`` at rest)."""
+    own_trajectory_period_s: float = 0.03
+    """The quadruped MPC's period [s]: in lockstep a restarted estimator waits for the MPC's
+    last trajectory (which the MPC repeats with the tick) before its first step, instead of
+    starting from rest wherever the restart's timing leaves it. It costs the running stack
+    nothing: the WBC already waits for that MPC step before the plant moves on."""
     prior_xy_std_m: float = 0.05
     """Std of that start position [m]: the CoM is a few cm from the trunk origin, and the
     prediction is not the state."""
@@ -85,7 +90,7 @@ class QuadrupedEstimatorNode(Node):
             Input(CLOUD, params.cloud_max_age_s, history=True),
             Input(QUADROTOR_TRAJECTORY, params.other_robot_max_age_s, period_s=params.other_robot_period_s,
                   delay_s=params.other_robot_period_s),
-            Input(OWN_TRAJECTORY, params.prior_max_age_s, lag=True),
+            Input(OWN_TRAJECTORY, params.prior_max_age_s, period_s=params.own_trajectory_period_s, lag=True),
         )
         self.estimator = QuadrupedEstimator(params.estimator)
         self.contact_forces = MomentumContactObserver(params.contact_forces, self.estimator.kin)

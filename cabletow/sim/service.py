@@ -81,6 +81,8 @@ class SimPlantService:
         self.stop_event = threading.Event()
         self.seq: dict[str, int] = collections.defaultdict(int)
         self.pending: list[tuple[float, str, object]] = []  # (publish_at, channel, message)
+        self._tick_low_state: bytes | None = None
+        """This tick's LOW_STATE as sent (lockstep), for repeating the tick."""
         self.last_cmd: msgs.low_cmd_t | None = None
         self.cmd_utime = -1
         self.dead: set[str] = set()
@@ -120,10 +122,12 @@ class SimPlantService:
         except OSError:
             return 0
 
-    def publish(self, channel: str, msg) -> None:
+    def publish(self, channel: str, msg) -> bytes:
         msg.seq = self.seq[channel]
         self.seq[channel] += 1
-        self.lc.publish(channel, wire.encode(msg))
+        data = wire.encode(msg)
+        self.lc.publish(channel, data)
+        return data
 
     def _publish_fault(self, f, utime: int) -> None:
         m = msgs.fault_event_t()
@@ -219,7 +223,7 @@ class SimPlantService:
             self.publish("LOW_STATE", low_state)
         self.publish("SIM_CLOCK", clock)
         if self.lockstep:
-            self.publish("LOW_STATE", low_state)
+            self._tick_low_state = self.publish("LOW_STATE", low_state)
         if self.controllers is not None:
             self.controllers(utime)
             while self._handle(0) > 0:
@@ -260,10 +264,14 @@ class SimPlantService:
                 return
             if time.monotonic() >= next_repeat:
                 # Still waiting: repeat the tick, so that a process started since (a restart)
-                # hears it and the others repeat their outputs of it (see LcmRunner._on_clock).
+                # hears it and the others repeat their outputs of it (see LcmRunner._on_clock);
+                # the plant too repeats what it said at the tick: a restarted estimator waits
+                # for this tick's LOW_STATE.
                 clock = msgs.sim_clock_t()
                 clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(self.params.tick_s), True
                 self.publish("SIM_CLOCK", clock)
+                if self._tick_low_state is not None:
+                    self.lc.publish("LOW_STATE", self._tick_low_state)
                 next_repeat = time.monotonic() + self.params.tick_repeat_s
             if need_cmd:
                 self._handle(max(1, min(20, int(remaining * 1000))))

@@ -207,6 +207,29 @@ def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
 @pytest.mark.netns
 @pytest.mark.slow
 @needs_netns
+def test_a_killed_estimator_rejoins_the_trot_where_it_left_off(tmp_path: pathlib.Path) -> None:
+    # The plant repeats the tick's LOW_STATE with its clock while it waits, and the new
+    # estimator waits for its MPC's last trajectory: it steps the tick it missed from where
+    # the robot was predicted to be, and nobody times out or steps without it.
+    from cabletow import msgs
+    log = tmp_path / "kill.mcap"
+    out = sim(["indoor", "--duration", "9", "--log", str(log), "--fault", "kill:quadruped_estimator@8"],
+              timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    s = summary(log)
+    assert s["launcher.restarts"] == 1 and len(status_pids(log, "quadruped_estimator")) == 2
+    assert not s["quadruped.fell"] and s["quadruped.max_tilt_deg"] < 5.0
+    last = {}
+    for m in iter_lcm_messages(log, ["STATUS_QUADRUPED_ESTIMATOR", "STATUS_QUADRUPED_WBC"]):
+        last[m.channel] = msgs.node_status_t.decode(m.data)
+    est = last["STATUS_QUADRUPED_ESTIMATOR"]
+    assert dict(zip(est.keys, est.values))["started_from_prediction"] == 1.0
+    assert last["STATUS_QUADRUPED_WBC"].lockstep_timeouts == 0
+
+
+@pytest.mark.netns
+@pytest.mark.slow
+@needs_netns
 def test_full_stack_lockstep_runs_are_identical_message_for_message(tmp_path: pathlib.Path) -> None:
     import collections
     import importlib.util
