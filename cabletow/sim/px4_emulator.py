@@ -618,6 +618,8 @@ class Px4Emulator:
         p = self.logic.params
         self.conn = MavlinkConnection(bind[0], bind[1], remote=remote, follow_sender=False,
                                       system_id=p.system_id, component_id=p.component_id)
+        self._last_streams: list = []
+        """The telemetry streams of the latest poll that sent any."""
 
     @property
     def last_setpoint_time_boot_ms(self) -> int:
@@ -636,8 +638,18 @@ class Px4Emulator:
         out: list = []
         for m in self.conn.receive():
             out += self.logic.handle_message(t, m)
-        out += self.logic.due_messages(t)
-        return self.conn.send(out)
+        due = self.logic.due_messages(t)
+        streams = [m for m in due if m.get_type() in _STREAM_IDS]
+        if streams:
+            self._last_streams = streams
+        return self.conn.send(out + due)
+
+    def repeat_streams(self) -> int:
+        """Send the latest telemetry streams again, behind a HEARTBEAT; returns #sent. The sim
+        plant does this when it repeats a tick it waits long for px4_link's setpoint at: a
+        px4_link started since (a restart) needs the autopilot's heartbeat and this tick's
+        telemetry to step the tick, as every other restarted process gets its inputs again."""
+        return self.conn.send([self.logic.heartbeat(), *self._last_streams])
 
     def update(self, t: float, state: QuadrotorState | None = None,
                specific_force_body: np.ndarray | None = None) -> tuple[float, np.ndarray]:

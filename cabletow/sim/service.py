@@ -266,12 +266,14 @@ class SimPlantService:
                 # Still waiting: repeat the tick, so that a process started since (a restart)
                 # hears it and the others repeat their outputs of it (see LcmRunner._on_clock);
                 # the plant too repeats what it said at the tick: a restarted estimator waits
-                # for this tick's LOW_STATE.
+                # for this tick's LOW_STATE, a restarted px4_link for its telemetry.
                 clock = msgs.sim_clock_t()
                 clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(self.params.tick_s), True
                 self.publish("SIM_CLOCK", clock)
                 if self._tick_low_state is not None:
                     self.lc.publish("LOW_STATE", self._tick_low_state)
+                if need_px4:
+                    self.px4.repeat_streams()  # a restarted px4_link waits for the tick's telemetry
                 next_repeat = time.monotonic() + self.params.tick_repeat_s
             if need_cmd:
                 self._handle(max(1, min(20, int(remaining * 1000))))

@@ -207,24 +207,27 @@ def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
 @pytest.mark.netns
 @pytest.mark.slow
 @needs_netns
-def test_a_killed_estimator_rejoins_the_trot_where_it_left_off(tmp_path: pathlib.Path) -> None:
-    # The plant repeats the tick's LOW_STATE with its clock while it waits, and the new
-    # estimator waits for its MPC's last trajectory: it steps the tick it missed from where
-    # the robot was predicted to be, and nobody times out or steps without it.
+def test_a_killed_estimator_or_px4_link_rejoins_the_tick_it_missed(tmp_path: pathlib.Path) -> None:
+    # The plant repeats the tick's LOW_STATE and telemetry with its clock while it waits, and
+    # the new estimator waits for its MPC's last trajectory: each newcomer steps the tick it
+    # missed (the estimator from where the robot was predicted to be), nobody times out or
+    # steps without it, and the trot and the flight go on.
     from cabletow import msgs
     log = tmp_path / "kill.mcap"
-    out = sim(["indoor", "--duration", "9", "--log", str(log), "--fault", "kill:quadruped_estimator@8"],
-              timeout=900)
+    out = sim(["indoor", "--duration", "9.5", "--log", str(log), "--fault", "kill:quadruped_estimator@8",
+               "--fault", "kill:px4_link@8.5"], timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
     s = summary(log)
-    assert s["launcher.restarts"] == 1 and len(status_pids(log, "quadruped_estimator")) == 2
-    assert not s["quadruped.fell"] and s["quadruped.max_tilt_deg"] < 5.0
+    assert s["launcher.restarts"] == 2
+    assert len(status_pids(log, "quadruped_estimator")) == 2 and len(status_pids(log, "px4_link")) == 2
+    assert not s["quadruped.fell"] and s["quadruped.max_tilt_deg"] < 5.0 and not s["quadrotor.crashed"]
     last = {}
-    for m in iter_lcm_messages(log, ["STATUS_QUADRUPED_ESTIMATOR", "STATUS_QUADRUPED_WBC"]):
+    for m in iter_lcm_messages(log, [f"STATUS_{p.upper()}" for p in
+                                     ("quadruped_estimator", "quadruped_wbc", "quadrotor_mpc", "quadrotor_observer")]):
         last[m.channel] = msgs.node_status_t.decode(m.data)
     est = last["STATUS_QUADRUPED_ESTIMATOR"]
     assert dict(zip(est.keys, est.values))["started_from_prediction"] == 1.0
-    assert last["STATUS_QUADRUPED_WBC"].lockstep_timeouts == 0
+    assert {c: st.lockstep_timeouts for c, st in last.items()} == dict.fromkeys(last, 0)
 
 
 @pytest.mark.netns
