@@ -140,9 +140,13 @@ class SimPlantService:
         self.publish("FAULT_EVENT", m)
 
     # -- sensors ---------------------------------------------------------------------------------
-    def _due(self, t: float, period: float) -> bool:
-        k = t / period
-        return abs(k - round(k)) < 1e-9
+    @staticmethod
+    def _due(t: float, period: float) -> bool:
+        """Whether sim time ``t`` [s] is on the ``period`` [s] grid, in whole microseconds as
+        the ticks are: ``t`` is MuJoCo's float sum of physics steps, whose drift (1e-10 s by
+        27 s) outgrows any tolerance taken relative to the period."""
+        p = to_utime(period)
+        return p > 0 and to_utime(t) % p == 0
 
     def _odometry(self, robot: str, idx: int) -> msgs.odometry_pose_t:
         pose = self.plant.lidar_pose(robot)

@@ -50,3 +50,14 @@ def test_lockstep_service_runs_are_identical() -> None:
     assert a == b
     gt = msgs.ground_truth_t.decode(a[-1])
     assert gt.bodies[0].name == "quadruped" and gt.n_cables == 2
+
+
+def test_every_tick_of_a_long_run_is_on_its_sensor_grid() -> None:
+    # sim time is a float sum of 1 ms physics steps; ground truth, odometry, clouds and the
+    # px4_link lockstep wait are due on their grids for the whole run, not only its first 27 s
+    t, due = 0.0, {0.01: 0, 0.02: 0, 0.1: 0, 1.0: 0}
+    for _ in range(60_000):
+        t += 0.001
+        for period in due:
+            due[period] += SimPlantService._due(t, period)
+    assert due == {0.01: 6000, 0.02: 3000, 0.1: 600, 1.0: 60}
