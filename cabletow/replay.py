@@ -3,8 +3,9 @@
 Each node is rebuilt from the parameters the run stored in the log's ``cabletow.params``
 metadata, stepped at the times of its recorded outputs with the recorded inputs (through the
 same :class:`~cabletow.runtime.driver.NodeDriver` selection rule the live runner uses), and
-every output payload is compared with the recorded one. The first mismatch is reported with
-the fields that differ.
+every output is compared with the recorded one field by field, floats within the declared
+:data:`~cabletow.replay_compare.FLOAT_TOLERANCE` (a log replays on another CPU or package
+release). The first mismatch is reported with the fields that differ and by how much.
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ from __future__ import annotations
 import collections
 import json
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Iterator
 
-from cabletow import channels, msgs, nodes
+from cabletow import channels, nodes
 from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
+from cabletow.replay_compare import FLOAT_TOLERANCE, Tolerance, differences
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
 
@@ -58,42 +60,8 @@ def read_log(path: str) -> tuple[list[tuple[str, bytes]], dict[str, dict[str, st
     return out, meta
 
 
-def field_diff(a: bytes, b: bytes, channel: str) -> str:
-    """Human-readable difference between two payloads of ``channel``."""
-    cls = channels.type_of(channel)
-    try:
-        ma, mb = wire.decode(a, cls, check_finite=False), wire.decode(b, cls, check_finite=False)
-    except wire.DecodeError as exc:
-        return f"  (undecodable: {exc})"
-    lines = []
-    if cls is msgs.mavlink_frames_t:  # show the MAVLink messages that differ, not raw bytes
-        from cabletow.quadrotor.px4_link import describe_frames
-        fa, fb = describe_frames(bytes(ma.data)), describe_frames(bytes(mb.data))
-        lines += [f"  frame {i}: replayed {a} != recorded {b}"
-                  for i, (a, b) in enumerate(zip(fa, fb)) if a != b]
-        if len(fa) != len(fb):
-            lines.append(f"  replayed {len(fa)} frames, recorded {len(fb)}")
-    for name in cls.__slots__:
-        va, vb = getattr(ma, name), getattr(mb, name)
-        if repr(_norm(va)) != repr(_norm(vb)):  # repr: -0.0 and 0.0 differ in the bytes too
-            lines.append(f"  {name}: replayed {_short(va)} != recorded {_short(vb)}")
-    return "\n".join(lines) or "  (same fields, different encoding)"
-
-
-def _norm(v: Any) -> Any:
-    if hasattr(v, "__slots__"):
-        return tuple(_norm(getattr(v, s)) for s in v.__slots__)
-    if isinstance(v, (list, tuple)):
-        return tuple(_norm(x) for x in v)
-    return v
-
-
-def _short(v: Any) -> str:
-    s = repr(_norm(v))
-    return s if len(s) < 160 else s[:157] + "..."
-
-
-def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None) -> NodeReplay:
+def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None,
+                tolerance: Tolerance = FLOAT_TOLERANCE) -> NodeReplay:
     """Feed the node its recorded inputs in log (arrival) order and step it where the log shows
     its outputs: at the first recorded output of each utime, with every input recorded before
     it. Arrival order matters: a sensor stamped with the time it is valid for (odometry with
@@ -144,9 +112,10 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
             result.compared += 1
             idx = counters[ch_b]
             counters[ch_b] += 1
-            if ch_a != ch_b or data_a != data_b:
-                detail = field_diff(data_a, data_b, ch_b) if ch_a == ch_b else f"  channel {ch_a} != {ch_b}"
-                result.mismatches.append(Mismatch(name, ch_b, utime, idx, detail))
+            if ch_a != ch_b:
+                result.mismatches.append(Mismatch(name, ch_b, utime, idx, f"  channel {ch_a} != {ch_b}"))
+            elif diffs := differences(data_a, data_b, ch_b, tolerance):
+                result.mismatches.append(Mismatch(name, ch_b, utime, idx, "\n".join(map(str, diffs))))
         if len(produced) != len(recorded[utime]):
             result.mismatches.append(Mismatch(name, "*", utime, result.steps,
                                               f"  replay produced {len(produced)} messages, log has {len(recorded[utime])}"))

@@ -23,6 +23,7 @@ import threading
 from mcap.writer import CompressionType, Writer
 
 from cabletow.runtime import wire
+from cabletow.mcaplog.machine import MACHINE_METADATA, machine_record
 
 MESSAGE_ENCODING = "lcm"
 SCHEMA_ENCODING = "lcm"
@@ -89,7 +90,8 @@ class McapLcmWriter:
 
     Args:
         path: final file name (``.mcap``); the file is ``<path>.part`` until ``close()``.
-        metadata: MCAP metadata records to write first, name -> {key: value} (all str).
+        metadata: MCAP metadata records to write first, name -> {key: value} (all str); the
+            ``cabletow.machine`` record (:mod:`cabletow.mcaplog.machine`) always comes first.
         chunk_size: uncompressed chunk size before a chunk is written [bytes].
         flush_period_s: ``maybe_flush(now_s)`` forces chunk end + fsync this often [s].
         background_fsync: fsync on a helper thread (True) or inline in ``flush()``.
@@ -125,7 +127,7 @@ class McapLcmWriter:
         """Messages whose fingerprint differs from their channel's first message."""
         self.flushes = 0
         self.closed = False
-        for name, data in (metadata or {}).items():
+        for name, data in {MACHINE_METADATA: machine_record(), **(metadata or {})}.items():
             self.add_metadata(name, data)
         self.flush()
 

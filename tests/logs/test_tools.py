@@ -7,8 +7,10 @@ import pathlib
 import json
 import math
 import shutil
+import platform
 
 import lcm
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
@@ -45,9 +47,13 @@ def test_info_reports_channels_rates_and_metadata(log):
     assert d["channels"]["BASE_STATE"]["type"] == "cabletow.msgs.base_state_t"
     assert d["channels"]["SIM_CLOCK"]["rate_hz"] == pytest.approx(100.0, rel=0.01)
     assert d["duration_s"] == pytest.approx((N - 1) * DT_NS / 1e9)
-    assert d["metadata"] == {"run": {"scenario": "indoor"}}
+    assert d["metadata"]["run"] == {"scenario": "indoor"}
+    machine = d["metadata"]["cabletow.machine"]  # every log says where it was recorded
+    assert machine["python"] == platform.python_version() and machine["numpy"] == np.__version__
+    assert machine["cpu"] and "cpu_flags" in machine and machine["osqp"] and machine["mujoco"]
     text = tools.format_info(d)
     assert "BASE_STATE" in text and "scenario = indoor" in text
+    assert f"numpy = {np.__version__}" in text and "cpu_flags = " in text
 
 
 def test_info_on_unfinished_file(log, tmp_path):
@@ -111,7 +117,8 @@ def test_export_json_opens_with_mcap_reader(log, tmp_path):
                                               "minItems": 4, "maxItems": 4}
         assert base["properties"]["contact"]["items"] == {"type": "boolean"}
         msgs_out = [(ch.topic, json.loads(m.data)) for _, ch, m in r.iter_messages()]
-        assert {m.name: m.metadata for m in r.iter_metadata()} == {"run": {"scenario": "indoor"}}
+        meta = {m.name: m.metadata for m in r.iter_metadata()}
+        assert meta["run"] == {"scenario": "indoor"} and set(meta) == {"run", "cabletow.machine"}
     first = msgs_out[0][1]
     assert first["seq"] == 7 and first["v"] == [None, 1.0, 2.0]
     status = next(d for t, d in msgs_out if t == "STATUS_QUADRUPED_MPC")
@@ -168,7 +175,7 @@ def test_play_keeps_timing_scaled_by_speed(log):
 
 def test_recover_of_finished_file_is_lossless(log, tmp_path):
     rep = tools.recover(log, tmp_path / "r.mcap")
-    assert rep.complete and rep.messages == N and rep.metadata == 1
+    assert rep.complete and rep.messages == N and rep.metadata == 2  # the run's and the machine's
     assert tools.diff(log, tmp_path / "r.mcap").equal
 
 

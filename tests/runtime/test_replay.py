@@ -1,4 +1,4 @@
-"""Replay of a recorded toy pipeline reproduces its outputs exactly; a changed node fails."""
+"""Replay of a recorded toy pipeline reproduces its outputs; a changed node fails."""
 
 import dataclasses
 import json
@@ -47,7 +47,7 @@ def test_a_changed_node_makes_replay_fail_with_a_readable_mismatch(tmp_path: pat
     (result,) = replay(str(log), ["toy_filter"])
     assert not result.ok
     text = str(result.mismatches[0])
-    assert "TOY_FILTERED" in text and "p: replayed" in text
+    assert "TOY_FILTERED" in text and "p[0]: replayed" in text
     out = CliRunner().invoke(cli, ["replay", str(log), "--node", "toy_filter"])
     assert out.exit_code == 1
     assert "MISMATCH" in out.output
