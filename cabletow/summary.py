@@ -504,6 +504,7 @@ def collect(log_path: str | os.PathLike) -> LogData:
                 "decode_errors": int(msg.decode_errors), "nonfinite": int(msg.nonfinite),
                 "seq_gaps": int(msg.seq_gaps), "fallbacks": int(msg.fallbacks),
                 "stale": int(msg.stale), "exceptions": int(msg.exceptions),
+                "lockstep_timeouts": int(msg.lockstep_timeouts),
             })
 
     meta = reader.metadata
@@ -881,6 +882,8 @@ def compute(d: LogData) -> dict[str, Any]:
         s[pre + "restarts"] = max(len({r["pid"] for r in rows}) - 1, 0)
         s[pre + "fallbacks"] = _last_per_pid(rows, ("fallbacks",))
         s[pre + "seq_gaps"] = _last_per_pid(rows, ("seq_gaps",))
+        s[pre + "lockstep_timeouts"] = _last_per_pid(rows, ("lockstep_timeouts",))
+        s[pre + "exceptions"] = _last_per_pid(rows, ("exceptions",))
         s[pre + "reports"] = len(rows)
         decode_errors += _last_per_pid(rows, ("decode_errors", "nonfinite"))
 

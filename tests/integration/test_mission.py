@@ -1,47 +1,101 @@
-"""Both robots together, in-process lockstep (``FullStack``): the indoor mission, shortened to
-when the quadrotor lands. The full scenarios run through ``cabletow sim`` (see the README)."""
+"""The whole product as a user runs it: `cabletow sim` with every process of both robots, the
+plant and the recorder as separate processes over LCM, lockstep, in a private network
+namespace. Each threshold sits near the figure measured for that run (the figure, its ratio
+or margin, in the comment beside it), so that a 2x regression, or an observer switched off,
+fails here and not first in the field.
+
+Figures: AMD EPYC (AVX2), 2 cores, 2026-12-18. Lockstep runs are deterministic, so the same
+code gives the same figures on a loaded machine; across CPUs they agree to rounding.
+"""
 
 from __future__ import annotations
 
+import pathlib
+
 import pytest
 
-from cabletow.sim.full_stack import FullStack
-from cabletow.summary import summarize
+from cabletow import nodes
+from tests.launcher.helpers import sim, summary
+
+pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
+
+PAYLOAD_S = 24.0  # take-off, form-up (to 7.4 s), the 4 m tow with the 2 kg added at 15 s (to 21.8 s), stop
+
+
+def run(tmp_path: pathlib.Path, name: str, args: list[str]) -> dict:
+    log = tmp_path / f"{name}.mcap"
+    out = sim([*args, "--log", str(log)], timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return summary(log)
 
 
 @pytest.fixture(scope="module")
-def indoor(tmp_path_factory):
-    log = tmp_path_factory.mktemp("indoor") / "indoor.mcap"
-    fs = FullStack("indoor", record=str(log))
-    try:
-        fs.run(26.0)  # take-off, form-up, 4 m tow, stop, start of the landing
-    finally:
-        fs.close()
-    return summarize(str(log)), fs
+def payload_runs(tmp_path_factory) -> tuple[dict, dict]:
+    """The `payload` tow with the observers, and the same tow with both observers off."""
+    tmp = tmp_path_factory.mktemp("payload")
+    on = run(tmp, "on", ["payload", "--duration", str(PAYLOAD_S)])
+    off = run(tmp, "off", ["payload", "--duration", str(PAYLOAD_S), "--set", "observer.enabled=false"])
+    return on, off
 
 
-@pytest.mark.slow
-def test_indoor_mission_meets_the_acceptance_figures(indoor):
-    s, _ = indoor
-    print({k: s[k] for k in ("payload.final_error_m", "quadruped.track_rms_m", "quadrotor.formation_rms_m",
-                             "quadruped.max_tilt_deg", "min_separation_m", "observer.quadrotor_relative_error")})
+def assert_nothing_lost(s: dict) -> None:
+    """Every process stepped every tick with its inputs: no lockstep time-out, no exception,
+    no restart; the recorder dropped nothing."""
+    for p in nodes.CONTROL_PROCESSES:
+        assert s[f"timing.{p}.lockstep_timeouts"] == 0, p
+        assert s[f"timing.{p}.exceptions"] == 0, p
+        assert s[f"timing.{p}.restarts"] == 0, p
+    assert s["messages.dropped"] == 0 and s["launcher.restarts"] == 0
+
+
+def test_payload_tow_holds_the_measured_figures(payload_runs) -> None:
+    s, _ = payload_runs
+    assert s["completed"] and s["launcher.reason"] == "completed"
+    assert s["sim_time_s"] == pytest.approx(PAYLOAD_S, abs=0.05)
     assert not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["payload.final_error_m"] <= 0.3
-    assert s["quadruped.track_rms_m"] <= 0.10
-    assert s["quadrotor.formation_rms_m"] <= 0.25
-    assert s["quadruped.max_tilt_deg"] <= 10.0
-    assert s["min_separation_m"] >= 0.5
-    assert s["messages.dropped"] == 0 and s["messages.decode_errors"] == 0
-    assert s["observer.quadrotor_relative_error"] <= 0.35
-    assert s["towing.end_s"] - s["towing.start_s"] > 10.0  # it really towed
+    assert s["towing.end_s"] - s["towing.start_s"] >= 12.0     # measured 14.4 s: it really towed
+    assert s["quadruped.track_rms_m"] <= 0.030                   # measured 0.0157
+    assert s["quadrotor.formation_rms_m"] <= 0.040               # measured 0.0198
+    assert s["quadruped.max_tilt_deg"] <= 1.1                    # measured 0.55
+    assert s["payload.final_error_m"] <= 0.09                    # measured 0.044
+    assert s["min_separation_m"] >= 1.2                          # measured 1.303 (margin 0.1 m)
+    assert s["observer.quadrotor_relative_error"] <= 0.18        # measured 0.088
+    assert s["observer.quadruped_relative_error"] <= 0.75        # measured 0.50 (1.0 = an observer reading 0)
+    assert s["messages.decode_errors"] == 0
+    assert_nothing_lost(s)
+    for ch in ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY"):  # the robots heard each other throughout
+        assert s[f"exchange.{ch}.count"] > 700 and s[f"exchange.{ch}.max_gap_s"] <= 0.031
 
 
-@pytest.mark.slow
-def test_mission_sequence_and_exchange(indoor):
-    s, fs = indoor
-    assert fs.nodes["quadruped_mpc"].mission_state == "arrived"
-    assert fs.nodes["quadrotor_mpc"].phase.value in ("land", "landed")
-    # The quadruped waited for the quadrotor to form up before towing.
-    assert s["towing.start_s"] > 4.0
-    for ch in ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY"):
-        assert s[f"exchange.{ch}.count"] > 500 and s[f"exchange.{ch}.max_gap_s"] <= 0.031
+def test_the_observers_earn_their_place(payload_runs) -> None:
+    """The same tow without the observers (estimates held at zero): the quadruped falls behind
+    its reference and the quadrotor sags out of formation."""
+    on, off = payload_runs
+    assert not off["quadruped.fell"] and not off["quadrotor.crashed"]
+    assert off["observer.quadruped_relative_error"] == 1.0 and off["observer.quadrotor_relative_error"] == 1.0
+    track = off["quadruped.track_rms_m"] / on["quadruped.track_rms_m"]
+    formation = off["quadrotor.formation_rms_m"] / on["quadrotor.formation_rms_m"]
+    print(f"observers off / on: track {track:.2f}x, formation {formation:.2f}x")
+    assert track >= 1.5       # measured 0.0283 / 0.0157 = 1.80
+    assert formation >= 1.3   # measured 0.0349 / 0.0198 = 1.76
+
+
+FAULTS = ["corrupt:*:0.05@6-9", "nan:BASE_STATE@10", "drop:*:0.1@11-14", "delay:*:20@15-17"]
+
+
+def test_message_faults_on_every_channel_of_the_real_stack(tmp_path: pathlib.Path) -> None:
+    """5 % garbled payloads on every channel for 3 s, a NaN burst, 10 % loss on every channel for
+    3 s, 20 ms delay on every channel for 2 s, during the tow: every bad payload rejected and
+    counted, nobody crashes, and the robots keep tracking."""
+    s = run(tmp_path, "faults", ["indoor", "--duration", "20", *sum((["--fault", f] for f in FAULTS), [])])
+    assert s["completed"] and not s["quadruped.fell"] and not s["quadrotor.crashed"]
+    assert s["messages.decode_errors"] >= 300                   # measured 621 (half: a rejection stopped counting)
+    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0178
+    assert s["quadrotor.formation_rms_m"] <= 0.031              # measured 0.0154
+    assert s["quadruped.max_tilt_deg"] <= 3.7                   # measured 1.85
+    assert s["min_separation_m"] >= 1.2                         # measured 1.303
+    assert s["messages.dropped"] == 0
+    injected = {f["spec"] for f in s["faults"] if f.get("injected_at_s") is not None}
+    assert injected == set(FAULTS)
+    for p in nodes.CONTROL_PROCESSES:
+        assert s[f"timing.{p}.exceptions"] == 0 and s[f"timing.{p}.restarts"] == 0, p

@@ -14,10 +14,10 @@ from mcap.reader import make_reader
 from cabletow import channels
 from cabletow.launcher import split
 from cabletow.mcaplog.reader import iter_lcm_messages, read_metadata
-from cabletow.runtime import netns, wire
+from cabletow.runtime import wire
 from tests.launcher.helpers import TOYS, fault_events, sim, sim_popen, status_pids, summary
 
-needs_netns = pytest.mark.skipif(not netns.available(), reason="needs unshare -rn")
+needs_netns = pytest.mark.needs("netns")
 
 
 @pytest.mark.netns
@@ -126,7 +126,7 @@ def _ours(pid: int) -> list[str]:
 
 
 @pytest.mark.netns
-@pytest.mark.skipif(split.requirements_error() is not None, reason=str(split.requirements_error()))
+@pytest.mark.needs("split")
 def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_path: pathlib.Path) -> None:
     log = tmp_path / "split.mcap"
     backend = "netem" if split.netem_available() else "relay"
@@ -176,7 +176,7 @@ def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_pa
 
 
 @pytest.mark.netns
-@pytest.mark.skipif(split.requirements_error() is not None, reason=str(split.requirements_error()))
+@pytest.mark.needs("split")
 def test_split_netem_backend_refused_clearly_without_kernel_netem(tmp_path: pathlib.Path) -> None:
     if split.netem_available():
         pytest.skip("this kernel has netem")
@@ -191,12 +191,7 @@ def test_split_netem_backend_refused_clearly_without_kernel_netem(tmp_path: path
 @pytest.mark.slow
 @needs_netns
 def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
-    import importlib.util
-
     from cabletow import nodes
-    missing = [n for n in nodes.CONTROL_PROCESSES if importlib.util.find_spec(nodes.REGISTRY[n].module) is None]
-    if missing:
-        pytest.skip(f"node modules not there yet: {', '.join(missing)}")
     log = tmp_path / "full.mcap"
     out = sim(["indoor", "--duration", "3", "--log", str(log)], timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -235,12 +230,6 @@ def test_a_killed_estimator_or_px4_link_rejoins_the_tick_it_missed(tmp_path: pat
 @needs_netns
 def test_full_stack_lockstep_runs_are_identical_message_for_message(tmp_path: pathlib.Path) -> None:
     import collections
-    import importlib.util
-
-    from cabletow import nodes
-    missing = [n for n in nodes.CONTROL_PROCESSES if importlib.util.find_spec(nodes.REGISTRY[n].module) is None]
-    if missing:
-        pytest.skip(f"node modules not there yet: {', '.join(missing)}")
 
     duration_s, tail_s = 1.5, 0.1
 

@@ -15,7 +15,7 @@ from cabletow.launcher import split
 from cabletow.launcher.settings import LinkSettings
 
 pytestmark = [pytest.mark.netns,
-              pytest.mark.skipif(split.requirements_error() is not None, reason=str(split.requirements_error()))]
+              pytest.mark.needs("split")]
 
 SEND = ("import socket,sys; s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM); "
         "s.setsockopt(socket.IPPROTO_IP,socket.IP_MULTICAST_TTL,1); "

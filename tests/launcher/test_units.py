@@ -156,12 +156,6 @@ def test_supervisor_restarts_on_failure_up_to_the_start_limit(tmp_path) -> None:
 
 
 def test_scenario_observer_keys_reach_both_observers() -> None:
-    import importlib.util
-
-    from cabletow import nodes
-    for n in ("quadruped_observer", "quadrotor_observer"):
-        if importlib.util.find_spec(nodes.REGISTRY[n].module) is None:
-            pytest.skip(f"{n} not there")
     c = cfg(processes="quadruped_observer,quadrotor_observer",
             sets=["observer.enabled=false", "observer.epsilon=0.1"])
     assert c.scenario_sets == {"observer.enabled": "false", "observer.epsilon": "0.1"}

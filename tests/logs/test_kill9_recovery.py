@@ -33,7 +33,7 @@ from tests.logs import helpers
 pytestmark = [
     pytest.mark.netns,
     # (not probed when this file runs as the publisher/driver process)
-    pytest.mark.skipif(__name__ != "__main__" and not helpers.netns_available(), reason="needs unshare -rn"),
+    pytest.mark.needs("netns"),
 ]
 
 URL = helpers.URL

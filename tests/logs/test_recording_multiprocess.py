@@ -18,7 +18,7 @@ from tests.logs import helpers
 
 pytestmark = [
     pytest.mark.netns,
-    pytest.mark.skipif(not helpers.netns_available(), reason="needs unshare -rn"),
+    pytest.mark.needs("netns"),
 ]
 
 N_MESSAGES = 4000

@@ -15,7 +15,6 @@ import sys
 import pytest
 
 from cabletow import nodes
-from cabletow.runtime import netns
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy"
@@ -298,9 +297,8 @@ def test_install_rejects_unknown_target(tmp_path: pathlib.Path) -> None:
 # -- multicast-route.sh --------------------------------------------------------------------------
 
 @pytest.mark.netns
+@pytest.mark.needs("netns")
 def test_multicast_route_script_in_private_netns() -> None:
-    if not netns.available():
-        pytest.skip("cannot create a private network namespace here")
     script = DEPLOY / "multicast-route.sh"
     probe = (f"ip route del 224.0.0.0/4 dev lo; "
              f"CABLETOW_LCM_IFACE=lo {script} add && {script} add && ip route show 224.0.0.0/4 && "

@@ -39,7 +39,7 @@ def test_address_parsing():
 
 
 @pytest.mark.netns
-@pytest.mark.skipif(not netns.available(), reason="needs unshare -rn")
+@pytest.mark.needs("netns")
 def test_stack_as_processes_takes_off_in_lockstep():
     """sim_plant (lockstep) + px4_link + quadrotor_observer + quadrotor_mpc over UDP multicast in
     a private network namespace: 8 s of sim, the quadrotor takes off to its flight height."""

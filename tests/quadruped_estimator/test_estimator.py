@@ -1,5 +1,7 @@
 """QuadrupedEstimator: static convergence, constant-velocity tracking, odometry, contacts."""
 
+import dataclasses
+
 import numpy as np
 
 from cabletow.models import a1
@@ -300,6 +302,8 @@ def test_an_odometry_fix_keeps_the_rest_of_the_estimate():
     dut = QuadrupedEstimator()
     for k in range(50):
         dut.update_low_state(_static(k * DT))
+    # the feet's forces, as the estimator node adds them (non-zero, so that losing them shows)
+    dut._last = dataclasses.replace(dut.estimate, foot_force_world=np.arange(12.0).reshape(4, 3) + 1.0)
     before = dut.estimate
     assert dut.update_odometry(before.t, before.p_world + np.array([0.05, 0.0, 0.0]))
     after = dut.estimate

@@ -34,7 +34,7 @@ def test_waits_for_the_formation_then_tows_at_the_commanded_speed_and_stops():
         speeds.append(float(np.linalg.norm(ref.v_xy)))
         t += 0.03
     assert m.state == "arrived"
-    assert max(speeds) == np.float64(max(speeds)) and abs(max(speeds) - 0.3) < 1e-6
+    assert abs(max(speeds) - 0.3) < 1e-6
     assert np.allclose(com, [3.0 + m.params.payload_standoff_m, 0.0], atol=0.02)
 
 
