@@ -4,12 +4,30 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import sys
 
 import click
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Commands(click.Group):
+    """The command group; an unexpected error in any command is one line, not a traceback
+    (``CABLETOW_DEBUG=1`` lets the traceback through)."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
+        except Exception as exc:  # noqa: BLE001 - the one place that turns a crash into a message
+            if os.environ.get("CABLETOW_DEBUG"):
+                raise
+            click.echo(f"cabletow: error: {type(exc).__name__}: {exc} "
+                       "(CABLETOW_DEBUG=1 shows the traceback)", err=True)
+            ctx.exit(1)
+
+
+@click.group(cls=_Commands, context_settings={"help_option_names": ["-h", "--help"]})
 def main() -> None:
     """cabletow: a quadruped and a quadrotor towing one payload (observer-based distributed MPC)."""
 
@@ -42,7 +60,9 @@ def run(ctx: click.Context, process: str) -> None:
 @click.option("--node", "node_names", multiple=True, help="replay only this node (repeatable)")
 def replay(log: str, node_names: tuple[str, ...]) -> None:
     """Re-run nodes on the inputs recorded in LOG; exit 0 only if their outputs match."""
+    from cabletow.cli_log import usable_log
     from cabletow.replay import replay as do_replay
+    usable_log(log)
     results = list(do_replay(log, list(node_names) or None))
     if not results:
         click.echo("no replayable nodes in this log", err=True)
@@ -79,7 +99,7 @@ def _attach_optional() -> None:
     """Subcommands that live in their own modules."""
     for module, attr in (("cabletow.cli_log", "log_group"), ("cabletow.cli_log", "play_command"),
                          ("cabletow.cli_sim", "sim_command"), ("cabletow.cli_report", "report_command"),
-                         ("cabletow.cli_spy", "spy_command")):
+                         ("cabletow.cli_spy", "spy_command"), ("cabletow.cli_campaign", "campaign_command")):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

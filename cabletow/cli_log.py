@@ -8,8 +8,18 @@ import sys
 import click
 
 from cabletow.mcaplog import tools
+from cabletow.mcaplog.check import LogFileError, check_log
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
+
+
+def usable_log(path: str, allow_unfinished: bool = False) -> str:
+    """``path``, or a one-line error (exit 1) saying what is wrong with it and what to do."""
+    try:
+        check_log(path, allow_unfinished=allow_unfinished)
+    except LogFileError as exc:
+        raise click.ClickException(str(exc)) from None
+    return path
 
 
 @click.group("log", help="Inspect, repair, compare and convert MCAP logs.")
@@ -21,6 +31,7 @@ def log_group() -> None:
 @click.argument("log", type=click.Path(exists=True, dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def info_command(log: str, as_json: bool) -> None:
+    usable_log(log, allow_unfinished=True)  # an unfinished log: the counts of its intact chunks
     try:
         d = tools.info(log)
     except Exception as exc:  # noqa: BLE001 - report, don't trace back
@@ -35,6 +46,7 @@ def info_command(log: str, as_json: bool) -> None:
               help="json: MCAP with JSON messages and JSON schemas; lcmlog: LCM event log.")
 def export_command(log: str, out: str, fmt: str) -> None:
     fn = tools.export_json if fmt == "json" else tools.export_lcmlog
+    usable_log(log)
     try:
         rep = fn(log, out)
     except Exception as exc:  # noqa: BLE001
@@ -46,6 +58,7 @@ def export_command(log: str, out: str, fmt: str) -> None:
 @click.argument("log", type=click.Path(exists=True, dir_okay=False))
 @click.argument("out", type=click.Path(dir_okay=False))
 def recover_command(log: str, out: str) -> None:
+    usable_log(log, allow_unfinished=True)
     try:
         rep = tools.recover(log, out)
     except Exception as exc:  # noqa: BLE001
@@ -59,6 +72,12 @@ def recover_command(log: str, out: str) -> None:
 @click.option("--per-channel", is_flag=True,
               help="Compare each channel's order only, not how channels interleave.")
 def diff_command(a: str, b: str, per_channel: bool) -> None:
+    for path in (a, b):
+        try:
+            check_log(path)
+        except LogFileError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            sys.exit(2)
     try:
         res = tools.diff(a, b, per_channel=per_channel)
     except Exception as exc:  # noqa: BLE001
@@ -80,6 +99,7 @@ def diff_command(a: str, b: str, per_channel: bool) -> None:
 def play_command(log: str, speed: float, lcm_url: str, channels: tuple[str, ...]) -> None:
     if speed < 0:
         raise click.BadParameter("must be >= 0", param_hint="--speed")
+    usable_log(log)
     try:
         rep = tools.play(log, lcm_url, speed=speed, channels=list(channels) or None)
     except KeyboardInterrupt:

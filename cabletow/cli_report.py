@@ -21,7 +21,9 @@ def report_command(log: str, out_dir: str | None, as_json: bool) -> None:
     goes to stdout and the paths to stderr).
     """
     from cabletow import summary as S
+    from cabletow.cli_log import usable_log
 
+    usable_log(log, allow_unfinished=True)  # the summary of what an unfinished log holds
     try:
         data = S.collect(log)
         summary = S.compute(data)

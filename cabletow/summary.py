@@ -21,6 +21,7 @@ Conventions
 from __future__ import annotations
 
 import ast
+import functools
 import json
 import math
 import os
@@ -908,6 +909,25 @@ def compute(d: LogData) -> dict[str, Any]:
 
     s["faults"] = fault_summary(d)
     return _clean(s)
+
+
+TIMING_FIELDS = ("p50_ms", "p99_ms", "max_ms", "deadline_misses", "restarts", "fallbacks", "seq_gaps",
+                 "lockstep_timeouts", "exceptions", "reports")
+"""The per-process keys ``timing.<process>.<field>`` of a summary."""
+
+LAUNCHER_KEYS = ("launcher.completed", "launcher.exit_code", "launcher.reason", "launcher.wall_time_s",
+                 "launcher.restarts", "launcher.split")
+"""Keys ``cabletow sim`` adds to the summary it writes (not computable from the log alone)."""
+
+
+@functools.cache
+def known_keys() -> frozenset[str]:
+    """Every scalar key a summary of a full run can hold (what a campaign criterion may name)."""
+    from cabletow import nodes
+    empty = LogData(path="", metadata={}, run={}, scenario=None, scenario_name=None, duration_s=None)
+    keys = set(compute(empty))
+    keys |= {f"timing.{p}.{f}" for p in nodes.CONTROL_PROCESSES for f in TIMING_FIELDS}
+    return frozenset(keys | set(LAUNCHER_KEYS))
 
 
 def summarize(log_path: str | os.PathLike) -> dict[str, Any]:

@@ -23,6 +23,7 @@ from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, Writer
 
+from cabletow.mcaplog.check import has_summary
 from cabletow.mcaplog.reader import iter_lcm_messages
 from cabletow.mcaplog.writer import (
     FINGERPRINT_KEY,
@@ -245,14 +246,6 @@ def recover(src: str | os.PathLike, dst: str | os.PathLike, chunk_size: int = 10
 
 # -- info ----------------------------------------------------------------------------------
 
-def _has_summary(path: str | os.PathLike) -> bool:
-    try:
-        with open(path, "rb") as f:
-            return make_reader(f).get_summary() is not None
-    except Exception:  # noqa: BLE001 - truncated footer etc.
-        return False
-
-
 def info(path: str | os.PathLike) -> dict:
     """Channels (type, count, rate), duration and metadata of a log.
 
@@ -264,7 +257,7 @@ def info(path: str | os.PathLike) -> dict:
     start = end = None
     total = 0
     chunks = 0
-    complete = _has_summary(path)
+    complete = has_summary(path)
     notes: list[str] = []
     if complete:
         with open(path, "rb") as f:
