@@ -10,7 +10,7 @@ import click
 _EPILOG = """\b
 KEY=VALUE pairs may follow --set or stand alone (--set link.delay_ms=50 link.loss=0.1).
 Keys: scenario keys (payload.mass, goal.x, observer.enabled, ...: the sim plant's scenario;
-observer.* also reach both observers), NODE.PARAM (e.g. quadruped_mpc.horizon_n=12), and for
+observer.* also reach both observers), NODE.PARAM (e.g. quadruped_mpc.mpc.horizon_n=12), and for
 --split link.delay_ms, link.jitter_ms, link.loss (default 5 ms, 2 ms, 0.01), link.backend.
 
 \b
@@ -47,7 +47,7 @@ def sim_command(args: tuple[str, ...], duration: float | None, lockstep: bool, l
     processes over LCM in a private network namespace; show progress; print and write the
     summary."""
     from cabletow.launcher.run import LaunchError, launch
-    from cabletow.launcher.settings import ConfigError, build_config, warn
+    from cabletow.launcher.settings import ConfigError, build_config, preflight, warn
 
     scenario = "indoor"
     pairs = list(sets)
@@ -64,6 +64,7 @@ def sim_command(args: tuple[str, ...], duration: float | None, lockstep: bool, l
         cfg = build_config(scenario, duration_s=duration, lockstep=lockstep, log_path=log_path,
                            summary_path=summary_path, sets=pairs, faults=faults, split=split,
                            viewer=viewer, seed=seed, processes=processes)
+        preflight(cfg)
     except ConfigError as exc:
         raise click.UsageError(str(exc)) from None
     for w in cfg.warnings:

@@ -189,8 +189,11 @@ class Launcher:
     def _supervise(self) -> None:
         for kind, child in self.sup.poll():
             name, role = child.spec.name, child.spec.role
-            if kind == "failed":
+            if kind == "failed":  # start limit hit: nothing will step its ticks, so the run ends
                 self.failed_processes.append(name)
+                self.failure = f"{name} keeps failing ({child.last_exit_reason}, start limit hit)"
+                self.say(f"{self.failure}: the run cannot go on; the end of {child.log_path}:\n"
+                         f"{self._log_tail(child.log_path, 5)}")
             elif kind == "exited":
                 if role == stack.PLANT and child.returncode == 0:
                     self.plant_done = True

@@ -20,6 +20,7 @@ Anything else is an error naming the forms.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import importlib
 import json
 import math
@@ -174,14 +175,15 @@ def has_param(cls: type, path: str) -> bool:
 
 def node_params_json(name: str, sets: dict[str, str]) -> str:
     """JSON of ``name``'s params after ``sets`` (what replay rebuilds the node from)."""
-    from cabletow.runtime.process import apply_sets
+    from cabletow.runtime.process import ParamError, apply_sets
     cls = params_class(name)
     try:
         params = apply_sets(cls(), sets)
-    except SystemExit as exc:  # apply_sets reports an unknown key this way
-        raise ConfigError(f"--set for {name}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"--set for {name}: {exc}") from None
+    except ParamError as exc:
+        if exc.key:  # an unknown key: name it and its nearest valid ones by their full path
+            near = f"; did you mean {', '.join(f'{name}.{n}' for n in exc.near)}?" if exc.near else ""
+            raise ConfigError(f"unknown --set key '{name}.{exc.key}'{near}") from None
+        raise ConfigError(f"--set {name}.{exc}") from None
     return json.dumps(dataclasses.asdict(params), default=_json_default)
 
 
@@ -283,9 +285,11 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
                 continue
             node_sets[node][rest] = value
             continue
-        raise ConfigError(f"unknown --set key {key!r}: expected a scenario key (e.g. payload.mass; "
-                          f"all: {', '.join(sorted(scenario_keys))}), NODE.PARAM with NODE one of "
-                          f"{', '.join(sorted(nodes.REGISTRY))}, or link.delay_ms/jitter_ms/loss")
+        near = difflib.get_close_matches(key, valid_keys(sc, names), n=3, cutoff=0.6)
+        raise ConfigError(f"unknown --set key {key!r}" + (f"; did you mean {', '.join(near)}?" if near else "")
+                          + " (keys: a scenario key such as payload.mass, NODE.PARAM such as "
+                          "quadruped_mpc.mpc.horizon_n, or link.delay_ms/jitter_ms/loss/backend; "
+                          "`cabletow sim --help` names them)")
     if seed is not None:
         scenario_sets["seed"] = str(int(seed))
     try:
@@ -311,6 +315,41 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
         faults=tuple(f.spec for f in parsed), split=split, link=link, viewer=viewer,
         lcm_url=SPLIT_LCM_URL if split else DEFAULT_LCM_URL, user_sets=tuple(sets),
         warnings=tuple(warnings))
+
+
+def preflight(cfg: RunConfig) -> None:
+    """Build what the run will build, in this process, before anything starts: every control
+    process's node from its parameters, and the sim plant's world from the scenario. A value
+    they reject is a :class:`ConfigError` naming it, not a process that dies after launch."""
+    from cabletow.sim import scenarios as S
+    from cabletow.sim.plant import Plant
+    for name in cfg.processes:
+        try:
+            nodes.build(name, json.loads(cfg.node_params[name]))
+        except Exception as exc:  # noqa: BLE001 - whatever the constructor rejects
+            sets = ", ".join(f"{name}.{k}={v}" for k, v in cfg.node_sets.get(name, {}).items())
+            raise ConfigError(f"{name} cannot start with {sets or 'its default parameters'}: "
+                              f"{type(exc).__name__}: {exc}") from None
+    sc = S.apply_overrides(S.scenario(cfg.scenario), cfg.scenario_sets)
+    try:
+        Plant(S.plant_params(sc), seed=cfg.seed)
+    except Exception as exc:  # noqa: BLE001 - MuJoCo's compiler names the element
+        sets = ", ".join(f"{k}={v}" for k, v in cfg.scenario_sets.items() if k != "seed")
+        raise ConfigError(f"the sim plant rejects scenario {cfg.scenario!r}"
+                          f"{' with ' + sets if sets else ''}: {' '.join(str(exc).split())}") from None
+
+
+def valid_keys(sc: Any = None, processes: tuple[str, ...] | None = None) -> list[str]:
+    """Every ``--set`` key of a run: the scenario's, every parameter of each product node by its
+    full path (``quadruped_mpc.mpc.horizon_n``), and the link's; test fixtures are not listed."""
+    from cabletow.runtime.node import param_paths
+    from cabletow.sim import scenarios as S
+    keys = list(S.override_keys(sc))
+    for name in processes or nodes.product_nodes():
+        if name in nodes.product_nodes():
+            keys += [f"{name}.{p}" for p in param_paths(params_class(name)())]
+    keys += [f"link.{f.name}" for f in dataclasses.fields(LinkSettings)]
+    return keys
 
 
 def warn(text: str) -> None:

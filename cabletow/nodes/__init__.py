@@ -18,6 +18,8 @@ class NodeEntry:
     module: str
     node_class: str
     params_class: str
+    fixture: bool = False
+    """A test fixture (the toy pipeline of the runtime tests): runnable, never listed to users."""
 
     def build(self, params: dict[str, Any] | None = None) -> Node:
         mod = importlib.import_module(self.module)
@@ -57,8 +59,8 @@ def params_to_dict(params: Any) -> dict[str, Any]:
 
 
 REGISTRY: dict[str, NodeEntry] = {
-    "toy_source": NodeEntry("cabletow.nodes.toy", "ToySource", "SourceParams"),
-    "toy_filter": NodeEntry("cabletow.nodes.toy", "ToyFilter", "FilterParams"),
+    "toy_source": NodeEntry("cabletow.nodes.toy", "ToySource", "SourceParams", fixture=True),
+    "toy_filter": NodeEntry("cabletow.nodes.toy", "ToyFilter", "FilterParams", fixture=True),
     # The seven control processes of the two robots (DESIGN.md, issues 4 and 5).
     "quadruped_estimator": NodeEntry("cabletow.nodes.quadruped_estimator", "QuadrupedEstimatorNode",
                                      "QuadrupedEstimatorNodeParams"),
@@ -77,6 +79,11 @@ QUADRUPED_PROCESSES = ("quadruped_estimator", "quadruped_observer", "quadruped_m
 QUADROTOR_PROCESSES = ("quadrotor_observer", "quadrotor_mpc", "px4_link")
 """The quadrotor computer's control processes (the recorder runs beside them)."""
 CONTROL_PROCESSES = QUADRUPED_PROCESSES + QUADROTOR_PROCESSES
+
+
+def product_nodes() -> list[str]:
+    """The registered nodes a user runs (test fixtures left out)."""
+    return [n for n, e in REGISTRY.items() if not e.fixture]
 
 
 def build(name: str, params: dict[str, Any] | None = None) -> Node:

@@ -100,10 +100,10 @@ def reference_from_goal(
 class QuadrupedMpcParams:
     """Parameters of the quadruped MPC (9). Weights are quadratic-cost diagonals."""
 
-    horizon_n: int = 10
-    """Number of knots N [-], bounds (5, 40)."""
-    dt_s: float = 0.03
-    """Knot spacing [s], bounds (0.01, 0.05)."""
+    horizon_n: int = field(default=10, metadata={"bounds": (5, 40)})
+    """Number of knots N [-]."""
+    dt_s: float = field(default=0.03, metadata={"bounds": (0.01, 0.05)})
+    """Knot spacing [s]."""
     com_height_m: float = 0.28
     """Nominal CoM height above the ground [m], bounds (0.2, 0.34)."""
     friction_mu: float = 0.5

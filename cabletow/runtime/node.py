@@ -138,6 +138,29 @@ class Node(abc.ABC):
         """Rebuild whatever depends on ``params`` (default: nothing)."""
 
 
+def param_paths(params: Any, prefix: str = "") -> list[str]:
+    """Every leaf parameter of a (nested) params dataclass as a dotted path, in field order."""
+    out = []
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        if dataclasses.is_dataclass(value):
+            out += param_paths(value, f"{prefix}{f.name}.")
+        else:
+            out.append(f"{prefix}{f.name}")
+    return out
+
+
+def check_bounds(params: Any, dotted: str) -> None:
+    """ValueError if parameter ``dotted`` of ``params`` lies outside its declared ``bounds``."""
+    field = _field_of(params, dotted)
+    obj = params
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    lo, hi = field.metadata.get("bounds", (float("-inf"), float("inf")))
+    if isinstance(obj, (int, float)) and not isinstance(obj, bool) and not lo <= obj <= hi:
+        raise ValueError(f"{dotted} = {obj:g} is out of range: it must lie in [{lo:g}, {hi:g}]")
+
+
 def _field_of(obj: Any, dotted: str) -> dataclasses.Field:
     *head, last = dotted.split(".")
     for part in head:

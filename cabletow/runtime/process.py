@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
 import json
 import os
 import sys
 
 from cabletow import nodes
-from cabletow.runtime.node import replace_dotted
+from cabletow.runtime.node import check_bounds, param_paths, replace_dotted
 from cabletow.runtime.runner import LcmRunner, lcm_url
 
 
@@ -40,14 +41,35 @@ def _coerce(current, text: str):
     return text
 
 
+class ParamError(ValueError):
+    """A ``--set`` a node's parameters reject: unknown key (``near``: the nearest valid ones),
+    unparsable value, or a value outside the field's declared bounds."""
+
+    def __init__(self, message: str, key: str = "", near: tuple[str, ...] = ()):
+        super().__init__(message)
+        self.key, self.near = key, near
+
+
 def apply_sets(params, sets: dict[str, str]):
+    """``params`` with each dotted ``key=text`` of ``sets`` applied; :class:`ParamError` if not."""
     for key, text in sets.items():
         obj = params
         for part in key.split("."):
             if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
-                raise SystemExit(f"unknown parameter {key!r} for {type(params).__name__}")
+                paths = param_paths(params)
+                near = difflib.get_close_matches(key, paths, n=3, cutoff=0.5) or \
+                    [p for p in paths if p.rsplit(".", 1)[-1] == key.rsplit(".", 1)[-1]]
+                hint = f"; did you mean {', '.join(near)}?" if near else f"; valid: {', '.join(paths)}"
+                raise ParamError(f"unknown parameter {key!r}{hint}", key, tuple(near))
             obj = getattr(obj, part)
-        params = replace_dotted(params, key, _coerce(obj, text))
+        try:
+            params = replace_dotted(params, key, _coerce(obj, text))
+        except (TypeError, ValueError) as exc:
+            raise ParamError(f"{key} = {text}: {exc}") from None
+        try:
+            check_bounds(params, key)
+        except ValueError as exc:
+            raise ParamError(str(exc)) from None
     return params
 
 
@@ -73,7 +95,10 @@ def build_node(name: str, params_json: str | None, sets: dict[str, str]):
 
 def main(name: str, argv: list[str] | None = None) -> int:
     args = node_parser(name).parse_args(argv)
-    node = build_node(name, args.params_json, parse_set(args.sets))
+    try:
+        node = build_node(name, args.params_json, parse_set(args.sets))
+    except ParamError as exc:
+        raise SystemExit(f"cabletow run {name}: {exc}") from None
     runner = LcmRunner(node, args.lcm_url, clock=args.clock, lockstep=not args.no_lockstep)
     runner.install_signal_handlers()
     runner.run()

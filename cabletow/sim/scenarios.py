@@ -36,25 +36,25 @@ class WorldSpec:
     """"flat" or "blocks" (parameters under ``terrain``)."""
     friction_patches: tuple[W.FrictionPatch, ...] = ()
     """Floor regions with their own friction (not overridable from the command line)."""
-    floor_friction: float = 1.0
+    floor_friction: float = field(default=1.0, metadata={"bounds": (0.01, 3.0)})
     """Floor sliding friction [-]."""
 
 
 @dataclass(frozen=True)
 class PayloadSpec:
-    mass: float = 1.5
+    mass: float = field(default=1.5, metadata={"bounds": (0.05, 20.0)})
     """Payload mass [kg]."""
-    friction: float = 0.5
+    friction: float = field(default=0.5, metadata={"bounds": (0.0, 3.0)})
     """Payload-floor sliding friction [-]."""
-    added_mass: float = 0.0
+    added_mass: float = field(default=0.0, metadata={"bounds": (0.0, 20.0)})
     """Mass added on top of the payload mid-run [kg] (0 = none)."""
-    added_at: float = math.inf
+    added_at: float = field(default=math.inf, metadata={"bounds": (0.0, math.inf)})
     """Time the mass is added [s]."""
 
 
 @dataclass(frozen=True)
 class CableLength:
-    length: float
+    length: float = field(metadata={"bounds": (0.3, 3.0)})
     """Cable length L (taut at L) [m]."""
 
 
@@ -92,11 +92,11 @@ class ObstacleSpec:
 
 @dataclass(frozen=True)
 class PushSpec:
-    force: float = 0.0
+    force: float = field(default=0.0, metadata={"bounds": (0.0, 500.0)})
     """Push magnitude on the quadruped trunk [N] (0 = no pushes)."""
     direction: tuple[float, float, float] = (0.0, 1.0, 0.0)
     """Push direction, world [-] (normalised)."""
-    duration_s: float = 0.3
+    duration_s: float = field(default=0.3, metadata={"bounds": (0.0, 10.0)})
     """Length of each push [s]."""
     times: tuple[float, ...] = field(default=(), metadata={"variable_length": True})
     """Onsets of the pushes [s]."""
@@ -104,23 +104,23 @@ class PushSpec:
 
 @dataclass(frozen=True)
 class WindSpec:
-    speed: float = 0.0
+    speed: float = field(default=0.0, metadata={"bounds": (0.0, 15.0)})
     """Mean wind speed [m/s]."""
     direction_deg: float = 90.0
     """Direction the wind blows towards, from +x [deg]."""
-    gust_std: float = 0.0
+    gust_std: float = field(default=0.0, metadata={"bounds": (0.0, 5.0)})
     """Gust velocity std per horizontal axis [m/s]."""
-    gust_time_constant_s: float = 2.0
+    gust_time_constant_s: float = field(default=2.0, metadata={"bounds": (0.01, 60.0)})
     """Gust correlation time [s]."""
 
 
 @dataclass(frozen=True)
 class TerrainSpec:
-    block_height: float = 0.04
+    block_height: float = field(default=0.04, metadata={"bounds": (0.0, 0.15)})
     """Maximum block height of the "blocks" terrain [m]."""
-    block_size: float = 0.3
+    block_size: float = field(default=0.3, metadata={"bounds": (0.05, 2.0)})
     """Block edge [m]."""
-    fill_fraction: float = 0.5
+    fill_fraction: float = field(default=0.5, metadata={"bounds": (0.0, 1.0)})
     """Fraction of grid cells holding a block [-]."""
     seed: int = 0
     """Seed of the block layout."""
@@ -130,14 +130,14 @@ class TerrainSpec:
 class ObserverSpec:
     enabled: bool = True
     """Both robots' disturbance observers (6), (7); False = estimates held at zero."""
-    epsilon: float = 0.05
+    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
     """High-gain parameter epsilon of (6), (7) [s]."""
 
 
 @dataclass(frozen=True)
 class Scenario:
     name: str = "indoor"
-    duration_s: float = 40.0
+    duration_s: float = field(default=40.0, metadata={"bounds": (0.0, 3600.0)})
     """Mission length [s]."""
     seed: int = 0
     """Seed of all sensor noise and gusts."""
@@ -250,14 +250,19 @@ def _replace_path(obj: Any, path: list[str], value: Any) -> Any:
 def apply_overrides(s: Scenario, overrides: dict[str, str]) -> Scenario:
     """A copy of ``s`` with dotted keys set from strings, each parsed by its field's type
     (float, int, bool "true/false", str, tuple of floats "x,y,z"). Unknown key or bad value ->
-    ValueError naming the valid keys."""
+    ValueError naming the valid keys; a number outside its field's ``bounds`` -> ValueError with
+    the range."""
     for key, text in overrides.items():
         leaves = _leaves(s)
         if key not in leaves:
             raise ValueError(f"unknown scenario key {key!r}; valid keys: "
                              + ", ".join(sorted(leaves)))
         current, f = leaves[key]
-        s = _replace_path(s, key.split("."), _parse(key, text, current, f))
+        value = _parse(key, text, current, f)
+        lo, hi = f.metadata.get("bounds", (-math.inf, math.inf))
+        if isinstance(value, float) and not lo <= value <= hi:
+            raise ValueError(f"{key} = {text} is out of range: it must lie in [{lo:g}, {hi:g}]")
+        s = _replace_path(s, key.split("."), value)
     return s
 
 
