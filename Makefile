@@ -45,7 +45,7 @@ sim: $(STAMP)
 	$(VENV)/bin/cabletow sim indoor
 
 test: $(STAMP) sysdeps
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider --durations=15
 
 test-quick: $(STAMP) sysdeps
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow"

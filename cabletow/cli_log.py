@@ -39,13 +39,15 @@ def info_command(log: str, as_json: bool) -> None:
     click.echo(json.dumps(d, indent=2) if as_json else tools.format_info(d))
 
 
-@log_group.command("export", help="Convert to JSON-encoded MCAP (Foxglove) or an LCM event log (lcm-logplayer).")
+@log_group.command("export", help="Convert to JSON-encoded MCAP (what Foxglove opens) or an LCM event log "
+                                   "(what lcm-logplayer plays).")
 @click.argument("log", type=click.Path(exists=True, dir_okay=False))
 @click.argument("out", type=click.Path(dir_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["json", "lcmlog"]), required=True,
-              help="json: MCAP with JSON messages and JSON schemas; lcmlog: LCM event log.")
+@click.option("--format", "fmt", type=click.Choice(["mcap-json", "json", "lcmlog"]), required=True,
+              help="mcap-json (alias json): an MCAP file whose messages are JSON, with JSON schemas "
+                   "that carry each field's unit and frame (name OUT *.mcap); lcmlog: LCM event log.")
 def export_command(log: str, out: str, fmt: str) -> None:
-    fn = tools.export_json if fmt == "json" else tools.export_lcmlog
+    fn = tools.export_lcmlog if fmt == "lcmlog" else tools.export_json
     usable_log(log)
     try:
         rep = fn(log, out)

@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from cabletow import summary as S  # noqa: E402
+from cabletow import verdict as V  # noqa: E402
 
 DPI = 110
 
@@ -45,10 +46,38 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), ends.tolist()))
 
 
-def _towing_span(ax: Any, d: S.LogData) -> None:
+PHASE_COLORS = {"takeoff": "#e8eefc", "form_up": "#fdf3e1", "tow": "#e6f4e6", "landing": "#f6e6f2"}
+
+
+def mission_phases(d: S.LogData) -> list[V.Phase]:
+    if not d.gt:
+        return []
     start, end, _ = S.towing_phase(d)
-    if start is not None and end is not None and end > start:
-        ax.axvspan(start, end, color="0.9", zorder=0, label="towing phase")
+    return V.mission_phases(d.gt["t"], d.gt["quadrotor.p"], start, end)
+
+
+def _phase_spans(ax: Any, d: S.LogData, label: bool = True) -> None:
+    """Shade the mission's phases (take-off, form-up, tow, landing) on a time axis."""
+    t_end = float(d.gt["t"][-1]) if d.gt else None
+    for phase in mission_phases(d):
+        if phase.start_s is None:
+            continue
+        end = phase.end_s if phase.end_s is not None else t_end
+        if end is not None and end > phase.start_s:
+            ax.axvspan(phase.start_s, end, color=PHASE_COLORS[phase.name], zorder=0,
+                       label=phase.name.replace("_", "-") if label else None)
+
+
+def _robust_ylim(ax: Any, *series: np.ndarray, margin: float = 0.15) -> None:
+    """Y limits from the 0.5-99.5 % range of the data, so one spike (the tow's first jerk)
+    does not set the scale of a whole run."""
+    values = np.concatenate([np.asarray(s, dtype=float).ravel() for s in series])
+    values = values[np.isfinite(values)]
+    if values.size < 10:
+        return
+    lo, hi = np.percentile(values, [0.5, 99.5])
+    pad = max(hi - lo, 1e-6) * margin
+    ax.set_ylim(lo - pad, hi + pad)
 
 
 # ------------------------------------------------------------------------------- the figures
@@ -59,7 +88,7 @@ def plot_formation(d: S.LogData, path: pathlib.Path) -> str:
     off = S.offset_at(d, t)
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for k, (ax, lab) in enumerate(zip(axes, "xyz")):
-        _towing_span(ax, d)
+        _phase_spans(ax, d, label=k == 0)
         ax.plot(t, qr[:, k], label="quadrotor (true)")
         if off is not None:
             ax.plot(t, d.gt["quadruped_com.p"][:, k] - off[:, k], "--",
@@ -71,7 +100,7 @@ def plot_formation(d: S.LogData, path: pathlib.Path) -> str:
     fig.suptitle("Quadrotor position and its formation reference")
     _save(fig, path)
     return ("Quadrotor position x/y/z (ground truth) and the formation reference p_com - p^d "
-            "(p^d from MISSION_GOAL); grey: towing phase."
+            "(p^d from MISSION_GOAL); shaded: the mission's phases."
             + ("" if off is not None else " No MISSION_GOAL/scenario offset: reference not drawn."))
 
 
@@ -114,6 +143,7 @@ def plot_pushes(d: S.LogData, path: pathlib.Path) -> str:
     p = d.gt["quadruped_com.p"]
     push = d.gt["push_force"]
     mag = np.linalg.norm(push, axis=1)
+    _need(bool(np.nan_to_num(mag).max(initial=0.0) > 0.0), "no pushes in this run")
     fig, ax = plt.subplots(figsize=(9, 6))
     ax.plot(p[:, 0], p[:, 1], label="quadruped CoM")
     on = np.nan_to_num(mag) > 0.0
@@ -146,7 +176,7 @@ def plot_attitude(d: S.LogData, path: pathlib.Path) -> str:
     t = d.gt["t"]
     roll, pitch = S.roll_pitch_deg(d.gt["quadruped.quat"])
     fig, ax = plt.subplots(figsize=(9, 4))
-    _towing_span(ax, d)
+    _phase_spans(ax, d)
     ax.plot(t, roll, label="roll")
     ax.plot(t, pitch, label="pitch")
     fell = d.gt["quadruped_fell"] > 0.5
@@ -158,7 +188,39 @@ def plot_attitude(d: S.LogData, path: pathlib.Path) -> str:
     ax.legend(loc="best", fontsize=8)
     ax.set_title("Quadruped trunk roll / pitch (Z-Y-X Euler, ground truth)")
     _save(fig, path)
-    return "Quadruped trunk roll and pitch over time (ground truth); grey: towing phase."
+    return "Quadruped trunk roll and pitch over time (ground truth); shaded: the mission's phases."
+
+
+def plot_tracking(d: S.LogData, path: pathlib.Path) -> str:
+    """The quadruped's CoM against the MPC's reference point, and the payload's distance to its
+    goal, over time (the paper's Fig. 4 in time)."""
+    _need(bool(d.gt), "no GROUND_TRUTH messages")
+    _need(bool(d.plans), "no QUADRUPED_PLAN messages (no reference to compare with)")
+    t, com = d.gt["t"], d.gt["quadruped_com.p"]
+    pl = S._sorted(d.plans)
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for k, (ax, lab) in enumerate(zip(axes[:2], "xy")):
+        _phase_spans(ax, d, label=k == 0)
+        ax.plot(t, com[:, k], label="CoM (true)")
+        ax.plot(pl["t"], pl["p_ref"][:, k], "--", label="MPC reference p_ref")
+        ax.set_ylabel(f"{lab} [m]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    ax = axes[2]
+    _phase_spans(ax, d, label=False)
+    goal = S.payload_goal_xy(d)
+    if goal is not None:
+        ax.plot(t, np.linalg.norm(d.gt["payload.p"][:, :2] - goal, axis=1), color="tab:green",
+                label="payload to goal")
+    ax.axhline(V.GOAL_TOLERANCE_M, color="r", ls=":", label=f"goal tolerance {V.GOAL_TOLERANCE_M:g} m")
+    ax.set_ylabel("[m]")
+    ax.set_xlabel("sim time [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.suptitle("Quadruped CoM vs its reference; payload distance to its goal")
+    _save(fig, path)
+    return ("Top two: the quadruped's CoM (ground truth) and the MPC's reference point p_ref, x and y. "
+            "Bottom: horizontal distance of the payload from its goal. Shaded: the mission's phases.")
 
 
 def plot_cables(d: S.LogData, path: pathlib.Path) -> str:
@@ -190,20 +252,29 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
     missing = []
     for k, lab in enumerate("xyz"):
         ax = axes[0, k]
-        ax.plot(t, d.gt["cable.quadruped.force"][:, k], color="k", lw=1, label="true cable force")
+        _phase_spans(ax, d, label=False)
+        truth = d.gt["cable.quadruped.force"][:, k]
+        ax.plot(t, truth, color="k", lw=1, label="true cable force")
+        estimate = np.zeros(0)
         if d.qp_obs:
             o = S._sorted(d.qp_obs)
-            ax.plot(o["t"], o["force"][:, k], color="tab:orange", lw=1, alpha=0.8,
+            estimate = o["force"][:, k]
+            ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
                     label="estimate m R tau_2")
+        _robust_ylim(ax, truth, estimate)
         ax.set_title(f"quadruped force {lab} [N]", fontsize=9)
         ax.grid(True, alpha=0.3)
         ax = axes[1, k]
-        ax.plot(t, d.gt["cable.quadrotor.force"][:, k] / d.quadrotor_mass_kg, color="k", lw=1,
-                label="true cable force / m")
+        _phase_spans(ax, d, label=False)
+        truth = d.gt["cable.quadrotor.force"][:, k] / d.quadrotor_mass_kg
+        ax.plot(t, truth, color="k", lw=1, label="true cable force / m")
+        estimate = np.zeros(0)
         if d.qr_obs:
             o = S._sorted(d.qr_obs)
-            ax.plot(o["t"], o["tau_2"][:, k], color="tab:orange", lw=1, alpha=0.8,
+            estimate = o["tau_2"][:, k]
+            ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
                     label="estimate tau_2^q")
+        _robust_ylim(ax, truth, estimate)
         ax.set_title(f"quadrotor tau_2 {lab} [m/s^2]", fontsize=9)
         ax.grid(True, alpha=0.3)
         ax.set_xlabel("sim time [s]")
@@ -269,6 +340,7 @@ def plot_timing(d: S.LogData, path: pathlib.Path) -> str:
 
 
 PLOTS: tuple[tuple[str, str, Callable[[S.LogData, pathlib.Path], str]], ...] = (
+    ("tracking.png", "Quadruped CoM vs reference, payload to goal", plot_tracking),
     ("quadrotor_formation.png", "Quadrotor position vs formation reference", plot_formation),
     ("paths_xy.png", "x-y paths", plot_paths),
     ("quadruped_pushes.png", "Quadruped path and pushes", plot_pushes),
@@ -309,17 +381,48 @@ def _summary_html(summary: dict[str, Any]) -> str:
     return "\n".join(out)
 
 
+PASS_COLOR, FAIL_COLOR = "#c9efc9", "#f7c6c6"
+"""Row colours of the verdict table (a browser test looks for them on the first screen)."""
+
+
+def _verdict_html(summary: dict[str, Any]) -> str:
+    """The mission's verdict, then each of the scenario's thresholds: value, requirement, pass."""
+    ok = summary.get("mission.succeeded")
+    failures = summary.get("mission.failures") or []
+    head = ("<p class='verdict' style='font-size:20px'><b>Mission "
+            + ("succeeded" if ok else "did not succeed") + "</b>"
+            + (": " + html.escape("; ".join(failures)) if failures else "") + "</p>")
+    rows = []
+    for check in V.scenario_checks(summary):
+        passed, _ = check.holds(summary)
+        color = PASS_COLOR if passed else FAIL_COLOR
+        rows.append(f"<tr style='background:{color}'><td>{html.escape(check.key)}</td>"
+                    f"<td>{_html_value(summary.get(check.key))}</td><td>{html.escape(check.text)}</td>"
+                    f"<td>{'pass' if passed else 'FAIL'}</td></tr>")
+    phases = summary.get("mission.phases") or {}
+    cells = "".join(f"<td>{html.escape(name.replace('_', '-'))}: {_span(p)}</td>" for name, p in phases.items())
+    return (head + "<table class='kv verdict'><tr><th>figure</th><th>value</th><th>required</th><th></th></tr>"
+            + "".join(rows) + "</table>"
+            + (f"<p>Phases [s]:</p><table class='kv'><tr>{cells}</tr></table>" if phases else ""))
+
+
+def _span(p: dict[str, Any]) -> str:
+    a, b = p.get("start_s"), p.get("end_s")
+    return f"{'–' if a is None else f'{a:.2f}'} to {'–' if b is None else f'{b:.2f}'}"
+
+
 def write_index(out_dir: pathlib.Path, log_path: str, summary: dict[str, Any],
                 figures: list[tuple[str, str, str]], skipped: list[tuple[str, str]]) -> pathlib.Path:
     parts = [
         "<!DOCTYPE html><html><head><meta charset='utf-8'>",
         f"<title>cabletow report: {html.escape(os.path.basename(log_path))}</title>",
         "<style>body{font-family:sans-serif;max-width:1300px;margin:auto}"
-        "table.kv{border-collapse:collapse;font-size:13px}"
+        "h1{margin:8px 0}table.kv{border-collapse:collapse;font-size:13px}"
         "table.kv td,table.kv th{border:1px solid #ccc;padding:2px 8px;text-align:left}"
         "figure{margin:24px 0}img{max-width:100%}figcaption{color:#333}</style></head><body>",
-        f"<h1>cabletow report</h1><p>log: <code>{html.escape(str(log_path))}</code></p>",
-        "<h2>Summary</h2>", _summary_html(summary), "<h2>Plots</h2>",
+        f"<h1>cabletow report: {html.escape(str(summary.get('scenario') or ''))}</h1>"
+        f"<p>log: <code>{html.escape(str(log_path))}</code></p>",
+        _verdict_html(summary), "<h2>Plots</h2>",
     ]
     for fname, title, caption in figures:
         parts.append(f"<figure><h3>{html.escape(title)}</h3><img src='{html.escape(fname)}' "
@@ -328,9 +431,9 @@ def write_index(out_dir: pathlib.Path, log_path: str, summary: dict[str, Any],
     if skipped:
         parts.append("<h2>Plots not drawn</h2><ul>")
         for title, why in skipped:
-            parts.append(f"<li><b>{html.escape(title)}</b>: skipped, {html.escape(why)}</li>")
+            parts.append(f"<li><b>{html.escape(title)}</b>: {html.escape(why)}</li>")
         parts.append("</ul>")
-    parts.append("</body></html>")
+    parts += ["<h2>Every figure of the summary</h2>", _summary_html(summary), "</body></html>"]
     path = out_dir / "index.html"
     path.write_text("\n".join(parts), encoding="utf-8")
     return path

@@ -7,8 +7,8 @@ trajectories); every other payload is checked cheaply (fingerprint, fixed encode
 
 Conventions
 -----------
-* Times are sim time [s] (message ``utime``) unless called wall time (MCAP ``log_time``, the
-  recorder's receive clock).
+* Times are sim time [s] (message ``utime``) unless called wall time (MCAP ``publish_time``,
+  the recorder's receive clock; ``log_time`` is the sim clock in a simulated run).
 * Time matching is "nearest utime" within :data:`MATCH_TOLERANCE_S`; unmatched samples are left
   out.
 * Towing phase: from the first QUADRUPED_PLAN whose ``p_ref`` moved (> :data:`TOW_MOTION_M`
@@ -36,6 +36,7 @@ from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
 from cabletow import channels
+from cabletow import verdict as V
 from cabletow.runtime import wire
 
 PARAMS_METADATA = "cabletow.params"
@@ -385,7 +386,7 @@ class _LogReader:
                     topic = topics.get(r.channel_id)
                     if topic is not None:
                         data = r.data if isinstance(r.data, bytes) else bytes(r.data)
-                        yield topic, r.log_time, data
+                        yield topic, r.publish_time, data  # wall clock (log_time is sim time)
                 elif isinstance(r, Channel):
                     topics[r.id] = r.topic
                 elif isinstance(r, Metadata):
@@ -742,6 +743,17 @@ def fault_summary(d: LogData) -> list[dict[str, Any]]:
     return out
 
 
+def payload_goal_xy(d: LogData) -> np.ndarray | None:
+    """The payload's goal, world x-y [m]: the last MISSION_GOAL's, else the scenario's."""
+    if d.goals:
+        return _sorted(d.goals)["goal"][-1][:2]
+    if isinstance(d.scenario, dict) and isinstance(d.scenario.get("goal"), dict):
+        gx, gy = _f(d.scenario["goal"].get("x")), _f(d.scenario["goal"].get("y"))
+        if gx is not None and gy is not None:
+            return np.array([gx, gy])
+    return None
+
+
 def compute(d: LogData) -> dict[str, Any]:
     """The summary dict from collected log data (see :func:`summarize`)."""
     s: dict[str, Any] = {}
@@ -769,13 +781,7 @@ def compute(d: LogData) -> dict[str, Any]:
                               and not fell and not crashed)
 
     # --- payload
-    goal_xy = None
-    if d.goals:
-        goal_xy = _sorted(d.goals)["goal"][-1][:2]
-    elif isinstance(d.scenario, dict) and isinstance(d.scenario.get("goal"), dict):
-        gx, gy = _f(d.scenario["goal"].get("x")), _f(d.scenario["goal"].get("y"))
-        if gx is not None and gy is not None:
-            goal_xy = np.array([gx, gy])
+    goal_xy = payload_goal_xy(d)
     s["payload.goal_x_m"] = goal_xy[0] if goal_xy is not None else None
     s["payload.goal_y_m"] = goal_xy[1] if goal_xy is not None else None
     s["payload.final_error_m"] = (float(np.linalg.norm(gt["payload.p"][-1][:2] - goal_xy))
@@ -788,8 +794,11 @@ def compute(d: LogData) -> dict[str, Any]:
 
     # --- quadruped
     s["quadruped.fell"] = fell
-    s["quadruped.max_tilt_deg"] = (float(np.nanmax(tilt_deg(gt["quadruped.quat"])))
-                                   if gt and np.isfinite(gt["quadruped.quat"]).any() else None)
+    # tilt from the first settling on: the drop onto the feet at start-up is not a gait's tilt
+    settled = V.settled_at(gt["t"], gt["quadruped.p"][:, 2]) if gt else None
+    s["quadruped.settled_at_s"] = settled
+    s["quadruped.max_tilt_deg"] = (float(np.nanmax(tilt_deg(gt["quadruped.quat"][gt["t"] >= settled])))
+                                   if gt and settled is not None else None)
     track = None
     n_track = 0
     if d.plans and gt:
@@ -908,7 +917,24 @@ def compute(d: LogData) -> dict[str, Any]:
         s[f"exchange.{ch}.max_wall_gap_s"] = float(np.max(np.diff(ln))) if ln.size > 1 else None
 
     s["faults"] = fault_summary(d)
+    _mission(s, d)
     return _clean(s)
+
+
+def _mission(s: dict[str, Any], d: LogData) -> None:
+    """``mission.phases`` and the verdict ``mission.succeeded`` (:mod:`cabletow.verdict`)."""
+    gt = d.gt
+    if not gt:
+        s["mission.phases"], s["mission.succeeded"], s["mission.failures"] = {}, None, ["no ground truth"]
+        return
+    phases = V.mission_phases(gt["t"], gt["quadrotor.p"], s["towing.start_s"], s["towing.end_s"])
+    s["mission.phases"] = {p.name: p.to_dict() for p in phases}
+    landing = phases[-1]
+    landed = landing.end_s is not None and bool(gt["quadrotor.p"][-1, 2] < gt["quadrotor.p"][0, 2] + V.LIFTOFF_M)
+    ok, why = V.succeeded(completed=s["completed"], fell=s["quadruped.fell"], crashed=s["quadrotor.crashed"],
+                          payload_error_m=s["payload.final_error_m"],
+                          quadruped_stopped=V.stopped(gt["t"], gt["quadruped_com.p"]), landed=landed)
+    s["mission.succeeded"], s["mission.failures"] = ok, why
 
 
 TIMING_FIELDS = ("p50_ms", "p99_ms", "max_ms", "deadline_misses", "restarts", "fallbacks", "seq_gaps",

@@ -29,21 +29,19 @@ import hashlib
 import itertools
 import json
 import math
-import operator
 import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
+from cabletow.verdict import OPERATORS as _OPERATORS
+from cabletow.verdict import Criterion
+
 DISTRIBUTIONS = ("uniform", "normal", "choice", "grid")
 
-_OPERATORS: dict[str, Callable[[Any, Any], bool]] = {
-    "<=": operator.le, ">=": operator.ge, "==": operator.eq, "!=": operator.ne,
-    "<": operator.lt, ">": operator.gt,
-}
 _CRITERION = re.compile(r"^\s*(<=|>=|==|!=|<|>)\s*(\S+)\s*$")
 
 
@@ -74,25 +72,6 @@ class Variation:
             mean, std = self.values
             return (mean - 3 * std, mean + 3 * std)
         return self.values
-
-
-@dataclass(frozen=True)
-class Criterion:
-    key: str
-    op: str
-    value: Any
-    text: str
-
-    def holds(self, summary: dict[str, Any]) -> tuple[bool, str]:
-        """(passed, reason): a missing or null metric fails."""
-        actual = summary.get(self.key)
-        if actual is None:
-            return False, f"{self.key} missing from the summary (needs {self.text})"
-        try:
-            ok = bool(_OPERATORS[self.op](actual, self.value))
-        except TypeError:
-            return False, f"{self.key} = {actual!r} cannot be compared {self.text}"
-        return ok, "" if ok else f"{self.key} = {_fmt(actual)} (needs {self.text})"
 
 
 @dataclass(frozen=True)
@@ -306,6 +285,3 @@ def _set_value(value: Any) -> str:
         return repr(value)
     return str(value)
 
-
-def _fmt(v: Any) -> str:
-    return f"{v:.4g}" if isinstance(v, float) else repr(v)

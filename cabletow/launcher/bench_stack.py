@@ -58,7 +58,7 @@ def bench_stack(duration_s: float = 10.0, scenario: str = "indoor",
         result = launch(cfg, log=lambda s: None, quiet=True)
         if not os.path.exists(log):
             raise RuntimeError(f"stack run wrote no log (exit {result.exit_code})")
-        ticks = [(msgs.sim_clock_t.decode(m.data).utime, m.log_time_ns)
+        ticks = [(msgs.sim_clock_t.decode(m.data).utime, m.publish_time_ns)
                  for m in iter_lcm_messages(log, ["SIM_CLOCK"])]
         timeouts: dict[str, int] = {}
         for m in iter_lcm_messages(log, [f"STATUS_{n.upper()}" for n in names]):

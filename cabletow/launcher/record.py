@@ -119,8 +119,8 @@ def minimal_summary(log_path: str) -> dict[str, Any]:
     try:
         for m in iter_lcm_messages(log_path):
             n += 1
-            first = m.log_time_ns if first is None else first
-            last = m.log_time_ns
+            first = m.publish_time_ns if first is None else first
+            last = m.publish_time_ns
             if m.channel == "SIM_CLOCK":
                 sim = msgs.sim_clock_t.decode(m.data).utime / 1e6
             elif m.channel == "FAULT_EVENT":

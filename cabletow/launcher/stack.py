@@ -148,7 +148,7 @@ def plant_spec(cfg: RunConfig, netns: str | None = None, px4_bind: str | None = 
 def recorder_spec(cfg: RunConfig, meta_json: str, final_meta_json: str,
                   netns: str | None = None) -> ProcessSpec:
     argv = [python(), "-m", "processes.recorder", "--out", cfg.log_path, "--lcm-url", cfg.lcm_url,
-            "--meta-json", meta_json, "--final-meta-json", final_meta_json]
+            "--meta-json", meta_json, "--final-meta-json", final_meta_json, "--log-time", "sim"]
     return ProcessSpec("recorder", wrap(argv, netns), RECORDER, base_env(cfg),
                        ready_line=RECORDER_READY, netns=netns)
 

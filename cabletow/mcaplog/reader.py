@@ -13,9 +13,12 @@ from mcap.records import Statistics
 class LogMessage(NamedTuple):
     channel: str
     log_time_ns: int
+    """MCAP log_time [ns]: sim time in a simulated run, the receive time on a robot."""
     data: bytes
     schema: str
     """Schema name: the LCM type's full name, or ``unknown``."""
+    publish_time_ns: int = 0
+    """MCAP publish_time [ns since the epoch]: when the recorder received it (wall clock)."""
 
 
 def iter_lcm_messages(
@@ -31,6 +34,7 @@ def iter_lcm_messages(
                 message.log_time,
                 bytes(message.data),
                 schema.name if schema is not None else "",
+                message.publish_time,
             )
 
 

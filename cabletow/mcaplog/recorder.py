@@ -27,6 +27,7 @@ from collections.abc import Callable
 
 import lcm
 
+from cabletow import msgs
 from cabletow.runtime import wire
 from cabletow.runtime.netns import in_private_netns
 from cabletow.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, McapLcmWriter
@@ -50,6 +51,8 @@ def recorder_url(url: str, recv_buf_bytes: int = RECV_BUF_BYTES) -> str:
 
 
 LCM_SELF_TEST = "LCM_SELF_TEST"
+SIM_CLOCK = "SIM_CLOCK"
+"""The sim plant's clock channel (:mod:`cabletow.channels`), the sim time logs are kept on."""
 
 
 class Recorder:
@@ -73,9 +76,14 @@ class Recorder:
         queue_capacity: int = QUEUE_CAPACITY,
         clock_ns: Callable[[], int] = time.time_ns,
         flush_clock_s: Callable[[], float] = time.monotonic,
+        sim_log_time: bool = False,
     ):
         self.lc = lc
         self.writer = writer
+        self.sim_log_time = sim_log_time
+        """Log each message at the sim time of the newest SIM_CLOCK tick heard (0 before the
+        first): durations, rates and playback of a simulated run are then in sim time."""
+        self._sim_ns = 0
         self._clock_ns = clock_ns
         self._flush_clock_s = flush_clock_s
         self.received = 0
@@ -91,8 +99,12 @@ class Recorder:
         if channel == LCM_SELF_TEST:
             return  # liblcm's own start-up probe on udpm, not a message of the system
         self.received += 1
+        if self.sim_log_time and channel == SIM_CLOCK:
+            utime = wire.stamp_of(data, msgs.sim_clock_t)
+            if utime is not None:
+                self._sim_ns = max(self._sim_ns, utime * 1000)
         try:
-            self.writer.write(channel, data, self._clock_ns())
+            self.writer.write(channel, data, self._clock_ns(), self._sim_ns if self.sim_log_time else None)
         except Exception as exc:  # noqa: BLE001 - one bad record must not stop the recording
             self.dropped += 1
             self.last_error = f"{channel}: {type(exc).__name__}: {exc}"
@@ -178,6 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--meta-json", help="JSON file {name: {key: value}} of metadata records")
     ap.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="[bytes]")
     ap.add_argument("--flush-period", type=float, default=DEFAULT_FLUSH_PERIOD_S, help="[s]")
+    ap.add_argument("--log-time", choices=["wall", "sim"], default="wall",
+                    help="MCAP log_time of each message: the receive time (robot) or the sim time of "
+                         "the newest SIM_CLOCK tick (simulation); publish_time is the receive time")
     ap.add_argument("--final-meta-json", help="JSON file {name: {key: value}} read at close (if it "
                     "exists then) and written as metadata records last; a record repeating a name "
                     "supersedes the earlier one for readers (the launcher's run outcome)")
@@ -188,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         meta.update(json.loads(pathlib.Path(args.meta_json).read_text()))
     for name, fields in _parse_meta(args.meta).items():
         meta.setdefault(name, {}).update(fields)
-    meta.setdefault("recorder", {}).update({"lcm_url": args.lcm_url, "pid": str(os.getpid())})
+    meta.setdefault("recorder", {}).update({"lcm_url": args.lcm_url, "pid": str(os.getpid()),
+                                            "log_time": args.log_time, "publish_time": "wall"})
 
     stop = threading.Event()
 
@@ -201,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     lc = lcm.LCM(recorder_url(args.lcm_url))
     writer = McapLcmWriter(args.out, meta, chunk_size=args.chunk_size,
                            flush_period_s=args.flush_period)
-    rec = Recorder(lc, writer)
+    rec = Recorder(lc, writer, sim_log_time=args.log_time == "sim")
     print(READY_LINE, flush=True)
     try:
         rec.run(stop)

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -338,20 +339,47 @@ def _channel_spans(path: str | os.PathLike) -> dict[str, tuple[int, int]]:
     return spans
 
 
+_JSON_VALUED = ("cabletow.params", "cabletow.scenario")
+"""Metadata records whose values are JSON objects (a node's params, a part of the scenario)."""
+
+
+def _flat_json(text: str) -> list[tuple[str, str]] | None:
+    """[(dotted path, value)] of a JSON object, or None if ``text`` is not one."""
+    try:
+        obj = json.loads(text)
+    except (TypeError, ValueError):
+        return None
+    if not isinstance(obj, dict):
+        return None
+    out: list[tuple[str, str]] = []
+
+    def walk(o: dict, prefix: str) -> None:
+        for key, value in o.items():
+            if isinstance(value, dict):
+                walk(value, f"{prefix}{key}.")
+            else:
+                out.append((f"{prefix}{key}", json.dumps(value)))
+    walk(obj, "")
+    return out
+
+
 def format_info(d: dict) -> str:
     """Human-readable text of :func:`info`'s result."""
     state = "finished" if d["complete"] else "UNFINISHED (counts from intact chunks; `log recover` it)"
+    sim_clock = d["metadata"].get("recorder", {}).get("log_time") == "sim"
     lines = [
         f"{d['path']}  ({d['bytes'] / 1e6:.2f} MB, {state})",
-        f"duration {d['duration_s']:.3f} s, {d['messages']} messages, {d['chunks']} chunks",
+        f"duration {d['duration_s']:.3f} s{' of sim time' if sim_clock else ''}, {d['messages']} messages, "
+        f"{d['chunks']} chunks",
     ]
-    if d["start_ns"]:
+    if d["start_ns"] and not sim_clock:
         t0 = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(d["start_ns"] / 1e9))
         lines.append(f"start {t0} UTC")
     if d["channels"]:
         w = max(len(t) for t in d["channels"])
         lines.append("")
-        lines.append(f"{'channel':<{w}}  {'count':>8}  {'rate [Hz]':>9}  type")
+        rate = "sim Hz" if sim_clock else "rate [Hz]"
+        lines.append(f"{'channel':<{w}}  {'count':>8}  {rate:>9}  type")
         for topic, c in sorted(d["channels"].items()):
             lines.append(f"{topic:<{w}}  {c['count']:>8}  {c['rate_hz']:>9.1f}  {c['type']}")
     if d["metadata"]:
@@ -360,7 +388,12 @@ def format_info(d: dict) -> str:
         for name, kv in d["metadata"].items():
             lines.append(f"  [{name}]")
             for k, v in kv.items():
-                lines.append(f"    {k} = {v}")
+                flat = _flat_json(v) if name in _JSON_VALUED else None
+                if flat is None:
+                    lines.append(f"    {k} = {v}")
+                    continue
+                lines.append(f"    {k}:")  # a process's (or a scenario part's) parameters, one a line
+                lines += [f"      {path} = {value}" for path, value in flat]
     for n in d.get("notes", []):
         lines.append(f"note: {n}")
     return "\n".join(lines)
@@ -470,14 +503,40 @@ def _element_schema(tname: str) -> dict:
     return _object_schema(mt.cls)
 
 
+_FIELD_LINE = re.compile(r"^\s*[\w.]+\s+(\w+)\s*(?:\[[^\]]*\]\s*)*;\s*(?://\s*(.*))?$")
+_COMMENT_LINE = re.compile(r"^\s*//\s*(.*)$")
+
+
+def field_descriptions(source: str) -> dict[str, str]:
+    """Field name -> its comment in an ``.lcm`` source (what, frame, unit: the contract), a
+    comment continued on the lines below included."""
+    out: dict[str, str] = {}
+    last = None
+    for line in source.splitlines():
+        m = _FIELD_LINE.match(line)
+        if m:
+            last = m.group(1)
+            out[last] = (m.group(2) or "").strip()
+            continue
+        c = _COMMENT_LINE.match(line)
+        if c and last is not None and line.startswith(" " * 8):  # an indented continuation
+            out[last] = f"{out[last]} {c.group(1).strip()}".strip()
+        else:
+            last = None
+    return out
+
+
 def _object_schema(cls: type) -> dict:
     props = {}
+    notes = field_descriptions(wire.message_type(cls).source)
     for name, tname, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
         s = _element_schema(tname)
         for dim in reversed(dims or []):
             s = {"type": "array", "items": s}
             if isinstance(dim, int):
                 s["minItems"] = s["maxItems"] = dim
+        if notes.get(name):
+            s = {**s, "description": notes[name]}
         props[name] = s
     return {"type": "object", "properties": props, "required": list(cls.__slots__),
             "additionalProperties": False}

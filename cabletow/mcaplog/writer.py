@@ -160,8 +160,10 @@ class McapLcmWriter:
         self._channels[channel] = entry
         return entry
 
-    def write(self, channel: str, data: bytes, recv_time_ns: int) -> None:
-        """Record one LCM payload received on ``channel`` at ``recv_time_ns`` [ns]."""
+    def write(self, channel: str, data: bytes, recv_time_ns: int, log_time_ns: int | None = None) -> None:
+        """Record one LCM payload received on ``channel`` at wall time ``recv_time_ns`` [ns since
+        the epoch] (MCAP ``publish_time``), logged at ``log_time_ns`` (MCAP ``log_time``: the sim
+        time in simulation; the receive time when None)."""
         entry = self._channels.get(channel)
         if entry is None:
             entry = self._new_channel(channel, data)
@@ -169,7 +171,8 @@ class McapLcmWriter:
             self.type_changes += 1
         seq = entry[1]
         entry[1] = seq + 1
-        self._writer.add_message(entry[0], recv_time_ns, data, recv_time_ns, seq)
+        log_time = recv_time_ns if log_time_ns is None else log_time_ns
+        self._writer.add_message(entry[0], log_time, data, recv_time_ns, seq)
         self.messages += 1
 
     # -- durability -------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from cabletow.mcaplog.writer import McapLcmWriter
 from cabletow.nodes import params_to_dict
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
-from cabletow.runtime.node import Node
+from cabletow.runtime.node import Node, to_utime
 from cabletow.sim import scenarios as S
 from cabletow.sim.service import SimPlantService
 
@@ -100,7 +100,7 @@ class ClosedLoop:
         return fresh.node
 
     def _write(self, channel: str, data: bytes) -> None:
-        self.writer.write(channel, data, time.time_ns())
+        self.writer.write(channel, data, time.time_ns(), to_utime(self.plant.time) * 1000)  # log_time: sim time
         self.writer.maybe_flush(time.monotonic())
 
     def _drain(self) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import secrets
 import shutil
 import signal
 import socket
@@ -108,7 +109,9 @@ def test_the_same_campaign_as_ray_tasks_gives_the_same_campaign_json(local, tmp_
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    # Ray's token authentication (on by default since 2.5x): the cluster and the campaign share one
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "token",
+           "RAY_AUTH_TOKEN": secrets.token_hex(16)}
     temp = pathlib.Path(tempfile.mkdtemp(prefix="ctw-ray-", dir="/tmp"))  # short: Ray's socket paths
     start = subprocess.run([str(ray), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
                             "--num-cpus", "4", "--include-dashboard", "false", "--temp-dir", str(temp),
