@@ -29,8 +29,9 @@ lock:
 venv: $(STAMP)
 
 # System tools some tests need (Debian): systemd-analyze (tests/ops/test_systemd_units.py),
-# xvfb-run + a JDK with AWT (tests/ops/test_spy.py: lcm-spy under Xvfb), iproute2 (netns).
-APT_PKGS_FOR := systemd-analyze:systemd xvfb-run:xvfb xauth:xauth javac:openjdk-17-jdk ip:iproute2 tc:iproute2
+# xvfb-run + a JDK with AWT (tests/ops/test_spy.py: lcm-spy under Xvfb), iproute2 (netns),
+# chromium (tests/report/test_report_browser.py: the report in a real browser).
+APT_PKGS_FOR := systemd-analyze:systemd xvfb-run:xvfb xauth:xauth javac:openjdk-17-jdk ip:iproute2 tc:iproute2 chromium:chromium
 
 sysdeps:
 	@need=""; for pair in $(APT_PKGS_FOR); do \

@@ -192,11 +192,20 @@ def test_split_netem_backend_refused_clearly_without_kernel_netem(tmp_path: path
 @needs_netns
 def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
     from cabletow import nodes
+    from cabletow.mcaplog import tools
     log = tmp_path / "full.mcap"
     out = sim(["indoor", "--duration", "3", "--log", str(log)], timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     for p in nodes.CONTROL_PROCESSES:
         assert len(status_pids(log, p)) == 1, p
+    # the log is on the sim clock: a 3 s run lasts 3 s and BASE_STATE comes at 500 Hz (it
+    # said 14.8 s and 112 Hz on the wall clock of a lockstep run)
+    info = tools.info(log)
+    assert info["duration_s"] == pytest.approx(3.0, abs=0.05)
+    assert info["channels"]["BASE_STATE"]["rate_hz"] == pytest.approx(500.0, rel=0.01)
+    assert "of sim time" in tools.format_info(info)
+    s = summary(log)
+    assert s["completed"] is True and s["mission.succeeded"] is False  # 3 s: not the mission
 
 
 @pytest.mark.netns

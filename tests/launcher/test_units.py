@@ -38,7 +38,7 @@ def test_set_keys_route_to_scenario_nodes_and_link() -> None:
 
 @pytest.mark.parametrize("sets, fault, match", [
     (["nope=1"], None, "unknown --set key"),
-    (["toy_filter.nope=1"], None, "unknown parameter"),
+    (["toy_filter.nope=1"], None, "unknown --set key .toy_filter.nope."),
     (["payload.mass=heavy"], None, "bad value"),
     (["link.loss=2"], None, "out of range"),
     ([], "drop:X@1", "bad fault spec"),

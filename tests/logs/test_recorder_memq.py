@@ -5,10 +5,13 @@ from __future__ import annotations
 import threading
 
 import lcm
+import pytest
 from mcap.reader import make_reader
 
-from cabletow.mcaplog import McapLcmWriter, iter_lcm_messages, part_path, summary
+from cabletow import msgs
+from cabletow.mcaplog import McapLcmWriter, iter_lcm_messages, part_path, summary, tools
 from cabletow.mcaplog.recorder import Recorder, bench_recorder_memq, recorder_url
+from cabletow.runtime import wire
 from tests.logs import helpers
 
 
@@ -66,10 +69,10 @@ def test_recorder_memq_counts_and_records_everything(tmp_path):
 
 def test_recorder_survives_a_failing_write(tmp_path):
     class Flaky(McapLcmWriter):
-        def write(self, channel, data, t):
+        def write(self, channel, data, t, log_time=None):
             if channel == "SIM_CLOCK":
                 raise OSError("disk full")
-            super().write(channel, data, t)
+            super().write(channel, data, t, log_time)
 
     lc = lcm.LCM("memq://")
     rec = Recorder(lc, Flaky(tmp_path / "r.mcap", {}))
@@ -82,6 +85,27 @@ def test_recorder_survives_a_failing_write(tmp_path):
     rec.run(stop)  # returns at once when stopped
     rec.close()
     assert rec.dropped == 10 and rec.written == 40 and "disk full" in rec.last_error
+
+
+def test_a_simulated_run_is_logged_on_the_sim_clock(tmp_path):
+    """log_time = the sim time of the newest SIM_CLOCK tick (0 before the first); publish_time
+    the wall clock of the receipt: durations and rates of a lockstep run read in sim time."""
+    lc = lcm.LCM("memq://")
+    rec = Recorder(lc, McapLcmWriter(tmp_path / "s.mcap", {}), clock_ns=lambda: 1_700_000_000_000_000_000,
+                   sim_log_time=True)
+    lc.publish(*helpers.payload(1))  # BASE_STATE before any tick
+    for k in range(1, 4):
+        clock = msgs.sim_clock_t()
+        clock.utime = 2000 * k
+        lc.publish("SIM_CLOCK", wire.encode(clock))
+        lc.publish(*helpers.payload(1))
+    while rec.received < 7:
+        rec.poll(0)
+    path = rec.close()
+    got = [(m.channel, m.log_time_ns, m.publish_time_ns) for m in iter_lcm_messages(path)]
+    assert [t for _, t, _ in got] == [0, 2_000_000, 2_000_000, 4_000_000, 4_000_000, 6_000_000, 6_000_000]
+    assert {p for _, _, p in got} == {1_700_000_000_000_000_000}
+    assert tools.info(path)["duration_s"] == pytest.approx(0.006)
 
 
 def test_recorder_url_adds_receive_buffer():

@@ -114,7 +114,9 @@ def test_export_json_opens_with_mcap_reader(log, tmp_path):
         base = json.loads(s.schemas[next(c.schema_id for c in s.channels.values()
                                          if c.topic == "BASE_STATE")].data)
         assert base["properties"]["quat"] == {"type": "array", "items": {"type": ["number", "null"]},
-                                              "minItems": 4, "maxItems": 4}
+                                              "minItems": 4, "maxItems": 4,
+                                              "description": "trunk orientation, body(FLU)->world(ENU), (w, x, y, z) [-]"}
+        assert base["properties"]["foot_force"]["description"].endswith("world ENU, foot-major FR, FL, RR, RL [N]")
         assert base["properties"]["contact"]["items"] == {"type": "boolean"}
         msgs_out = [(ch.topic, json.loads(m.data)) for _, ch, m in r.iter_messages()]
         meta = {m.name: m.metadata for m in r.iter_metadata()}
