@@ -119,11 +119,7 @@ def plot_paths(d: S.LogData, path: pathlib.Path) -> str:
         p = d.gt[key]
         ax.plot(p[:, 0], p[:, 1], label=lab)
         ax.plot(p[:1, 0], p[:1, 1], "o", color=ax.lines[-1].get_color(), ms=4)
-    goal = None
-    if d.goals:
-        goal = S._sorted(d.goals)["goal"][-1]
-    elif isinstance(d.scenario, dict) and isinstance(d.scenario.get("goal"), dict):
-        goal = [d.scenario["goal"].get("x"), d.scenario["goal"].get("y")]
+    goal = S.payload_goal_xy(d)
     if goal is not None:
         ax.plot([goal[0]], [goal[1]], "k*", ms=14, label="payload goal")
     _obstacles(ax, d)
