@@ -54,7 +54,7 @@ class PayloadSpec:
 
 @dataclass(frozen=True)
 class CableLength:
-    length: float = field(metadata={"bounds": (0.3, 3.0)})
+    length: float = field(metadata={"bounds": (0.3, 10.0)})
     """Cable length L (taut at L) [m]."""
 
 

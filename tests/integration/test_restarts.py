@@ -29,6 +29,8 @@ def test_mission_survives_a_restart_of_each_controller(tmp_path):
     print({k: s[k] for k in ("payload.final_error_m", "quadruped.track_rms_m", "quadruped.max_tilt_deg",
                              "quadrotor.formation_rms_m")})
     assert not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["quadruped.max_tilt_deg"] < 10.0
-    assert s["payload.final_error_m"] <= 0.3
-    assert s["quadrotor.formation_rms_m"] <= 0.25
+    # thresholds ~2x the figures measured on 2026-12-18 (in brackets)
+    assert s["quadruped.max_tilt_deg"] < 7.0           # (3.39 deg)
+    assert s["payload.final_error_m"] <= 0.09          # (0.044 m)
+    assert s["quadruped.track_rms_m"] <= 0.035         # (0.0169 m)
+    assert s["quadrotor.formation_rms_m"] <= 0.03      # (0.0147 m)

@@ -42,7 +42,9 @@ def test_takes_off_and_hovers(hover_run):
     tt, P = run.quadrotor_track(8.0)
     hover_rms = rms(P - target)
     print(f"\nhover: first MPC command at t={t_follow:.2f} s, RMS error over [8, 12] s = {hover_rms * 1e3:.3g} mm")
-    assert hover_rms <= 0.05
+    # measured 5.6e-8 m (2026-12-18): the emulated PX4 is noise-free (its telemetry is the truth),
+    # so the bound is the measured value plus a margin for rounding across machines
+    assert hover_rms <= 1e-5
     assert run.mpc.solve_failures == 0 and run.driver_counters("quadrotor_mpc").exceptions == 0
     # the MPC solved (source 0) at every tick in the air
     cmds = [c for c in run.loop.log["QUADROTOR_COMMAND"] if c.utime / 1e6 >= 6.0]
@@ -85,7 +87,7 @@ def test_observer_sees_no_disturbance_in_free_hover(hover_run):
     tau_2 = np.array([o.tau_2 for o in est])
     assert all(o.valid and o.enabled for o in est)
     print(f"\nfree hover: |tau_2| max = {np.max(np.linalg.norm(tau_2, axis=1)):.4f} m/s^2")
-    assert np.max(np.linalg.norm(tau_2, axis=1)) < 0.05
+    assert np.max(np.linalg.norm(tau_2, axis=1)) < 1e-3  # measured < 5e-5 m/s^2 (noise-free telemetry)
 
 
 def test_taut_cable_hover_observer_matches_cable_pull():
@@ -115,8 +117,8 @@ def test_taut_cable_hover_observer_matches_cable_pull():
         print(f"\ntaut cable: hover RMS over [10, 15] s = {hover_rms * 1e3:.2f} mm, cable pull/mass RMS = "
               f"{pull:.2f} m/s^2, observer relative RMS error = {rel * 100:.2f} %")
         assert all(taut) and pull > 2.0  # the cable really carries load
-        assert hover_rms <= 0.10
-        assert rel <= 0.10
+        assert hover_rms <= 0.003  # measured 1.47 mm
+        assert rel <= 0.005        # measured 0.18 %
     finally:
         run.close()
 
@@ -135,7 +137,7 @@ def test_observer_disabled_leaves_the_quadrotor_short_of_a_target_beyond_the_cab
         est = [o for o in run.loop.log["QUADROTOR_OBSERVER"] if o.utime / 1e6 >= 9.0]
         assert all(not o.enabled and np.all(np.asarray(o.tau_2) == 0.0) for o in est)
         print(f"\ntaut cable, observer disabled: hover RMS over [9, 12] s = {off_rms * 1e3:.1f} mm")
-        assert off_rms > 0.02  # held back by the cable
+        assert off_rms > 0.025  # held back by the cable: measured 50 mm (and 1.5 mm with the observer)
     finally:
         run.close()
 
@@ -154,7 +156,7 @@ def test_follows_a_moving_quadruped_in_formation():
         moved = quadruped.com(tt[-1])[0][0] - com[0]
         print(f"\nfollowing at 0.3 m/s: formation RMS error over [8, 15] s = {follow_rms * 1e3:.2f} mm "
               f"(max {np.max(np.linalg.norm(e, axis=1)) * 1e3:.1f} mm), quadruped moved {moved:.2f} m")
-        assert follow_rms <= 0.15 and moved > 2.0
+        assert follow_rms <= 0.004 and moved > 2.0  # measured 1.57 mm
         assert run.mpc.fallback == "" and run.mpc.formation_error_m < 0.05
         # the exchanged trajectory is what the quadrotor then does (0.5 s ahead, within 5 cm)
         trajs = [m for m in run.loop.log["QUADROTOR_TRAJECTORY"] if 10.0 <= m.utime / 1e6 <= 14.0]

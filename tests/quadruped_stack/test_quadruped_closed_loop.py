@@ -86,11 +86,11 @@ def test_walks_4m_towing_the_payload():
     payload = np.array(body(cl.log["GROUND_TRUTH"][-1], "payload").p)
     moved = payload[0] - S.payload_start_xy(sc)[0]
     tension = max(c.tension for g in cl.log["GROUND_TRUTH"] for c in g.cables if c.robot == "quadruped")
-    tilt = assert_upright(cl, 10.0)
+    tilt = assert_upright(cl, 3.2)  # measured 1.6 deg (2026-12-18)
     print(f"\ntow 4 m: track RMS {rms:.3f} m over {len(errs)} plans, payload moved {moved:.2f} m, "
           f"max cable tension {tension:.1f} N, max tilt {tilt:.1f} deg")
     assert len(errs) > 300
-    assert rms <= 0.10
+    assert rms <= 0.04  # measured 0.018 m
     assert moved > 3.6 and abs(payload[0] - sc.goal.x) < 0.3
     assert tension > 5.0  # the payload really was towed
 
@@ -101,18 +101,18 @@ def test_recovers_from_lateral_pushes_while_walking():
     cl = run(sc, 11.0)
     pushes = [g for g in cl.log["GROUND_TRUTH"] if np.linalg.norm(g.push_force) > 1.0]
     assert pushes and max(np.linalg.norm(g.push_force) for g in pushes) == pytest.approx(40.0, rel=0.01)
-    tilt = assert_upright(cl, 25.0)
+    tilt = assert_upright(cl, 5.0)  # measured 2.3 deg
     errs = track_errors(cl)
     late = errs[-30:]  # 0.9 s after the second push ended, back on the path
     print(f"\npush: max tilt {tilt:.1f} deg, max track error {errs.max():.3f} m, final {late.max():.3f} m")
-    assert late.max() < 0.15
+    assert errs.max() < 0.17 and late.max() < 0.05  # measured 0.084 m and 0.023 m
 
 
 @pytest.mark.slow
 def test_crosses_4cm_blocks():
     sc = S.apply_overrides(S.scenario("terrain"), {"cable.quadruped.length": "8.0"})  # payload left behind
     cl = run(sc, 12.0)
-    tilt = assert_upright(cl, 15.0)
+    tilt = assert_upright(cl, 3.0)  # measured 1.3 deg
     com = np.array(body(cl.log["GROUND_TRUTH"][-1], "quadruped_com").p)
     blocks_x = 0.5  # the block field starts ahead of the robot (see world.py)
     print(f"\nterrain: CoM x {com[0]:.2f} m, max tilt {tilt:.1f} deg")
