@@ -929,8 +929,7 @@ def _mission(s: dict[str, Any], d: LogData) -> None:
         return
     phases = V.mission_phases(gt["t"], gt["quadrotor.p"], s["towing.start_s"], s["towing.end_s"])
     s["mission.phases"] = {p.name: p.to_dict() for p in phases}
-    landing = phases[-1]
-    landed = landing.end_s is not None and bool(gt["quadrotor.p"][-1, 2] < gt["quadrotor.p"][0, 2] + V.LIFTOFF_M)
+    landed = phases[-1].end_s is not None and V.stopped(gt["t"], gt["quadrotor.p"])
     ok, why = V.succeeded(completed=s["completed"], fell=s["quadruped.fell"], crashed=s["quadrotor.crashed"],
                           payload_error_m=s["payload.final_error_m"],
                           quadruped_stopped=V.stopped(gt["t"], gt["quadruped_com.p"]), landed=landed)

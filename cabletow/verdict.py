@@ -79,8 +79,12 @@ STOPPED_SPEED_M_S = 0.05
 STOPPED_WINDOW_S = 1.0
 LIFTOFF_M = 0.05
 """Height above its start at which the quadrotor has lifted off / is still landing [m]."""
-TOUCHDOWN_M = 0.02
-"""Height above its start at which the quadrotor has touched down [m]."""
+TOUCHDOWN_M = 0.3
+"""The quadrotor has touched down once it is still within this height above its start (the
+floor, or a block of the terrain under it) [m]."""
+STILL_M = 0.005
+STILL_WINDOW_S = 0.5
+"""Still: moved less than :data:`STILL_M` over :data:`STILL_WINDOW_S`."""
 LEAVE_COLUMN_M = 0.05
 """Horizontal distance from the lift-off point that ends the take-off [m]."""
 DESCENT_M = 0.10
@@ -136,10 +140,21 @@ def mission_phases(t: np.ndarray, quadrotor_p: np.ndarray, tow_start_s: float | 
             down = np.nonzero(quadrotor_p[i0:, 2] < z_tow - DESCENT_M)[0]
             if down.size:
                 landing_start = float(t[i0 + down[0]])
-                low = np.nonzero(quadrotor_p[i0 + down[0]:, 2] < z0 + TOUCHDOWN_M)[0]
-                touchdown = float(t[i0 + down[0] + low[0]]) if low.size else None
+                touchdown = _touchdown(t, quadrotor_p, i0 + down[0], z0)
     return [Phase("takeoff", liftoff, takeoff_end), Phase("form_up", takeoff_end, tow_start_s),
             Phase("tow", tow_start_s, tow_end_s), Phase("landing", landing_start, touchdown)]
+
+
+def _touchdown(t: np.ndarray, p: np.ndarray, i_start: int, z0: float) -> float | None:
+    """First time from index ``i_start`` on at which the quadrotor is low (within
+    :data:`TOUCHDOWN_M` of its start height) and still for :data:`STILL_WINDOW_S`."""
+    for i in np.nonzero(p[i_start:, 2] < z0 + TOUCHDOWN_M)[0] + i_start:
+        j = int(np.searchsorted(t, t[i] + STILL_WINDOW_S))
+        if j >= len(t):
+            return None
+        if np.linalg.norm(p[i:j + 1] - p[i], axis=1).max() < STILL_M:
+            return float(t[i])
+    return None
 
 
 def stopped(t: np.ndarray, p: np.ndarray) -> bool:

@@ -51,7 +51,7 @@ def test_phases_of_a_whole_mission() -> None:
     assert phases["takeoff"].end_s == pytest.approx(5.0 + 0.05 / 0.5, abs=0.02)
     assert (phases["form_up"].start_s, phases["form_up"].end_s) == (phases["takeoff"].end_s, 8.0)
     assert phases["landing"].start_s == pytest.approx(27 + 0.1 / (1.67 / 3), abs=0.02)
-    assert phases["landing"].end_s == pytest.approx(30 - 0.02 / (1.67 / 3), abs=0.03)
+    assert phases["landing"].end_s == pytest.approx(30.0, abs=0.02)  # still on the floor from then on
     ok, why = V.succeeded(completed=True, fell=False, crashed=False, payload_error_m=0.05,
                           quadruped_stopped=True, landed=True)
     assert ok and why == []
