@@ -385,12 +385,14 @@ def _verdict_html(summary: dict[str, Any]) -> str:
     """The mission's verdict, then each of the scenario's thresholds: value, requirement, pass."""
     ok = summary.get("mission.succeeded")
     failures = summary.get("mission.failures") or []
+    checks = V.scenario_checks(summary)
+    verdicts = [check.holds(summary)[0] for check in checks]
     head = ("<p class='verdict' style='font-size:20px'><b>Mission "
             + ("succeeded" if ok else "did not succeed") + "</b>"
-            + (": " + html.escape("; ".join(failures)) if failures else "") + "</p>")
+            + (": " + html.escape("; ".join(failures)) if failures else "")
+            + f"; {sum(verdicts)} of {len(checks)} thresholds met</p>")
     rows = []
-    for check in V.scenario_checks(summary):
-        passed, _ = check.holds(summary)
+    for check, passed in zip(checks, verdicts):
         color = PASS_COLOR if passed else FAIL_COLOR
         rows.append(f"<tr style='background:{color}'><td>{html.escape(check.key)}</td>"
                     f"<td>{_html_value(summary.get(check.key))}</td><td>{html.escape(check.text)}</td>"
