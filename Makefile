@@ -46,7 +46,7 @@ sim: $(STAMP)
 	$(VENV)/bin/cabletow sim indoor
 
 test: $(STAMP) sysdeps
-	$(PY) -m pytest -q -p no:cacheprovider --durations=15
+	$(PY) -m pytest -q -p no:cacheprovider --durations=15 -n 2 --dist loadgroup
 
 test-quick: $(STAMP) sysdeps
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow"

@@ -44,6 +44,16 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "needs(capability): netns or split; skipped where missing, failed under CI")
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under ``pytest -n 2 --dist loadgroup`` (``make test``): every test runs in order on one
+    worker, except the long in-process closed loops marked ``parallel`` (memq://, ephemeral
+    ports: nothing shared), which run module by module on the other. The multi-process runs
+    keep one core's headroom, as on a 2-core robot computer."""
+    for item in items:
+        group = item.module.__name__ if item.get_closest_marker("parallel") else "serial"
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
 def pytest_runtest_setup(item: pytest.Item) -> None:
     for mark in item.iter_markers("needs"):
         for capability in mark.args:

@@ -10,7 +10,7 @@ code gives the same figures on a loaded machine; across CPUs they agree to round
 
 from __future__ import annotations
 
-import pathlib
+import concurrent.futures as cf
 
 import pytest
 
@@ -22,20 +22,35 @@ pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
 PAYLOAD_S = 24.0  # take-off, form-up (to 7.4 s), the 4 m tow with the 2 kg added at 15 s (to 21.8 s), stop
 
 
-def run(tmp_path: pathlib.Path, name: str, args: list[str]) -> dict:
-    log = tmp_path / f"{name}.mcap"
-    out = sim([*args, "--log", str(log)], timeout=900)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return summary(log)
+FAULTS = ["corrupt:*:0.05@6-9", "nan:BASE_STATE@10", "drop:*:0.1@11-14", "delay:*:20@15-17"]
+
+RUNS = {
+    "on": ["payload", "--duration", str(PAYLOAD_S)],
+    "off": ["payload", "--duration", str(PAYLOAD_S), "--set", "observer.enabled=false"],
+    "faults": ["indoor", "--duration", "20", *sum((["--fault", f] for f in FAULTS), [])],
+}
+"""The `payload` tow with the observers and without, and `indoor` under message faults."""
 
 
 @pytest.fixture(scope="module")
-def payload_runs(tmp_path_factory) -> tuple[dict, dict]:
-    """The `payload` tow with the observers, and the same tow with both observers off."""
-    tmp = tmp_path_factory.mktemp("payload")
-    on = run(tmp, "on", ["payload", "--duration", str(PAYLOAD_S)])
-    off = run(tmp, "off", ["payload", "--duration", str(PAYLOAD_S), "--set", "observer.enabled=false"])
-    return on, off
+def runs(tmp_path_factory) -> dict[str, dict]:
+    """The three runs at once, each in its own network namespace: lockstep makes each one's
+    messages the same however the machine is shared, and together they keep both cores busy."""
+    tmp = tmp_path_factory.mktemp("missions")
+    with cf.ThreadPoolExecutor(len(RUNS)) as pool:
+        outs = {name: pool.submit(sim, [*args, "--log", str(tmp / f"{name}.mcap")], timeout=1500)
+                for name, args in RUNS.items()}
+    done = {}
+    for name, future in outs.items():
+        out = future.result()
+        assert out.returncode == 0, f"{name}: {out.stderr[-3000:]}"
+        done[name] = summary(tmp / f"{name}.mcap")
+    return done
+
+
+@pytest.fixture(scope="module")
+def payload_runs(runs) -> tuple[dict, dict]:
+    return runs["on"], runs["off"]
 
 
 def assert_nothing_lost(s: dict) -> None:
@@ -80,14 +95,11 @@ def test_the_observers_earn_their_place(payload_runs) -> None:
     assert formation >= 1.3   # measured 0.0349 / 0.0198 = 1.76
 
 
-FAULTS = ["corrupt:*:0.05@6-9", "nan:BASE_STATE@10", "drop:*:0.1@11-14", "delay:*:20@15-17"]
-
-
-def test_message_faults_on_every_channel_of_the_real_stack(tmp_path: pathlib.Path) -> None:
+def test_message_faults_on_every_channel_of_the_real_stack(runs) -> None:
     """5 % garbled payloads on every channel for 3 s, a NaN burst, 10 % loss on every channel for
     3 s, 20 ms delay on every channel for 2 s, during the tow: every bad payload rejected and
     counted, nobody crashes, and the robots keep tracking."""
-    s = run(tmp_path, "faults", ["indoor", "--duration", "20", *sum((["--fault", f] for f in FAULTS), [])])
+    s = runs["faults"]
     assert s["completed"] and not s["quadruped.fell"] and not s["quadrotor.crashed"]
     assert s["messages.decode_errors"] >= 300                   # measured 621 (half: a rejection stopped counting)
     assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0178

@@ -9,6 +9,8 @@ import pytest
 from cabletow.sim.full_stack import FullStack
 from cabletow.summary import summarize
 
+pytestmark = pytest.mark.parallel  # in-process (memq://, ephemeral ports): runs beside the rest
+
 RESTARTS = (("quadruped_mpc", 9.0), ("quadrotor_mpc", 12.0), ("quadruped_wbc", 16.0),
             ("quadrotor_observer", 20.0), ("quadruped_observer", 23.0))
 

@@ -19,6 +19,8 @@ from cabletow.sim import scenarios as S
 from .stack import (QuadrotorRun, StackConfig, SyntheticQuadruped, initial_truth, offset_override, rms,
                     taut_hover_target)
 
+pytestmark = pytest.mark.parallel  # in-process (memq://, ephemeral ports): runs beside the rest
+
 FREE_CABLE = {"cable.quadrotor.length": 5.0}
 """A cable too long to tighten anywhere near the start: the quadrotor flies free."""
 

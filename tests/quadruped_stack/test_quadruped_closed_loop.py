@@ -12,6 +12,8 @@ from cabletow import nodes
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop
 
+pytestmark = pytest.mark.parallel  # in-process (memq://, ephemeral ports): runs beside the rest
+
 KEEP = ("GROUND_TRUTH", "QUADRUPED_PLAN")
 QUADRUPED_ONLY = {"mission": {"formation_timeout_s": 0.5}}
 """No quadrotor: tow without waiting for the formation."""
