@@ -44,6 +44,7 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "needs(capability): netns or split; skipped where missing, failed under CI")
 
 
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook reads the groups into the test ids
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under ``pytest -n 2 --dist loadgroup`` (``make test``): every test runs in order on one
     worker, except the long in-process closed loops marked ``parallel`` (memq://, ephemeral
@@ -60,3 +61,4 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
             error = CAPABILITIES[capability]()
             if error is not None:
                 missing(capability, error)
+
