@@ -48,8 +48,9 @@ sim: $(STAMP)
 test: $(STAMP) sysdeps
 	$(PY) -m pytest -q -p no:cacheprovider --durations=15 -n 2 --dist loadgroup
 
+# The quick subset: no `slow` marks, both cores (the in-process closed loops beside the rest).
 test-quick: $(STAMP) sysdeps
-	$(PY) -m pytest -q -p no:cacheprovider -m "not slow"
+	$(PY) -m pytest -q -p no:cacheprovider --durations=10 -n 2 --dist loadgroup -m "not slow"
 
 # Regenerate the replay suite's golden logs (a deliberate step: review why outputs changed).
 golden: $(STAMP)

@@ -125,6 +125,7 @@ def test_taut_cable_hover_observer_matches_cable_pull():
         run.close()
 
 
+@pytest.mark.slow  # 15-20 s of closed loop: in `make test`, not the quick subset
 def test_observer_disabled_leaves_the_quadrotor_short_of_a_target_beyond_the_cable():
     """The ablation (``enabled=false``): estimates stay zero and the pull is not compensated."""
     target, p_d = taut_hover_target(0.05)
@@ -172,6 +173,7 @@ def test_follows_a_moving_quadruped_in_formation():
         run.close()
 
 
+@pytest.mark.slow  # 15-20 s of closed loop: in `make test`, not the quick subset
 def test_hover_throttle_calibration_then_stale_command_hover_and_land():
     """px4_link starts with a wrong hover throttle (0.45, the emulator's truth is 0.5) and
     calibrates it in the first seconds of flight; then the MPC goes silent: hover setpoint at the
