@@ -30,6 +30,11 @@ CHANNELS: dict[str, type] = {
     "QUADROTOR_TRAJECTORY": msgs.predicted_trajectory_t,
     "PX4_MAVLINK_RX": msgs.mavlink_frames_t,   # px4_link's MAVLink traffic, for the log and replay
     "PX4_MAVLINK_TX": msgs.mavlink_frames_t,
+    # the robot-to-robot link's datagrams (each robot's link process; cabletow/nodes/robot_link.py)
+    "ROBOT_LINK_RX_QUADRUPED": msgs.link_datagrams_t,
+    "ROBOT_LINK_TX_QUADRUPED": msgs.link_datagrams_t,
+    "ROBOT_LINK_RX_QUADROTOR": msgs.link_datagrams_t,
+    "ROBOT_LINK_TX_QUADROTOR": msgs.link_datagrams_t,
     # mission and operations
     "MISSION_GOAL": msgs.mission_goal_t,
     "PARAM_REQUEST": msgs.param_request_t,

@@ -35,6 +35,7 @@ import numpy as np
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
+from cabletow.robot_link.summary import link_summary
 from cabletow import channels
 from cabletow import verdict as V
 from cabletow.runtime import wire
@@ -55,6 +56,8 @@ DECODED_CHANNELS = frozenset({
     "QUADROTOR_OBSERVER", "FAULT_EVENT", "QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY",
 })
 """Channels decoded in full (plus every ``STATUS_*``)."""
+LINK_PROCESS_NAMES = ("quadruped_link", "quadrotor_link")
+"""Processes whose STATUS values the summary keeps (:mod:`cabletow.robot_link.summary`)."""
 EXCHANGE_CHANNELS = ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY")
 NO_SEQ_CHANNELS = frozenset({"PARAM_REQUEST", "PARAM_RESPONSE"})
 """Channels whose ``seq`` is a request id, not a per-publisher counter (not gap-counted)."""
@@ -320,6 +323,8 @@ class LogData:
     qp_obs: dict[str, np.ndarray] = field(default_factory=dict)
     qr_obs: dict[str, np.ndarray] = field(default_factory=dict)
     status: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    link_values: dict[str, dict[int, dict[str, float]]] = field(default_factory=dict)
+    """Robot link process -> pid -> the values of its last STATUS report."""
     fault_events: list[dict[str, Any]] = field(default_factory=list)
     exchange: dict[str, dict[str, list]] = field(default_factory=dict)
     quadrotor_mass_kg: float = 1.8
@@ -409,6 +414,7 @@ def collect(log_path: str | os.PathLike) -> LogData:
     qp_rows: list[tuple] = []
     qr_rows: list[tuple] = []
     status: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    link_values: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
     faults: list[dict[str, Any]] = []
     exchange: dict[str, dict[str, list]] = {c: {"utime": [], "log_ns": []} for c in EXCHANGE_CHANNELS}
     sim_max = any_max = None
@@ -499,6 +505,8 @@ def collect(log_path: str | os.PathLike) -> LogData:
             exchange[ch]["utime"].append(utime)
             exchange[ch]["log_ns"].append(log_ns)
         else:  # STATUS_*
+            if msg.process in LINK_PROCESS_NAMES:
+                link_values[msg.process][int(msg.pid)] = dict(zip(msg.keys, msg.values))
             status[ch].append({
                 "t": t, "process": msg.process, "pid": int(msg.pid), "state": int(msg.state),
                 "steps": int(msg.steps), "p50": msg.step_p50_ms, "p99": msg.step_p99_ms,
@@ -542,6 +550,7 @@ def collect(log_path: str | os.PathLike) -> LogData:
     d.qp_obs = _arrays(qp_rows, ("t", "force", "enabled", "valid"))
     d.qr_obs = _arrays(qr_rows, ("t", "tau_2", "enabled", "valid"))
     d.status = dict(status)
+    d.link_values = dict(link_values)
     d.fault_events = faults
     d.exchange = exchange
     return d
@@ -916,6 +925,7 @@ def compute(d: LogData) -> dict[str, Any]:
         s[f"exchange.{ch}.max_gap_s"] = float(np.max(np.diff(ut))) if ut.size > 1 else None
         s[f"exchange.{ch}.max_wall_gap_s"] = float(np.max(np.diff(ln))) if ln.size > 1 else None
 
+    s.update(link_summary(d.link_values))
     s["faults"] = fault_summary(d)
     _mission(s, d)
     return _clean(s)

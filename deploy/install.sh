@@ -14,6 +14,9 @@
 #   --rt | --no-rt   real-time scheduling and CPU pinning of the control loops (default: on for
 #                    quadruped and quadrotor, off for sim); --no-rt installs
 #                    cabletow@.service.d/90-no-realtime.conf
+#   --link-key       create the robot link's key /etc/cabletow/link.key (32 random bytes, hex,
+#                    mode 0600, root) if there is none; copy that file to the other computer
+#                    (same path, same mode). Without it the links refuse to start.
 #   --now            also start the target (only when systemd is running)
 #   --dry-run        print what would be done and change nothing
 #
@@ -37,6 +40,7 @@ pip_args=
 with_venv=1
 rt=
 start_now=0
+link_key=0
 dry_run=0
 target=
 
@@ -59,6 +63,7 @@ while [ $# -gt 0 ]; do
         --rt) rt=1 ;;
         --no-rt) rt=0 ;;
         --now) start_now=1 ;;
+        --link-key) link_key=1 ;;
         --dry-run|-n) dry_run=1 ;;
         -h|--help) usage; exit 0 ;;
         -*) die "unknown option $1 (see --help)" ;;
@@ -187,7 +192,27 @@ else
     fi
 fi
 
-# 6. systemd.
+# 6. The robot link's key (the same file on both computers; systemd hands it to the link with
+#    LoadCredential=, so only root can read it).
+key=$R$env_dir/link.key
+if [ "$link_key" = 1 ]; then
+    if [ -e "$key" ]; then
+        say "keeping the existing $key"
+    else
+        echo "+ create $key (32 random bytes, hex, mode 0600)"
+        if [ "$dry_run" != 1 ]; then
+            mkdir -p "$R$env_dir"
+            (umask 077 && od -An -tx1 -N32 /dev/urandom | tr -d ' \n' > "$key.tmp" && echo >> "$key.tmp")
+            chmod 0600 "$key.tmp"
+            mv -f "$key.tmp" "$key"
+        fi
+        say "copy $key to the other computer: scp -p $key root@PEER:$env_dir/link.key"
+    fi
+elif [ "$target" != sim ] && [ ! -e "$key" ]; then
+    say "WARNING: no $key: the robot link will not start; create it with --link-key (once, then copy it)"
+fi
+
+# 7. systemd.
 if systemd_running; then
     run systemctl daemon-reload
     if [ "$start_now" = 1 ]; then run systemctl enable --now "$unit"; else run systemctl enable "$unit"; fi

@@ -53,6 +53,10 @@ def _describe(f: F.Fault) -> str:
         return f"garble {f.amount:.0%} of {f.target} received by every control process, t={f.t0:g}-{f.t1:g}s"
     if f.kind == "delay":
         return f"delay {f.target} by {f.amount:g} ms in every control process, t={f.t0:g}-{f.t1:g}s"
+    if f.kind == "forge":
+        return f"messages on {f.target} without the key, from a third namespace on the Wi-Fi until t={f.t1:g}s"
+    if f.kind == "replay":
+        return f"authentic {f.target} datagrams captured earlier, sent again until t={f.t1:g}s"
     if f.kind == "nan":
         return f"NaN-fill {f.target} for {F.NAN_BURST_S:g}s in every control process"
     return f.spec
@@ -72,7 +76,7 @@ class FaultSchedule:
             elif f.kind == "stop":
                 self.actions.append(_Action(f.t0, f, "stop"))
                 self.actions.append(_Action(f.t1, f, "cont"))
-            elif f.kind in F.MESSAGE_KINDS:
+            elif f.kind in F.MESSAGE_KINDS + F.WIFI_KINDS:
                 self.actions.append(_Action(f.t0, f, "announce"))
         self.actions.sort(key=lambda a: a.t)
         self.pending: dict[str, _Pending] = {}

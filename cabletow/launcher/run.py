@@ -8,12 +8,13 @@ run's network namespace:
   topology of :mod:`cabletow.launcher.split` — and runs the core in it as a child
   (``python -m cabletow.launcher.run --config-json …``), forwarding SIGINT/SIGTERM to it and
   tearing the topology down afterwards whatever happens. Returns a :class:`RunResult`.
-* :class:`Launcher` (inside): starts the recorder (waits for ``recorder: ready``), the link
-  relay if any, the control processes (waits until each announced itself on ``STATUS_<P>``),
-  then the sim plant; follows SIM_CLOCK for progress and fault times; supervises; and stops
+* :class:`Launcher` (inside): starts the recorder (waits for ``recorder: ready``), for
+  ``--split`` the emulated Wi-Fi (:mod:`cabletow.launcher.wifi`) and a fresh link key, the
+  control processes (with ``--split`` each robot's link among them; waits until each
+  announced itself on ``STATUS_<P>``), then the sim plant; follows SIM_CLOCK for progress and fault times; supervises; and stops
   everything in order at the end: control processes and plant first (SIGINT; SIGTERM after
   2 s; SIGKILL after 10 s), then the recorder (up to 30 s to finish and rename its file),
-  then the relay.
+  then the Wi-Fi.
 
 Exit codes (also of ``cabletow sim``): 0 = the run reached --duration with every process up;
 1 = a process failed (startup timeout, start limit hit, plant or recorder died); 2 = bad
@@ -27,6 +28,7 @@ import argparse
 import importlib
 import json
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -44,7 +46,9 @@ from cabletow.launcher.fault_schedule import FaultSchedule
 from cabletow.launcher.settings import RunConfig, from_json
 from cabletow.launcher.split import SplitError, Topology
 from cabletow.launcher.supervisor import Supervisor
+from cabletow.launcher.wifi import READY_LINE as WIFI_READY
 from cabletow.mcaplog.recorder import recorder_url
+from cabletow.runtime import faults as F
 from cabletow.runtime import wire
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -243,13 +247,20 @@ class Launcher:
             rec = self.sup.start(stack.recorder_spec(cfg, str(meta_path), str(final_meta_path)))
             recorder_started = True
             ok = self._wait(rec.ready.is_set, RECORDER_READY_TIMEOUT_S, "the recorder")
-            if ok and self.topo is not None and self.topo.backend == "relay":
-                relay = self.sup.start(stack.ProcessSpec("link", stack.wrap(self.topo.relay_argv(cfg.seed), None),
-                                                         stack.LINK, stack.base_env(cfg), ready_line="link: ready"))
-                ok = self._wait(relay.ready.is_set, 30.0, "the link relay")
+            if ok and self.topo is not None:
+                wifi_faults = [f.spec for f in cfg.parsed_faults() if f.kind in F.WIFI_KINDS]
+                air = self.sup.start(stack.ProcessSpec(
+                    "wifi", stack.wrap(self.topo.wifi_argv(cfg.seed, wifi_faults), self.topo.ns("wifi")),
+                    stack.LINK, stack.base_env(cfg), ready_line=WIFI_READY))
+                ok = self._wait(air.ready.is_set, 30.0, "the emulated Wi-Fi")
             if ok:
+                key_file = write_link_key(self.run_dir) if self.topo is not None else ""
                 for name in cfg.processes:
-                    extra = self.topo.px4_link_args() if self.topo and name == "px4_link" else None
+                    extra = None
+                    if self.topo and name == "px4_link":
+                        extra = self.topo.px4_link_args()
+                    elif self.topo and name in nodes.LINK_PROCESSES.values():
+                        extra = self.topo.link_args(cfg.sides[name], key_file)
                     self.sup.start(stack.control_spec(cfg, name, ns(cfg.sides.get(name, "")), extra))
                 ok = self._wait(self._all_announced, STARTUP_TIMEOUT_S,
                                 "every control process to report on STATUS_ (" + ", ".join(cfg.processes) + ")")
@@ -312,13 +323,13 @@ class Launcher:
                     except ValueError:
                         pass
                     break
-        link_stats: dict[str, Any] = {}
-        if "link" in self.sup.children:
-            self.sup.stop(["link"], 5.0)
-            for line in reversed(self.sup.children["link"].stdout_tail):
+        air_stats: dict[str, Any] = {}
+        if "wifi" in self.sup.children:
+            self.sup.stop(["wifi"], 5.0)
+            for line in reversed(self.sup.children["wifi"].stdout_tail):
                 if line.startswith("{"):
                     try:
-                        link_stats = json.loads(line).get("link", {})
+                        air_stats = json.loads(line)
                     except ValueError:
                         pass
                     break
@@ -355,12 +366,7 @@ class Launcher:
             "recorder.counts": recorder_counts,
         })
         if self.topo is not None:
-            summary.update({"link.backend": self.topo.backend, "link.delay_ms": cfg.link.delay_ms,
-                            "link.jitter_ms": cfg.link.jitter_ms, "link.loss": cfg.link.loss,
-                            "link.stats": link_stats})
-            for direction, st in link_stats.items():
-                summary[f"link.{direction}.forwarded"] = st.get("forwarded")
-                summary[f"link.{direction}.dropped"] = st.get("dropped")
+            summary.update(wifi_summary(air_stats, self.topo, cfg, summary.get("sim_time_s")))
         record.write_json(cfg.summary_path, summary)
         result.summary = summary
         print(record.format_table(summary), flush=True)
@@ -381,6 +387,39 @@ class Launcher:
             self.say("the recorder did not finish the log; recovered it from its .part")
         except Exception as exc:  # noqa: BLE001
             self.say(f"could not recover the log ({exc}); the raw file is {unfinished}")
+
+
+def write_link_key(run_dir: Path) -> str:
+    """A fresh key for this run's two robot links (mode 0600, as deploy/install.sh makes it)."""
+    path = run_dir / "link.key"
+    path.unlink(missing_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(secrets.token_hex(32) + "\n")
+    return str(path)
+
+
+def wifi_summary(air: dict[str, Any], topo: Topology, cfg: RunConfig, sim_time_s: float | None) -> dict[str, Any]:
+    """The emulated Wi-Fi's figures: settings, traffic each way, what the intruder sent."""
+    out: dict[str, Any] = {"link.backend": topo.backend, "link.delay_ms": cfg.link.delay_ms,
+                           "link.jitter_ms": cfg.link.jitter_ms, "link.loss": cfg.link.loss}
+    per_s = 1.0 / sim_time_s if sim_time_s else None
+    for direction, st in air.get("wifi", {}).items():
+        pre = f"link.wifi.{direction}."
+        out[pre + "datagrams"] = st.get("datagrams")
+        out[pre + "bytes"] = st.get("bytes")
+        out[pre + "dropped"] = st.get("dropped")
+        out[pre + "mean_delay_ms"] = st.get("mean_delay_ms")
+        out[pre + "channels"] = st.get("channels", {})
+        if per_s is not None:
+            out[pre + "datagrams_per_s"] = round(st.get("datagrams", 0) * per_s, 2)
+            out[pre + "bytes_per_s"] = round(st.get("bytes", 0) * per_s, 1)
+    forged, replayed = air.get("forged", {}), air.get("replayed", {})
+    out["link.intruder.forged"] = forged
+    out["link.intruder.forged_unicast"] = sum(v for k, v in forged.items() if k.endswith(".unicast"))
+    out["link.intruder.forged_multicast"] = sum(v for k, v in forged.items() if k.endswith(".multicast"))
+    out["link.intruder.replayed"] = sum(v for k, v in replayed.items() if "." not in k)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

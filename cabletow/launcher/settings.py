@@ -229,6 +229,25 @@ def _link_settings(sets: dict[str, str]) -> LinkSettings:
     return link
 
 
+def _with_links(names: tuple[str, ...], sides: dict[str, str]) -> tuple[tuple[str, ...], dict[str, str], str]:
+    """The process list of a ``--split`` run with each robot's link added, and the channels the
+    links carry besides the exchange table: a test fixture's outputs (the product's crossing is
+    the table)."""
+    names, sides = tuple(names), dict(sides)
+    extra = sorted({c for n in names if nodes.REGISTRY.get(n) is not None and nodes.REGISTRY[n].fixture
+                    for c in _class_outputs(n)})
+    for side, link in nodes.LINK_PROCESSES.items():
+        if link not in names:
+            names += (link,)
+        sides[link] = side
+    return names, sides, ",".join(extra)
+
+
+def _class_outputs(name: str) -> tuple[str, ...]:
+    entry = nodes.REGISTRY[name]
+    return tuple(getattr(getattr(importlib.import_module(entry.module), entry.node_class), "outputs", ()) or ())
+
+
 def build_config(scenario: str = "indoor", *, duration_s: float | None = None, lockstep: bool = True,
                  log_path: str, summary_path: str | None = None, sets: list[str] | tuple[str, ...] = (),
                  faults: list[str] | tuple[str, ...] = (), split: bool = False, viewer: bool = False,
@@ -238,6 +257,12 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
     if scenario not in S.SCENARIO_NAMES:
         raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(S.SCENARIO_NAMES)}")
     names, sides = parse_processes(processes)
+    link_extra = ""
+    if split:
+        for n in names:
+            if not sides.get(n):
+                raise ConfigError(f"--split: no robot side for {n!r}; give it as {n}@quadruped or {n}@quadrotor")
+        names, sides, link_extra = _with_links(names, sides)
     warnings: list[str] = []
 
     # faults: all parsed before anything starts
@@ -262,6 +287,9 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
     scenario_keys = set(S.override_keys(sc))
     scenario_sets: dict[str, str] = {}
     node_sets: dict[str, dict[str, str]] = {n: {} for n in names}
+    if link_extra:
+        for link_process in nodes.LINK_PROCESSES.values():
+            node_sets[link_process]["extra_channels"] = link_extra
     for key, value in pairs.items():
         if key.startswith("link."):
             continue
@@ -301,10 +329,15 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
     if not duration > 0:
         raise ConfigError(f"--duration must be positive, got {duration:g}")
 
-    if split:
-        for n in names:
-            if not sides.get(n):
-                raise ConfigError(f"--split: no robot side for {n!r}; give it as {n}@quadruped or {n}@quadrotor")
+    for f in parsed:
+        if f.kind in F.WIFI_KINDS:
+            from cabletow.robot_link.exchange import EXCHANGE
+            if not split:
+                raise ConfigError(f"fault {f.spec!r} acts on the Wi-Fi between the robots: it needs --split")
+            exchanged = [e.channel for e in EXCHANGE]
+            if f.target not in exchanged:
+                raise ConfigError(f"fault {f.spec!r}: {f.target} does not cross the robot link; "
+                                  f"it carries {', '.join(exchanged)}")
 
     node_params = {n: node_params_json(n, node_sets[n]) for n in names}
     return RunConfig(

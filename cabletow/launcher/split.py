@@ -1,29 +1,32 @@
 """``sim --split``: each robot's processes in its own network namespace, joined by Wi-Fi.
 
-Topology (three named namespaces, unique per launcher pid, created by root with iproute2)::
+Topology (named namespaces, unique per launcher pid, created by root with iproute2)::
 
-        ctw<pid>-quadruped            ctw<pid>-plant                 ctw<pid>-quadrotor
-      [ quadruped_* nodes ]   [ sim_plant, recorder, launcher ]   [ quadrotor_*, px4_link ]
-        eth0 10.213.0.2  ---- qp ==== br0 10.213.0.1 ==== qr ----  eth0 10.213.0.3
-                                  (Linux bridge, IGMP snooping off)
+      ctw<pid>-quadruped            ctw<pid>-plant                 ctw<pid>-quadrotor
+    [ quadruped_*, its link ]  [ sim_plant, recorder, launcher ]  [ quadrotor_*, px4_link, its link ]
+      eth0 10.213.0.2  ---- qp ==== br0 10.213.0.1 ==== qr ----  eth0 10.213.0.3
+      wlan0 10.214.0.2 ----+                                +---- wlan0 10.214.0.3
+                           |        ctw<pid>-wifi            |
+                           +- wq ==== wl0 10.214.0.1 ==== wr -+    (the access point)
+                                        ||
+                                        wx ---- wlan0 10.214.0.66   ctw<pid>-intruder
 
-* Wired (the robots' own hardware, i.e. the plant): every namespace reaches the plant's bridge
-  undegraded; LCM multicast (``ttl=1``, route 224.0.0.0/4 on each namespace's interface) and
-  MAVLink (px4_link <-> the plant's PX4 emulator, unicast 10.213.0.3:14540 <-> 10.213.0.1:14580)
-  cross it directly. Processes in one namespace still hear each other (multicast loopback).
-* Wi-Fi (robot <-> robot only), one of two backends:
+* Wired (each robot's own hardware, i.e. the plant): every robot reaches the plant's bridge
+  undegraded: LCM multicast (``ttl=1``, route 224.0.0.0/4 on eth0 only) and MAVLink (px4_link
+  <-> the plant's PX4 emulator, unicast 10.213.0.3:14540 <-> 10.213.0.1:14580). The two robot
+  ports are isolated on that bridge (``bridge link set isolated on``): the robots never hear
+  each other's bus.
+* Wi-Fi: what one robot tells the other goes through its robot link (signed unicast UDP,
+  :mod:`cabletow.robot_link`) to the access point (:mod:`cabletow.launcher.wifi`) in the Wi-Fi
+  namespace, which forwards it to the other robot's link. The robot ports on ``wl0`` are
+  isolated too, so every datagram passes the access point. Delay, jitter and loss come from
+  one of two backends: ``netem`` (kernel ``tc netem`` on the ``wl0`` ports towards each robot)
+  or ``relay`` (the access point itself, when the kernel lacks netem, ``CONFIG_NET_SCH_NETEM``).
+  No robot joins the LCM group on wlan0, so multicast sent onto the Wi-Fi reaches no bus.
+* The intruder's namespace is on the Wi-Fi without the key (the ``forge`` and ``replay``
+  faults).
 
-  - ``netem`` (kernel): the bridge ports towards each robot get an HTB root whose class 1:2 has
-    a ``netem delay D J loss P`` leaf; a u32 filter sends only packets whose source is the
-    *other* robot's address into it, so plant traffic on the same port is not degraded.
-  - ``relay`` (user space, :mod:`cabletow.launcher.relay`; used when the kernel lacks netem,
-    ``CONFIG_NET_SCH_NETEM``): the two robot ports are isolated on the bridge (``bridge link set
-    isolated on``: they reach the plant but never each other) and a relay process with one
-    multicast socket in each robot namespace forwards what one robot's processes publish to the
-    other with the delay, jitter and loss (FIFO per direction, decisions seeded by ``--seed``),
-    re-sent with ttl=0 so it stays in the destination namespace.
-
-Cleanup: :meth:`Topology.destroy` deletes the namespaces (veths and bridge go with them); the
+Cleanup: :meth:`Topology.destroy` deletes the namespaces (veths and bridges go with them); the
 CLI calls it in ``finally`` and on signals, and :func:`cleanup_stale` removes namespaces left by
 a launcher that was SIGKILLed (its pid no longer exists).
 """
@@ -40,6 +43,15 @@ from dataclasses import dataclass
 
 from cabletow.launcher.settings import LinkSettings
 
+WIFI_SUBNET = "10.214.0"
+AP_IP, INTRUDER_IP = f"{WIFI_SUBNET}.1", f"{WIFI_SUBNET}.66"
+WIFI_ADDRESSES = {"quadruped": f"{WIFI_SUBNET}.2", "quadrotor": f"{WIFI_SUBNET}.3"}
+WIFI_PORTS = {"quadruped": "wq", "quadrotor": "wr"}
+"""Bridge port (in the Wi-Fi namespace) towards each robot."""
+WIFI_IFACE, WIFI_BRIDGE = "wlan0", "wl0"
+AP_PORTS = {"quadruped": 17610, "quadrotor": 17611}
+"""The access point's port for datagrams *from* each robot (forwarded to the other)."""
+LINK_PORT = 17600
 SUBNET = "10.213.0"
 PREFIX_LEN = 24
 HUB_IP, QUADRUPED_IP, QUADROTOR_IP = f"{SUBNET}.1", f"{SUBNET}.2", f"{SUBNET}.3"
@@ -51,7 +63,7 @@ BRIDGE = "br0"
 MCAST_ROUTE = "224.0.0.0/4"
 LCM_GROUP, LCM_PORT = "239.255.76.67", 7667
 PX4_EMULATOR_PORT, PX4_LINK_PORT = 14580, 14540
-_NAME_RE = re.compile(r"^ctw(\d+)-(plant|quadruped|quadrotor|probe)$")
+_NAME_RE = re.compile(r"^ctw(\d+)-(plant|quadruped|quadrotor|wifi|intruder|probe)$")
 
 
 class SplitError(RuntimeError):
@@ -137,7 +149,7 @@ class Topology:
 
     @property
     def names(self) -> list[str]:
-        return [self.hub, self.ns("quadruped"), self.ns("quadrotor")]
+        return [self.hub, self.ns("quadruped"), self.ns("quadrotor"), self.ns("wifi"), self.ns("intruder")]
 
     def to_json(self) -> str:
         d = dataclasses.asdict(self)
@@ -153,10 +165,10 @@ class Topology:
         return {
             "backend": self.backend, "delay_ms": f"{self.link.delay_ms:g}",
             "jitter_ms": f"{self.link.jitter_ms:g}", "loss": f"{self.link.loss:g}",
-            "namespaces": json.dumps({"plant": self.hub, "quadruped": self.ns("quadruped"),
-                                      "quadrotor": self.ns("quadrotor")}),
-            "addresses": json.dumps(ADDRESSES),
-            "scope": "robot<->robot only (plant<->robot traffic not degraded)",
+            "namespaces": json.dumps({"plant": self.hub, **{n: self.ns(n) for n in
+                                                            ("quadruped", "quadrotor", "wifi", "intruder")}}),
+            "addresses": json.dumps({**ADDRESSES, "wifi": {**WIFI_ADDRESSES, "ap": AP_IP, "intruder": INTRUDER_IP}}),
+            "scope": "robot<->robot only, through each robot's link (plant<->robot traffic not degraded)",
         }
 
     # -- build / tear down ---------------------------------------------------------------
@@ -192,29 +204,38 @@ class Topology:
             _ip("-n", hub, "link", "add", port, "type", "veth", "peer", "name", ROBOT_IFACE, "netns", robot)
             _ip("-n", hub, "link", "set", port, "master", BRIDGE)
             _ip("-n", hub, "link", "set", port, "up")
-            if self.backend == "relay":
-                _run(["bridge", "-n", hub, "link", "set", "dev", port, "isolated", "on"])
+            _run(["bridge", "-n", hub, "link", "set", "dev", port, "isolated", "on"])
             _ip("-n", robot, "addr", "add", f"{ADDRESSES[side]}/{PREFIX_LEN}", "dev", ROBOT_IFACE)
             _ip("-n", robot, "link", "set", ROBOT_IFACE, "up")
             _ip("-n", robot, "route", "add", MCAST_ROUTE, "dev", ROBOT_IFACE)
         _ip("-n", hub, "addr", "add", f"{HUB_IP}/{PREFIX_LEN}", "dev", BRIDGE)
         _ip("-n", hub, "link", "set", BRIDGE, "up")
         _ip("-n", hub, "route", "add", MCAST_ROUTE, "dev", BRIDGE)
+        self._build_wifi()
         if self.backend == "netem":
             self._netem()
 
+    def _build_wifi(self) -> None:
+        wifi = self.ns("wifi")
+        _ip("-n", wifi, "link", "add", WIFI_BRIDGE, "type", "bridge", "mcast_snooping", "0")
+        stations = [(side, WIFI_PORTS[side], self.ns(side), WIFI_ADDRESSES[side], True) for side in PORTS]
+        stations.append(("intruder", "wx", self.ns("intruder"), INTRUDER_IP, False))
+        for _, port, ns, ip, isolated in stations:
+            _ip("-n", wifi, "link", "add", port, "type", "veth", "peer", "name", WIFI_IFACE, "netns", ns)
+            _ip("-n", wifi, "link", "set", port, "master", WIFI_BRIDGE)
+            _ip("-n", wifi, "link", "set", port, "up")
+            if isolated:  # the robots reach the access point (and hear the intruder), never each other
+                _run(["bridge", "-n", wifi, "link", "set", "dev", port, "isolated", "on"])
+            _ip("-n", ns, "addr", "add", f"{ip}/{PREFIX_LEN}", "dev", WIFI_IFACE)
+            _ip("-n", ns, "link", "set", WIFI_IFACE, "up")
+        _ip("-n", self.ns("intruder"), "route", "add", MCAST_ROUTE, "dev", WIFI_IFACE)
+        _ip("-n", wifi, "addr", "add", f"{AP_IP}/{PREFIX_LEN}", "dev", WIFI_BRIDGE)
+        _ip("-n", wifi, "link", "set", WIFI_BRIDGE, "up")
+
     def _netem(self) -> None:
-        """netem on each robot-facing bridge port, for packets from the other robot only."""
-        hub = self.hub
-        for side, port in PORTS.items():
-            other = "quadrotor" if side == "quadruped" else "quadruped"
-            tc = ["tc", "-n", hub]
-            _run(tc + ["qdisc", "add", "dev", port, "root", "handle", "1:", "htb", "default", "1"])
-            for cid in ("1:1", "1:2"):
-                _run(tc + ["class", "add", "dev", port, "parent", "1:", "classid", cid, "htb", "rate", "10gbit"])
-            _run(tc + ["qdisc", "add", "dev", port, "parent", "1:2", "handle", "20:"] + netem_args(self.link))
-            _run(tc + ["filter", "add", "dev", port, "parent", "1:", "protocol", "ip", "prio", "1", "u32",
-                       "match", "ip", "src", f"{ADDRESSES[other]}/32", "flowid", "1:2"])
+        """netem on the Wi-Fi bridge's port towards each robot (everything it receives over the air)."""
+        for port in WIFI_PORTS.values():
+            _run(["tc", "-n", self.ns("wifi"), "qdisc", "add", "dev", port, "root"] + netem_args(self.link))
 
     def destroy(self) -> None:
         for name in self.names:
@@ -230,13 +251,25 @@ class Topology:
         """px4_link's MAVLink endpoints in the quadrotor namespace."""
         return ["--autopilot", f"{HUB_IP}:{PX4_EMULATOR_PORT}", "--bind", f"0.0.0.0:{PX4_LINK_PORT}"]
 
-    def relay_argv(self, seed: int) -> list[str]:
+    def link_args(self, side: str, key_file: str) -> list[str]:
+        """The robot link's addresses in ``side``'s namespace: it sends to the access point."""
+        return ["--bind", f"0.0.0.0:{LINK_PORT}", "--peer", f"{AP_IP}:{AP_PORTS[side]}", "--key-file", key_file,
+                "--local-lcm-url", f"udpm://{LCM_GROUP}:{LCM_PORT}?ttl=0"]
+
+    def wifi_argv(self, seed: int, faults: list[str]) -> list[str]:
+        """The access point and intruder (:mod:`cabletow.launcher.wifi`), run in the Wi-Fi namespace."""
         import sys
-        return [sys.executable, "-m", "cabletow.launcher.relay",
-                "--a", f"{self.ns('quadruped')}={QUADRUPED_IP}", "--b", f"{self.ns('quadrotor')}={QUADROTOR_IP}",
-                "--group", f"{LCM_GROUP}:{LCM_PORT}", "--delay-ms", repr(self.link.delay_ms),
-                "--jitter-ms", repr(self.link.jitter_ms), "--loss", repr(self.link.loss), "--seed", str(seed)]
+        argv = [sys.executable, "-m", "cabletow.launcher.wifi", "--seed", str(seed), "--intruder", self.ns("intruder")]
+        for side, port in AP_PORTS.items():
+            to = "quadrotor" if side == "quadruped" else "quadruped"
+            argv += ["--route", f"{side}_to_{to}={port}={WIFI_ADDRESSES[to]}:{LINK_PORT}"]
+        if self.backend == "relay":
+            argv += ["--impair", "--delay-ms", repr(self.link.delay_ms), "--jitter-ms", repr(self.link.jitter_ms),
+                     "--loss", repr(self.link.loss)]
+        for spec in faults:
+            argv += ["--fault", spec]
+        return argv
 
     def qdisc_show(self) -> str:
-        return "\n".join(_run(["tc", "-n", self.hub, "qdisc", "show", "dev", port], check=False).stdout
-                         for port in PORTS.values())
+        return "\n".join(_run(["tc", "-n", self.ns("wifi"), "qdisc", "show", "dev", port], check=False).stdout
+                         for port in WIFI_PORTS.values())

@@ -10,6 +10,7 @@ from .cable_state_t import cable_state_t as cable_state_t
 from .contact_forces_t import contact_forces_t as contact_forces_t
 from .fault_event_t import fault_event_t as fault_event_t
 from .ground_truth_t import ground_truth_t as ground_truth_t
+from .link_datagrams_t import link_datagrams_t as link_datagrams_t
 from .low_cmd_t import low_cmd_t as low_cmd_t
 from .low_state_t import low_state_t as low_state_t
 from .mavlink_frames_t import mavlink_frames_t as mavlink_frames_t

@@ -72,6 +72,9 @@ REGISTRY: dict[str, NodeEntry] = {
                                     "QuadrotorObserverNodeParams"),
     "quadrotor_mpc": NodeEntry("cabletow.nodes.quadrotor_mpc", "QuadrotorMpcNode", "QuadrotorMpcNodeParams"),
     "px4_link": NodeEntry("cabletow.nodes.px4_link", "Px4LinkNode", "Px4LinkNodeParams"),
+    # Each computer's end of the robot-to-robot link (DESIGN.md "Between the robots").
+    "quadruped_link": NodeEntry("cabletow.nodes.robot_link", "RobotLinkNode", "QuadrupedLinkParams"),
+    "quadrotor_link": NodeEntry("cabletow.nodes.robot_link", "RobotLinkNode", "QuadrotorLinkParams"),
 }
 
 QUADRUPED_PROCESSES = ("quadruped_estimator", "quadruped_observer", "quadruped_mpc", "quadruped_wbc")
@@ -79,6 +82,8 @@ QUADRUPED_PROCESSES = ("quadruped_estimator", "quadruped_observer", "quadruped_m
 QUADROTOR_PROCESSES = ("quadrotor_observer", "quadrotor_mpc", "px4_link")
 """The quadrotor computer's control processes (the recorder runs beside them)."""
 CONTROL_PROCESSES = QUADRUPED_PROCESSES + QUADROTOR_PROCESSES
+LINK_PROCESSES = {"quadruped": "quadruped_link", "quadrotor": "quadrotor_link"}
+"""Each computer's robot link (started on the robots, and by ``sim --split``)."""
 
 
 def product_nodes() -> list[str]:

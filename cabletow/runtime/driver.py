@@ -195,8 +195,9 @@ class NodeDriver:
                     raise ValueError(f"non-finite output on {channel}")
                 if not msg.utime:
                     msg.utime = utime
-                msg.seq = self.out_seq[channel]
-                self.out_seq[channel] += 1
+                if channel not in self.node.passthrough:
+                    msg.seq = self.out_seq[channel]
+                    self.out_seq[channel] += 1
                 out.append((channel, wire.encode(msg)))
         return out
 

@@ -27,7 +27,7 @@ ENV = "CABLETOW_FAULTS"
 
 @dataclass(frozen=True)
 class Fault:
-    kind: str            # kill | stop | drop | delay | corrupt | nan | mavlink-loss | push
+    kind: str            # kill | stop | drop | delay | corrupt | nan | mavlink-loss | push | forge | replay
     spec: str            # the text it was parsed from
     target: str = ""     # process or channel ('*' = every channel)
     t0: float = 0.0      # start [s, sim time]
@@ -57,7 +57,11 @@ _PATTERNS = {
     "nan": rf"nan:(?P<target>[\w*]+)@(?P<t0>[0-9.]+)$",
     "mavlink-loss": rf"mavlink-loss@{_RANGE}$",
     "push": rf"push:(?P<vec>[-0-9.]+,[-0-9.]+,[-0-9.]+):(?P<dur>[0-9.]+)@(?P<t0>[0-9.]+)$",
+    "forge": rf"forge:(?P<target>\w+)@{_RANGE}$",
+    "replay": rf"replay:(?P<target>\w+)@{_RANGE}$",
 }
+WIFI_KINDS = ("forge", "replay")
+"""Faults on the emulated Wi-Fi of ``sim --split`` (:mod:`cabletow.launcher.wifi`)."""
 
 
 def parse(spec: str) -> Fault:
@@ -68,7 +72,7 @@ def parse(spec: str) -> Fault:
     if not m:
         raise ValueError(f"bad fault spec {spec!r}; forms: kill:PROCESS@T, stop:PROCESS@T1-T2, "
                          "drop|delay|corrupt:CHANNEL:X@T1-T2, nan:CHANNEL@T, mavlink-loss@T1-T2, "
-                         "push:FX,FY,FZ:DUR@T")
+                         "push:FX,FY,FZ:DUR@T, and with --split forge|replay:CHANNEL@T1-T2")
     g = m.groupdict()
     t0 = float(g["t0"])
     t1 = float(g.get("t1") or t0)

@@ -92,6 +92,9 @@ class Node(abc.ABC):
     period_s: float = 0.01
     inputs: tuple[Input, ...] = ()
     outputs: tuple[str, ...] = ()
+    passthrough: tuple[str, ...] = ()
+    """Output channels carrying messages relayed from elsewhere (the robot link): published with
+    their own ``seq``, so their consumers still see the producer's gaps."""
     tunable: tuple[str, ...] = ()
     """Dotted names of ``params`` fields that may be changed live (PARAM_REQUEST)."""
 

@@ -69,6 +69,7 @@ class LcmRunner:
     clock: ``"sim"`` (step on SIM_CLOCK ticks) or ``"host"`` (monotonic clock).
     lockstep: wait for each step's producer ticks (sim clock only).
     pre_step / post_step: hooks for a shell that owns another link (px4_link's MAVLink).
+    routes: output channels published elsewhere than on ``lc`` (see ``self.routes``).
     """
 
     def __init__(self, node: Node, url: str | None = None, clock: str = "sim",
@@ -76,7 +77,8 @@ class LcmRunner:
                  lockstep_timeout_s: float | None = None,
                  pre_step: Callable[[int], None] | None = None,
                  post_step: Callable[[int], None] | None = None,
-                 lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None):
+                 lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None,
+                 routes: dict[str, Callable[[str, bytes], None]] | None = None):
         self.node = node
         self.lc = lc or lcm.LCM(url or lcm_url())
         self.clock = clock
@@ -84,6 +86,10 @@ class LcmRunner:
         self.status_period_us = to_utime(status_period_s)
         self.lockstep_timeout_s = lockstep_timeout_default() if lockstep_timeout_s is None else lockstep_timeout_s
         self.pre_step, self.post_step = pre_step, post_step
+        self.routes = dict(routes or {})
+        """Output channel -> where it goes instead of this LCM (the robot link's datagrams to its
+        socket, its republished messages to the robot's own bus). Routed outputs are not
+        repeated on a repeated tick."""
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.driver = NodeDriver(node, self.log)
         self.notify = SdNotify()
@@ -153,7 +159,8 @@ class LcmRunner:
             # The plant repeats a tick while it waits (a process restarted and missed it):
             # say again the newest thing this node said, so the newcomer can step.
             for ch, payload in self._last_outputs:
-                self.lc.publish(ch, payload)
+                if ch not in self.routes:
+                    self.lc.publish(ch, payload)
             return
         if newest >= 0 and newest - CLOCK_RESTART_US < utime < newest:
             return  # an old tick (out of order): nothing to do
@@ -327,7 +334,7 @@ class LcmRunner:
         self._last_outputs = self.driver.step(utime)
         self._last_step_utime = utime
         for channel, data in self._last_outputs:
-            self.lc.publish(channel, data)
+            self.routes.get(channel, self.lc.publish)(channel, data)
         if self.post_step:
             self.post_step(utime)
         elapsed_ms = (time.perf_counter() - start) * 1e3

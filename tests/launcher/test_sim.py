@@ -132,16 +132,16 @@ def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_pa
     backend = "netem" if split.netem_available() else "relay"
     proc = sim_popen(["--processes", TOYS, "--duration", "4", "--split", "--log", str(log),
                       "--set", "link.delay_ms=20", "link.jitter_ms=5", "link.loss=0.1"])
+    names = ("plant", "quadruped", "quadrotor", "wifi", "intruder")
     seen_ns: list[str] = []
     qdisc, addrs = "", ""
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and proc.poll() is None:
-            names = _ours(proc.pid)
-            if len(names) == 3 and not seen_ns:
-                seen_ns = names
+            if len(_ours(proc.pid)) == len(names) and not seen_ns:
+                seen_ns = _ours(proc.pid)
                 time.sleep(0.3)
-                qdisc = subprocess.run(["tc", "-n", f"ctw{proc.pid}-plant", "qdisc", "show"],
+                qdisc = subprocess.run(["tc", "-n", f"ctw{proc.pid}-wifi", "qdisc", "show"],
                                        capture_output=True, text=True).stdout
                 addrs = subprocess.run(["ip", "-n", f"ctw{proc.pid}-quadrotor", "-4", "addr", "show"],
                                        capture_output=True, text=True).stdout
@@ -152,20 +152,25 @@ def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_pa
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err[-3000:]
-    assert sorted(seen_ns) == sorted(f"ctw{proc.pid}-{s}" for s in ("plant", "quadruped", "quadrotor"))
-    assert split.QUADROTOR_IP in addrs
-    assert _ours(proc.pid) == []  # every namespace (and with them veths and bridge) is gone
+    assert sorted(seen_ns) == sorted(f"ctw{proc.pid}-{s}" for s in names)
+    assert split.QUADROTOR_IP in addrs and split.WIFI_ADDRESSES["quadrotor"] in addrs
+    assert _ours(proc.pid) == []  # every namespace (and with them veths and bridges) is gone
     s = summary(log)
     assert s["launcher.split"] is True and s["link.backend"] == backend
     assert s["link.delay_ms"] == 20 and s["link.loss"] == 0.1
+    assert {"quadruped_link", "quadrotor_link"} <= set(s["launcher.processes"])
     if backend == "netem":
         assert "netem" in qdisc and "delay 20ms" in qdisc
-    else:  # this kernel has no netem: the user-space relay carries robot<->robot traffic
-        st = s["link.stats"]["quadruped_to_quadrotor"]
-        assert st["channels"].get("TOY_SIGNAL", 0) > 100
-        assert "SIM_CLOCK" not in st["channels"] and "GROUND_TRUTH" not in st["channels"]
-        assert 0.03 < st["dropped"] / st["received"] < 0.2
-        assert 15.0 < st["mean_delay_ms"] < 40.0
+    # every robot-to-robot datagram crossed the access point, nothing else did
+    there = s["link.wifi.quadruped_to_quadrotor.channels"]
+    assert there.get("TOY_SIGNAL", 0) > 300 and "SIM_CLOCK" not in there and "GROUND_TRUTH" not in there
+    if backend == "relay":  # the access point applies the loss and the delay itself
+        sent, lost = s["link.wifi.quadruped_to_quadrotor.datagrams"], s["link.wifi.quadruped_to_quadrotor.dropped"]
+        assert 0.05 < lost / sent < 0.15
+        assert 18.0 < s["link.wifi.quadruped_to_quadrotor.mean_delay_ms"] < 30.0
+    # both links authenticated each other, nothing was rejected on a clean Wi-Fi
+    for reason in ("forged", "replayed", "stale", "malformed"):
+        assert s[f"link.rejected.{reason}"] == 0, reason
     # the filter (quadrotor namespace) heard the source (quadruped namespace) across the link
     from cabletow import msgs
     from cabletow.nodes.toy import FILTERED

@@ -23,7 +23,9 @@ DEFAULT_PREFIX = "/opt/cabletow"
 TARGETS = ("quadruped", "quadrotor", "sim")
 
 UNIT_FILES = sorted(p.name for p in [*DEPLOY.glob("*.service"), *DEPLOY.glob("*.target")])
-INSTANCES = [f"cabletow@{p}.service" for p in nodes.CONTROL_PROCESSES]
+LINKS = tuple(nodes.LINK_PROCESSES.values())
+"""Each robot's link: on the robot computers only (a simulation host has one bus)."""
+INSTANCES = [f"cabletow@{p}.service" for p in nodes.CONTROL_PROCESSES + LINKS]
 OPTIONAL_DROPINS = sorted((DEPLOY / "optional").glob("*.conf"))
 
 
@@ -142,8 +144,10 @@ def test_every_unit_named_exists() -> None:
 
 def test_targets_start_each_computers_processes() -> None:
     want = {
-        "cabletow-quadruped.target": {f"cabletow@{p}.service" for p in nodes.QUADRUPED_PROCESSES},
-        "cabletow-quadrotor.target": {f"cabletow@{p}.service" for p in nodes.QUADROTOR_PROCESSES},
+        "cabletow-quadruped.target": {f"cabletow@{p}.service" for p in nodes.QUADRUPED_PROCESSES}
+        | {"cabletow@quadruped_link.service"},
+        "cabletow-quadrotor.target": {f"cabletow@{p}.service" for p in nodes.QUADROTOR_PROCESSES}
+        | {"cabletow@quadrotor_link.service"},
         "cabletow-sim.target": {f"cabletow@{p}.service" for p in nodes.CONTROL_PROCESSES}
         | {"cabletow-sim-plant.service"},
     }
@@ -157,8 +161,9 @@ def test_targets_start_each_computers_processes() -> None:
 def test_members_are_part_of_their_targets() -> None:
     expected = {p: {"cabletow-quadruped.target", "cabletow-sim.target"} for p in nodes.QUADRUPED_PROCESSES}
     expected |= {p: {"cabletow-quadrotor.target", "cabletow-sim.target"} for p in nodes.QUADROTOR_PROCESSES}
+    expected |= {link: {f"cabletow-{side}.target"} for side, link in nodes.LINK_PROCESSES.items()}
     dirs = {d.name for d in DEPLOY.glob("cabletow@*.service.d")}
-    assert dirs == {f"cabletow@{p}.service.d" for p in nodes.CONTROL_PROCESSES}
+    assert dirs == {f"cabletow@{p}.service.d" for p in nodes.CONTROL_PROCESSES + LINKS}
     for proc, targets in expected.items():
         role = parse_unit(DEPLOY / f"cabletow@{proc}.service.d" / "10-role.conf")
         assert set(words(role, "Unit", "PartOf")) == targets, proc
@@ -199,7 +204,15 @@ def test_example_env_file_has_every_setting() -> None:
     keys = {ln.split("=", 1)[0] for ln in (DEPLOY / "cabletow.env").read_text().splitlines()
             if ln.strip() and not ln.lstrip().startswith("#")}
     assert {"LCM_DEFAULT_URL", "CABLETOW_ROBOT_ID", "CABLETOW_LOG_DIR", "CABLETOW_CLOCK",
-            "CABLETOW_LCM_IFACE"} <= keys
+            "CABLETOW_LCM_IFACE", "CABLETOW_LINK_PEER", "CABLETOW_LINK_BIND"} <= keys
+    # every robot bus stays on its computer: the robots meet only through their links
+    assert env_values(DEPLOY / "cabletow.env")["LCM_DEFAULT_URL"].endswith("ttl=0")
+
+
+def test_links_get_the_key_as_a_credential() -> None:
+    for link in LINKS:
+        role = parse_unit(DEPLOY / f"cabletow@{link}.service.d" / "10-role.conf")
+        assert one(role, "Service", "LoadCredential") == "link.key:/etc/cabletow/link.key", link
 
 
 # -- install.sh ----------------------------------------------------------------------------------
@@ -223,8 +236,10 @@ def test_install_into_a_temporary_root(tmp_path: pathlib.Path, target: str) -> N
     for name in UNIT_FILES:
         assert (system / name).is_file(), name
         assert (system / name).read_text() == (DEPLOY / name).read_text(), name
-    for proc in nodes.CONTROL_PROCESSES:
+    for proc in nodes.CONTROL_PROCESSES + LINKS:
         assert (system / f"cabletow@{proc}.service.d/10-role.conf").is_file(), proc
+    key = tmp_path / "etc/cabletow/link.key"
+    assert not key.exists() and (("WARNING: no" in r.stdout) == (target != "sim"))
     no_rt = system / "cabletow@.service.d/90-no-realtime.conf"
     sim_clock = system / "cabletow@.service.d/80-sim-clock.conf"
     assert no_rt.is_file() == (target == "sim") and sim_clock.is_file() == (target == "sim")
@@ -309,3 +324,18 @@ def test_multicast_route_script_in_private_netns() -> None:
     assert re.search(r"^224\.0\.0\.0/4 dev lo", before, re.M)
     assert "MULTICAST" in before
     assert "224.0.0.0/4" not in after
+
+
+def test_install_link_key_makes_a_private_random_key_once(tmp_path: pathlib.Path) -> None:
+    install(tmp_path, "--no-venv", "--link-key", "quadruped")
+    key = tmp_path / "etc/cabletow/link.key"
+    text = key.read_text().strip()
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600
+    assert len(bytes.fromhex(text)) == 32
+    from cabletow.robot_link.udp import load_key
+    assert load_key(key) == bytes.fromhex(text)
+    r = install(tmp_path, "--no-venv", "--link-key", "quadrotor")
+    assert "keeping the existing" in r.stdout and key.read_text().strip() == text
+    other = tmp_path / "other"
+    install(other, "--no-venv", "--link-key", "quadrotor")
+    assert (other / "etc/cabletow/link.key").read_text().strip() != text
