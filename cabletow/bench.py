@@ -45,6 +45,7 @@ MULTI: dict[str, Callable[[], dict]] = {
     "quadruped_mpc": _lazy("cabletow.quadruped.mpc_casadi", "bench_quadruped_mpc"),
     "quadrotor_mpc": _lazy("cabletow.quadrotor.mpc_casadi", "bench_quadrotor_mpc"),
     "stack": _lazy("cabletow.launcher", "bench_stack"),
+    "link": _lazy("cabletow.robot_link.bench", "bench_link"),
 }
 
 

@@ -13,7 +13,8 @@ The intruder has its own namespace on the Wi-Fi, and no key. Its time is the new
 the link datagrams it overhears (the sim clock: it has no other):
 
 * ``forge:CHANNEL@T1-T2``: every 50 ms, a well-formed message on CHANNEL (a trajectory shifted
-  by 1.5 m, a mission to stop and land, a parameter change that disables the formation)
+  by 1.5 m, a wall of obstacles, a mission to stop and land, a parameter change that makes the
+  quadrotor ignore the quadruped's trajectory)
   sent to the receiving link in a datagram with a plausible header (the real sender, the next
   sequence number, a fresh stamp) and a MAC made with another key; and the same message as LCM
   multicast onto the Wi-Fi, where no robot's bus listens.
@@ -118,6 +119,11 @@ def forged_message(channel: str, overheard: bytes | None, stamp_us: int, target_
         # stop the receiving robot's MPC from using its peer's trajectory at all
         m.process, m.name = ("quadrotor_mpc", "traj_max_age_s") if target_side == "quadrotor" else \
             ("quadruped_mpc", "position_gain_1_s")
+        return m
+    if cls is msgs.obstacle_list_t:
+        m = cls()   # a wall of obstacles across the way
+        m.utime, m.n = stamp_us, 5
+        m.center, m.radius = [[2.0, -1.0 + 0.5 * k, 0.5] for k in range(5)], [0.5] * 5
         return m
     if cls is msgs.mission_goal_t:
         m = wire.decode(overheard, cls) if overheard else cls()

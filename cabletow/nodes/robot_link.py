@@ -103,8 +103,8 @@ class _Recent:
 
 
 class RobotLinkNode(Node):
-    outputs = (FAULT_EVENT,)
-    """Class level: what other processes may wait on (none of its republished channels)."""
+    outputs = ()
+    """Class level: nothing another process waits on (the instance lists what it publishes)."""
 
     def __init__(self, params: RobotLinkParams = QuadrupedLinkParams()):
         super().__init__()

@@ -12,7 +12,6 @@ import pytest
 from cabletow import msgs
 from cabletow.launcher import settings, stack
 from cabletow.launcher.bench_stack import window_factors
-from cabletow.launcher.relay import channel_of
 from cabletow.launcher.settings import ConfigError, build_config
 from cabletow.runtime import faults as F
 from cabletow.runtime.runner import REMOTE_CHANNELS_ENV, LcmRunner, remote_channels
@@ -29,7 +28,8 @@ def test_set_keys_route_to_scenario_nodes_and_link() -> None:
                   "link.loss=0.1"], split=True, seed=7)
     assert c.scenario_sets == {"payload.mass": "3.5", "seed": "7"}
     assert c.scenario_dict["payload"]["mass"] == 3.5 and c.seed == 7
-    assert c.node_sets == {"toy_filter": {"alpha": "0.7"}}
+    links = dict.fromkeys(("quadruped_link", "quadrotor_link"), {"extra_channels": "TOY_FILTERED,TOY_SIGNAL"})
+    assert c.node_sets == {"toy_filter": {"alpha": "0.7"}, **links}  # the toys' channels cross the links too
     assert json.loads(c.node_params["toy_filter"])["alpha"] == 0.7
     assert (c.link.delay_ms, c.link.jitter_ms, c.link.loss) == (50.0, 20.0, 0.1)
     assert c.lcm_url.endswith("ttl=1")
@@ -86,15 +86,6 @@ def test_runner_never_waits_for_remote_channels(monkeypatch) -> None:
     runner._wait_inputs(20_000)
     assert time.monotonic() - t0 < 0.2
     assert runner.driver.counters.lockstep_timeouts == 0
-
-
-def test_relay_reads_lcm_channel_names() -> None:
-    short = b"LC02" + struct.pack(">I", 7) + b"QUADRUPED_TRAJECTORY\0payload"
-    first = b"LC03" + struct.pack(">IIIHH", 7, 5000, 0, 0, 4) + b"GROUND_TRUTH\0data"
-    later = b"LC03" + struct.pack(">IIIHH", 7, 5000, 1400, 1, 4) + b"data"
-    assert channel_of(short) == "QUADRUPED_TRAJECTORY"
-    assert channel_of(first) == "GROUND_TRUTH"
-    assert channel_of(later) == "" and channel_of(b"junk") == ""
 
 
 def test_window_factors() -> None:

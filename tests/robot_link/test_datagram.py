@@ -106,3 +106,11 @@ def test_replay_window_across_restarts() -> None:
     r2 = receiver(started_us=now + 3_100_000)
     for d in before + [after]:
         assert r2.check(d, now + 3_100_000) is D.Reject.STALE
+
+
+def test_bench_entries_run_and_report_per_message() -> None:
+    from cabletow.robot_link.bench import bench_link
+    out = bench_link(n=400)
+    assert set(out) == {"link.sign", "link.verify"}
+    for entry in out.values():
+        assert 0 < entry["p50"] <= entry["p99"] and entry["unit"] == "us" and entry["datagram_bytes"] > 500
