@@ -34,8 +34,8 @@ and summarised, interrupted=true).
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", help="override a parameter (repeatable)")
 @click.option("--fault", "faults", multiple=True, metavar="SPEC",
               help="inject a fault: kill:P@T, stop:P@T1-T2, drop|delay|corrupt:CH:X@T1-T2, nan:CH@T, "
-                   "mavlink-loss@T1-T2, push:FX,FY,FZ:DUR@T (repeatable)")
-@click.option("--split", is_flag=True, help="each robot in its own network namespace, joined by an emulated Wi-Fi link (root)")
+                   "mavlink-loss@T1-T2, push:FX,FY,FZ:DUR@T; with --split forge|replay:CH@T1-T2 (repeatable)")
+@click.option("--split", is_flag=True, help="each robot in its own network namespace, their robot links joined by an emulated Wi-Fi (root)")
 @click.option("--viewer", is_flag=True, help="open MuJoCo's viewer on the sim plant (needs a display)")
 @click.option("--seed", type=int, default=None, help="seed of the scenario's noise and of the message faults")
 @click.option("--processes", default=None, metavar="A,B[@SIDE],...",

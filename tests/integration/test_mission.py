@@ -14,7 +14,7 @@ import concurrent.futures as cf
 
 import pytest
 
-from cabletow import msgs, nodes
+from cabletow import nodes
 from cabletow.mcaplog.reader import iter_lcm_messages
 from tests.launcher.helpers import sim, summary
 
@@ -26,8 +26,7 @@ PAYLOAD_S = 24.0  # take-off, form-up (to 7.4 s), the 4 m tow with the 2 kg adde
 FAULTS = ["corrupt:*:0.05@6-9", "nan:BASE_STATE@10", "drop:*:0.1@11-14", "delay:*:20@15-17"]
 
 SPLIT_S = 16.0
-SPLIT_FAULTS = ["forge:QUADRUPED_TRAJECTORY@5-9", "forge:PARAM_REQUEST@5-9", "replay:QUADROTOR_TRAJECTORY@9-11",
-                "stop:quadrotor_link@12-13.5"]
+SPLIT_FAULTS = ["forge:QUADRUPED_TRAJECTORY@5-9", "forge:PARAM_REQUEST@5-9", "replay:QUADROTOR_TRAJECTORY@9-11"]
 
 RUNS = {
     "on": ["payload", "--duration", str(PAYLOAD_S)],
@@ -124,19 +123,17 @@ def test_message_faults_on_every_channel_of_the_real_stack(runs) -> None:
 @pytest.mark.needs("split")
 def test_split_robots_over_a_bad_wifi_with_an_intruder(runs) -> None:
     """Each robot's processes in its own namespace, their links over an emulated Wi-Fi with
-    50 +- 20 ms and 10 % loss; an intruder forges trajectories and parameter changes for 4 s,
-    replays captured trajectories for 2 s; then the quadrotor's link freezes for 1.5 s."""
+    50 +- 20 ms and 10 % loss; an intruder forges trajectories and parameter changes for 4 s and
+    replays captured trajectories for 2 s. (A silent peer: tests/launcher/test_sim.py.)"""
     s = runs["split"]
     assert s["completed"] and not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["quadrotor.formation_rms_m"] <= 0.05               # measured 0.0150 over 40 s, clean
-    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0169 over 40 s, clean
+    assert s["quadrotor.formation_rms_m"] <= 0.03               # measured 0.0180
+    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0187
     assert s["min_separation_m"] >= 1.2                         # measured 1.303
     # every forgery and every replay refused and counted; the multicast ones reached no bus
-    assert s["link.intruder.forged_unicast"] >= 100 and s["link.intruder.replayed"] >= 60
+    assert s["link.intruder.forged_unicast"] >= 150 and s["link.intruder.replayed"] >= 55   # measured 204, 74
     assert s["link.rejected.forged"] == s["link.intruder.forged_unicast"]
-    # (the replays go to the quadruped's link; the quadrotor's finds its backlog stale after the freeze)
-    assert s["link.quadruped_link.rejected_replayed"] + s["link.quadruped_link.rejected_stale"] == \
-        s["link.intruder.replayed"]
+    assert s["link.rejected.replayed"] + s["link.rejected.stale"] == s["link.intruder.replayed"]
     assert s["link.rejected.malformed"] == 0
     # no parameter changed: every node answers a request it obeys, and none answered
     assert not list(iter_lcm_messages(s["log"], ["PARAM_RESPONSE"]))
@@ -146,9 +143,4 @@ def test_split_robots_over_a_bad_wifi_with_an_intruder(runs) -> None:
     assert s["link.wifi.quadrotor_to_quadruped.datagrams_per_s"] <= 0.05 * 24_253 / 40   # measured 26.0
     assert set(s["link.wifi.quadruped_to_quadrotor.channels"]) <= {"QUADRUPED_TRAJECTORY", "OBSTACLES",
                                                                     "MISSION_GOAL"}
-    # the frozen link: the quadruped's saw its peer fall silent, and come back
-    events = [msgs.fault_event_t.decode(m.data) for m in iter_lcm_messages(s["log"], ["FAULT_EVENT"])]
-    link_events = [(e.kind, round(e.utime / 1e6, 1)) for e in events if e.process == "quadruped_link"]
-    assert [k for k, _ in link_events] == ["detected", "recovered"], link_events
-    assert 12.9 <= link_events[0][1] <= 13.2 and 13.4 <= link_events[1][1] <= 14.0  # 1 s silent; SIGCONT at 13.5
-    assert s["link.quadruped_link.peer_timeouts"] == 1
+    assert s["link.quadruped_link.peer_timeouts"] == 0 and s["link.quadrotor_link.peer_timeouts"] == 0

@@ -130,8 +130,9 @@ def _ours(pid: int) -> list[str]:
 def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_path: pathlib.Path) -> None:
     log = tmp_path / "split.mcap"
     backend = "netem" if split.netem_available() else "relay"
-    proc = sim_popen(["--processes", TOYS, "--duration", "4", "--split", "--log", str(log),
-                      "--set", "link.delay_ms=20", "link.jitter_ms=5", "link.loss=0.1"])
+    proc = sim_popen(["--processes", TOYS, "--duration", "5", "--split", "--log", str(log),
+                      "--set", "link.delay_ms=20", "link.jitter_ms=5", "link.loss=0.1",
+                      "--fault", "stop:quadrotor_link@2-3.5"])
     names = ("plant", "quadruped", "quadrotor", "wifi", "intruder")
     seen_ns: list[str] = []
     qdisc, addrs = "", ""
@@ -168,9 +169,16 @@ def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_pa
         sent, lost = s["link.wifi.quadruped_to_quadrotor.datagrams"], s["link.wifi.quadruped_to_quadrotor.dropped"]
         assert 0.05 < lost / sent < 0.15
         assert 18.0 < s["link.wifi.quadruped_to_quadrotor.mean_delay_ms"] < 30.0
-    # both links authenticated each other, nothing was rejected on a clean Wi-Fi
-    for reason in ("forged", "replayed", "stale", "malformed"):
+    # both links authenticated each other; nothing forged, replayed or malformed on this Wi-Fi
+    # (stale ones there are: the frozen link, resumed, first steps through the sim ticks it missed)
+    for reason in ("forged", "replayed", "malformed"):
         assert s[f"link.rejected.{reason}"] == 0, reason
+    # the quadrotor's link frozen for 1.5 s: its peer says so after peer_timeout_s (1 s), and
+    # says so again when it is back
+    events = [(e.kind, e.utime / 1e6) for e in fault_events(log) if e.process == "quadruped_link"]
+    assert [k for k, _ in events] == ["detected", "recovered"], events
+    assert 2.95 <= events[0][1] <= 3.2 and 3.45 <= events[1][1] <= 3.8
+    assert s["link.quadruped_link.peer_timeouts"] == 1
     # the filter (quadrotor namespace) heard the source (quadruped namespace) across the link
     from cabletow import msgs
     from cabletow.nodes.toy import FILTERED

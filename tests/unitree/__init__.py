@@ -1,0 +1,1 @@
+"""Tests of the A1 low-level protocol."""
