@@ -105,6 +105,8 @@ class _Recent:
 class RobotLinkNode(Node):
     outputs = ()
     """Class level: nothing another process waits on (the instance lists what it publishes)."""
+    replayable = False
+    """Not from a log: the key is in no log, and the peer's datagrams are not recorded."""
 
     def __init__(self, params: RobotLinkParams = QuadrupedLinkParams()):
         super().__init__()
