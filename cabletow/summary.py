@@ -515,6 +515,7 @@ def collect(log_path: str | os.PathLike) -> LogData:
                 "seq_gaps": int(msg.seq_gaps), "fallbacks": int(msg.fallbacks),
                 "stale": int(msg.stale), "exceptions": int(msg.exceptions),
                 "lockstep_timeouts": int(msg.lockstep_timeouts),
+                "cpu": {k: v for k, v in zip(msg.keys, msg.values) if k.startswith("cpu_") and k != "cpu_s"},
             })
 
     meta = reader.metadata
@@ -904,6 +905,9 @@ def compute(d: LogData) -> dict[str, Any]:
         s[pre + "lockstep_timeouts"] = _last_per_pid(rows, ("lockstep_timeouts",))
         s[pre + "exceptions"] = _last_per_pid(rows, ("exceptions",))
         s[pre + "reports"] = len(rows)
+        for phase in CPU_FIELDS:  # mean over the reports after the first (which covers no step)
+            per_report = [r["cpu"][phase] for r in rows[1:] if phase in r.get("cpu", {})]
+            s[pre + phase] = float(np.mean(per_report)) if per_report else None
         decode_errors += _last_per_pid(rows, ("decode_errors", "nonfinite"))
 
     # --- messages
@@ -946,8 +950,10 @@ def _mission(s: dict[str, Any], d: LogData) -> None:
     s["mission.succeeded"], s["mission.failures"] = ok, why
 
 
+CPU_FIELDS = ("cpu_receive_ms", "cpu_step_ms", "cpu_encode_ms", "cpu_publish_ms", "cpu_other_ms")
+"""CPU per step by phase, from each process's STATUS (:func:`cabletow.runtime.runner.LcmRunner._add_cpu_figures`)."""
 TIMING_FIELDS = ("p50_ms", "p99_ms", "max_ms", "deadline_misses", "restarts", "fallbacks", "seq_gaps",
-                 "lockstep_timeouts", "exceptions", "reports")
+                 "lockstep_timeouts", "exceptions", "reports", *CPU_FIELDS)
 """The per-process keys ``timing.<process>.<field>`` of a summary."""
 
 LAUNCHER_KEYS = ("launcher.completed", "launcher.exit_code", "launcher.reason", "launcher.wall_time_s",
@@ -962,6 +968,8 @@ def known_keys() -> frozenset[str]:
     empty = LogData(path="", metadata={}, run={}, scenario=None, scenario_name=None, duration_s=None)
     keys = set(compute(empty))
     keys |= {f"timing.{p}.{f}" for p in nodes.CONTROL_PROCESSES for f in TIMING_FIELDS}
+    keys |= {f"timing.{p}.cpu_s" for p in (*nodes.CONTROL_PROCESSES, "sim_plant", "recorder")}
+    keys |= {f"stack.cpu_cores.{c}" for c in ("quadruped", "quadrotor", "plant", "recorder")}
     return frozenset(keys | set(LAUNCHER_KEYS))
 
 

@@ -44,6 +44,7 @@ from cabletow import msgs, nodes
 from cabletow.launcher import record, stack
 from cabletow.launcher.fault_schedule import FaultSchedule
 from cabletow.launcher.settings import RunConfig, from_json
+from cabletow.launcher.run_summary import cpu_summary, wifi_summary
 from cabletow.launcher.split import SplitError, Topology
 from cabletow.launcher.supervisor import Supervisor
 from cabletow.launcher.wifi import READY_LINE as WIFI_READY
@@ -59,6 +60,8 @@ numpy/pinocchio/OSQP on 2 cores) [s]."""
 PLANT_START_TIMEOUT_S = 60.0
 RECORDER_STOP_TIMEOUT_S = 30.0
 CONTROL_STOP_TIMEOUT_S = 10.0
+CPU_SAMPLE_PERIOD_S = 1.0
+"""How often each child's CPU time is read from /proc [s]."""
 
 
 class LaunchError(RuntimeError):
@@ -132,6 +135,7 @@ class Launcher:
         self.plant_done = False
         self.t_start = time.monotonic()
         self.t_plant = None
+        self.cpu_at_first_tick: dict[str, float] = {}
         self.lc.subscribe("SIM_CLOCK", self._on_clock).set_queue_capacity(5000)
         self.lc.subscribe("STATUS_.*", self._on_status).set_queue_capacity(1000)
 
@@ -152,6 +156,8 @@ class Launcher:
             now = time.monotonic()
             if self.t_plant is None:
                 self.t_plant = now
+                self.sup.sample_cpu()  # what start-up (imports, model building) cost is not per tick
+                self.cpu_at_first_tick = {n: c.cpu_s for n, c in self.sup.children.items()}
             if not self.clock_wall or now - self.clock_wall[-1][0] >= 0.25:
                 self.clock_wall.append((now, self.sim_utime))
                 del self.clock_wall[:-20]
@@ -287,9 +293,13 @@ class Launcher:
                    for n in self.cfg.processes)
 
     def _main_loop(self) -> None:
+        last_cpu = 0.0
         while not (self.plant_done or self.interrupted or self.failure):
             self._handle(50)
             self._supervise()
+            if time.monotonic() - last_cpu >= CPU_SAMPLE_PERIOD_S:
+                self.sup.sample_cpu()
+                last_cpu = time.monotonic()
             if self.sim_utime >= 0:
                 self.progress.update(self.sim_utime / 1e6, self._rtf())
 
@@ -300,6 +310,7 @@ class Launcher:
         reason = ("interrupted by " + self.interrupted if self.interrupted else
                   self.failure or ("completed" if self.plant_done else "stopped"))
         self.say(f"stopping ({reason}) at t={sim_s:.2f}s sim")
+        self.sup.sample_cpu()
         self.faults.resume_all()
         controls = [n for n in list(cfg.processes) + ["sim_plant"] if n in self.sup.children]
         self.sup.stop(controls, CONTROL_STOP_TIMEOUT_S, idle=self._idle)
@@ -365,6 +376,8 @@ class Launcher:
             "launcher.split": cfg.split,
             "recorder.counts": recorder_counts,
         })
+        summary.update(cpu_summary({n: c.cpu_s - self.cpu_at_first_tick.get(n, 0.0)
+                                    for n, c in self.sup.children.items()}, cfg.sides, summary.get("sim_time_s")))
         if self.topo is not None:
             summary.update(wifi_summary(air_stats, self.topo, cfg, summary.get("sim_time_s")))
         record.write_json(cfg.summary_path, summary)
@@ -397,29 +410,6 @@ def write_link_key(run_dir: Path) -> str:
     with os.fdopen(fd, "w") as f:
         f.write(secrets.token_hex(32) + "\n")
     return str(path)
-
-
-def wifi_summary(air: dict[str, Any], topo: Topology, cfg: RunConfig, sim_time_s: float | None) -> dict[str, Any]:
-    """The emulated Wi-Fi's figures: settings, traffic each way, what the intruder sent."""
-    out: dict[str, Any] = {"link.backend": topo.backend, "link.delay_ms": cfg.link.delay_ms,
-                           "link.jitter_ms": cfg.link.jitter_ms, "link.loss": cfg.link.loss}
-    per_s = 1.0 / sim_time_s if sim_time_s else None
-    for direction, st in air.get("wifi", {}).items():
-        pre = f"link.wifi.{direction}."
-        out[pre + "datagrams"] = st.get("datagrams")
-        out[pre + "bytes"] = st.get("bytes")
-        out[pre + "dropped"] = st.get("dropped")
-        out[pre + "mean_delay_ms"] = st.get("mean_delay_ms")
-        out[pre + "channels"] = st.get("channels", {})
-        if per_s is not None:
-            out[pre + "datagrams_per_s"] = round(st.get("datagrams", 0) * per_s, 2)
-            out[pre + "bytes_per_s"] = round(st.get("bytes", 0) * per_s, 1)
-    forged, replayed = air.get("forged", {}), air.get("replayed", {})
-    out["link.intruder.forged"] = forged
-    out["link.intruder.forged_unicast"] = sum(v for k, v in forged.items() if k.endswith(".unicast"))
-    out["link.intruder.forged_multicast"] = sum(v for k, v in forged.items() if k.endswith(".multicast"))
-    out["link.intruder.replayed"] = sum(v for k, v in replayed.items() if "." not in k)
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -63,6 +63,14 @@ class Child:
     stdout_tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=50))
     pump: threading.Thread | None = None
     last_exit_reason: str = ""
+    cpu_s_before: float = 0.0
+    """CPU time [s] of this process's earlier runs (before restarts)."""
+    cpu_s_now: float = 0.0
+    """CPU time [s] of the current run at the last sample (:meth:`Supervisor.sample_cpu`)."""
+
+    @property
+    def cpu_s(self) -> float:
+        return self.cpu_s_before + self.cpu_s_now
 
     @property
     def pid(self) -> int | None:
@@ -80,6 +88,19 @@ def describe_exit(rc: int) -> str:
         except ValueError:
             return f"killed by signal {-rc}"
     return f"exited with status {rc}"
+
+
+_CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU time of ``pid`` [s] (/proc/PID/stat fields 14 and 15), None if gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
 
 
 class Supervisor:
@@ -108,6 +129,7 @@ class Supervisor:
         return child
 
     def _spawn(self, child: Child) -> None:
+        child.cpu_s_before, child.cpu_s_now = child.cpu_s, 0.0
         spec = child.spec
         now = time.monotonic()
         child.starts.append(now)
@@ -197,6 +219,14 @@ class Supervisor:
     def pid(self, name: str) -> int | None:
         child = self.children.get(name)
         return child.pid if child is not None and child.alive else None
+
+    def sample_cpu(self) -> None:
+        """Read each running child's CPU time (user + system) from /proc: what it cost so far."""
+        for child in self.children.values():
+            if child.alive and child.pid is not None:
+                cpu = process_cpu_s(child.pid)
+                if cpu is not None:
+                    child.cpu_s_now = cpu
 
     def send(self, name: str, sig: int) -> int | None:
         """Send ``sig`` to ``name`` if it runs; returns the pid signalled."""

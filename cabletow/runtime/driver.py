@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import math
+import time
 import traceback
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable
@@ -69,6 +70,9 @@ class NodeDriver:
         self.last_error = ""
         self._log = log or (lambda s: None)
         self._period_us = to_utime(node.period_s)
+        self.cpu_s: collections.Counter = collections.Counter()
+        """CPU time [s] spent in the node's steps (``step``, input selection included) and in
+        encoding their outputs (``encode``); the runner adds its own phases and reads it out."""
 
     # -- input -----------------------------------------------------------------------------------
     def on_message(self, channel: str, data: bytes) -> Any | None:
@@ -163,11 +167,15 @@ class NodeDriver:
     def step(self, utime: int) -> list[tuple[str, bytes]]:
         """Step the node at ``utime`` [µs]; returns encoded ``(channel, bytes)`` to publish."""
         t = from_utime(utime)
+        cpu0 = time.process_time()
         inbox = self._select(utime)
         self.counters.steps += 1
         try:
             outputs = self.node.step(t, inbox)
+            cpu1 = time.process_time()
             encoded = self._encode(outputs, utime)
+            self.cpu_s["step"] += cpu1 - cpu0
+            self.cpu_s["encode"] += time.process_time() - cpu1
         except Exception as exc:  # noqa: BLE001 - a node must never kill its loop
             self.counters.exceptions += 1
             self.last_error = f"step: {type(exc).__name__}: {exc}"

@@ -40,6 +40,10 @@ def remote_channels(env: dict[str, str] | None = None) -> frozenset[str]:
     return frozenset(c.strip() for c in text.split(",") if c.strip())
 
 
+CPU_PHASES = ("receive", "step", "encode", "publish")
+"""Phases of a step whose CPU each status report gives per step (``cpu_<phase>_ms``), besides
+``cpu_other_ms``."""
+
 LOCKSTEP_TIMEOUT_ENV = "CABLETOW_LOCKSTEP_TIMEOUT_S"
 LOCKSTEP_TIMEOUT_S = 10.0
 """Longest wall-clock wait for one step's inputs in lockstep [s]. Generous on purpose: in
@@ -101,6 +105,7 @@ class LcmRunner:
         self._steps_at_status = 0
         self._wall_at_status = time.monotonic()
         self._status_seq = 0
+        self._cpu_at_status = time.process_time()
         self.clock_errors = 0
         self.faults = TransportFaults.from_env()
         self.remote = remote_channels()
@@ -137,7 +142,10 @@ class LcmRunner:
         self._deliver(channel, data)
 
     def _deliver(self, channel: str, data: bytes) -> None:
-        if self.driver.on_message(channel, data) is not None:
+        cpu0 = time.process_time()
+        accepted = self.driver.on_message(channel, data) is not None
+        self.driver.cpu_s["receive"] += time.process_time() - cpu0
+        if accepted:
             self.dead.discard(channel)
         else:
             self._lost_at[channel] = self._arrival_tick()
@@ -333,8 +341,10 @@ class LcmRunner:
             self.pre_step(utime)
         self._last_outputs = self.driver.step(utime)
         self._last_step_utime = utime
+        cpu0 = time.process_time()
         for channel, data in self._last_outputs:
             self.routes.get(channel, self.lc.publish)(channel, data)
+        self.driver.cpu_s["publish"] += time.process_time() - cpu0
         if self.post_step:
             self.post_step(utime)
         elapsed_ms = (time.perf_counter() - start) * 1e3
@@ -344,11 +354,29 @@ class LcmRunner:
         if utime - self._last_status_utime >= self.status_period_us:
             self._publish_status(utime)
 
+    def _add_cpu_figures(self, status, steps: int) -> None:
+        """CPU per step since the last report, by phase: receiving and decoding the inputs, the
+        node's step, encoding and publishing its outputs, and the rest (clock, lockstep bookkeeping,
+        the shell's own link, status) [ms]; and the process's CPU so far [s]."""
+        total = time.process_time()
+        spent = self.driver.cpu_s
+        other = (total - self._cpu_at_status) - sum(spent.values())
+        per_step = 1e3 / max(steps, 1)
+        figures = {f"cpu_{phase}_ms": spent[phase] * per_step for phase in CPU_PHASES}
+        figures["cpu_other_ms"] = max(other, 0.0) * per_step
+        figures["cpu_s"] = total
+        status.keys = list(status.keys) + list(figures)
+        status.values = list(status.values) + list(figures.values())
+        status.n_values = len(status.keys)
+        spent.clear()
+        self._cpu_at_status = total
+
     def _publish_status(self, utime: int, starting: bool = False) -> None:
         wall = time.monotonic()
         steps = self.driver.counters.steps
         rate = (steps - self._steps_at_status) / max(wall - self._wall_at_status, 1e-6)
         status = self.driver.status_message(utime, os.getpid(), self._timings_ms, rate)
+        self._add_cpu_figures(status, steps - self._steps_at_status)
         if starting:
             status.state = 0
         status.seq = self._status_seq

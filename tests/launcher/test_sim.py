@@ -47,6 +47,14 @@ def test_lockstep_toy_run_writes_a_finished_log_with_metadata(tmp_path: pathlib.
     assert s["sim_time_s"] == pytest.approx(2.0, abs=0.01)
     assert "launcher.completed" in out.stdout  # the table
     assert (tmp_path / "run.mcap.d" / "toy_filter.log").exists()
+    # where the CPU went: per step and phase from each STATUS, per process and computer from /proc
+    for p in ("toy_source", "toy_filter"):
+        assert 0.0 < s[f"timing.{p}.cpu_step_ms"] < s[f"timing.{p}.cpu_other_ms"], p  # a toy's step is nothing
+        assert s[f"timing.{p}.cpu_encode_ms"] > 0.0 and s[f"timing.{p}.cpu_publish_ms"] > 0.0, p
+        assert 0.0 < s[f"timing.{p}.cpu_s"] < 2.0, p  # start-up (imports) not counted
+    assert s["timing.toy_filter.cpu_receive_ms"] > 0.0 == s["timing.toy_source.cpu_receive_ms"]  # no inputs
+    assert 0.1 < s["stack.cpu_cores.plant"] < 2.0 and s["stack.cpu_cores.recorder"] > 0.0
+    assert s["stack.cpu_cores.quadruped"] == pytest.approx(s["timing.toy_source.cpu_s"] / s["sim_time_s"], abs=0.01)
     print(f"lockstep toy run, 2 s sim: {wall:.2f} s wall")
 
 

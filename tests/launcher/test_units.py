@@ -155,3 +155,20 @@ def test_scenario_observer_keys_reach_both_observers() -> None:
         p = json.loads(c.node_params[n])
         assert p["enabled"] is False and p["epsilon"] == 0.1
     assert not c.warnings
+
+
+def test_cpu_of_a_process_from_proc_and_per_computer() -> None:
+    import os
+    from cabletow.launcher.run_summary import cpu_summary
+    from cabletow.launcher.supervisor import process_cpu_s
+    before = process_cpu_s(os.getpid())
+    t_end = time.process_time() + 0.2
+    while time.process_time() < t_end:
+        pass
+    assert process_cpu_s(os.getpid()) - before >= 0.15
+    assert process_cpu_s(2**22 + 12345) is None  # no such process
+    s = cpu_summary({"sim_plant": 8.0, "recorder": 1.0, "quadruped_mpc": 3.0, "quadruped_link": 1.0,
+                     "quadrotor_mpc": 2.0, "wifi": 0.5}, {"quadruped_link": "quadruped"}, 10.0)
+    assert (s["stack.cpu_cores.quadruped"], s["stack.cpu_cores.quadrotor"]) == (0.4, 0.2)
+    assert (s["stack.cpu_cores.plant"], s["stack.cpu_cores.recorder"]) == (0.8, 0.1)
+    assert s["timing.wifi.cpu_s"] == 0.5  # the emulated Wi-Fi is no robot's
