@@ -2,7 +2,9 @@
 
 :func:`bench_stack` (called by ``cabletow bench`` as ``cabletow.launcher.bench_stack()``)
 runs ``cabletow sim indoor --duration 10`` with all seven control processes in a private
-network namespace and returns ``{"stack.realtime_factor": {...}}``. The figures come from the
+network namespace and returns ``{"stack.realtime_factor": {...}}`` (with each process's CPU
+per step by phase under ``cpu_ms_per_step``) and ``stack.cpu_cores.<computer>`` (the CPU each
+computer's processes spent per second of sim time: the cores it needs at real time). The figures come from the
 log: the receive times of SIM_CLOCK ticks give, per window of 1 s of sim time, the ratio
 sim / wall. ``p50`` is the median window; ``p99`` the slow tail (99 % of the windows ran at
 least that fast); ``overall`` = total sim time / total wall time of the ticking phase.
@@ -46,6 +48,7 @@ def bench_stack(duration_s: float = 10.0, scenario: str = "indoor",
     from cabletow.launcher.run import launch
     from cabletow.launcher.settings import build_config
     from cabletow.mcaplog.reader import iter_lcm_messages
+    from cabletow.summary import CPU_FIELDS
 
     names = tuple(processes or nodes.CONTROL_PROCESSES)
     missing = [n for n in names if importlib.util.find_spec(nodes.REGISTRY[n].module) is None]
@@ -76,4 +79,12 @@ def bench_stack(duration_s: float = 10.0, scenario: str = "indoor",
         "lockstep_timeouts": timeouts,
         "launcher_wall_s": s.get("launcher.wall_time_s"),
     }
-    return {"stack.realtime_factor": entry}
+    out = {"stack.realtime_factor": entry}
+    for computer in ("quadruped", "quadrotor", "plant", "recorder"):
+        cores = s.get(f"stack.cpu_cores.{computer}")
+        # one figure per run (CPU seconds over sim seconds): p50 and p99 are that figure
+        out[f"stack.cpu_cores.{computer}"] = {"p50": cores, "p99": cores, "unit": "cores at real time",
+                                              "sim_s": sim_s, "scenario": scenario, "cpus": os.cpu_count()}
+    per_step = {p: {f: s.get(f"timing.{p}.{f}") for f in CPU_FIELDS} for p in names}
+    entry["cpu_ms_per_step"] = per_step
+    return out
