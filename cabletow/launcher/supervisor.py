@@ -103,6 +103,16 @@ def process_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / _CLOCK_TICKS
 
 
+def _exited_unreaped(pid: int | None) -> bool:
+    """Whether child ``pid`` has exited and is still a zombie (``waitid`` with WNOWAIT reaps nothing)."""
+    if pid is None:
+        return False
+    try:
+        return os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+    except ChildProcessError:
+        return False
+
+
 class Supervisor:
     """Owns the child processes. Single-threaded API: call :meth:`poll` from the launcher loop."""
 
@@ -177,6 +187,8 @@ class Supervisor:
         now = time.monotonic()
         for child in self.children.values():
             if child.state == "running" and child.popen is not None:
+                if _exited_unreaped(child.pid):  # its last CPU figure, while /proc still has it
+                    child.cpu_s_now = process_cpu_s(child.pid) or child.cpu_s_now
                 rc = child.popen.poll()
                 if rc is None:
                     continue

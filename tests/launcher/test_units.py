@@ -172,3 +172,22 @@ def test_cpu_of_a_process_from_proc_and_per_computer() -> None:
     assert (s["stack.cpu_cores.quadruped"], s["stack.cpu_cores.quadrotor"]) == (0.4, 0.2)
     assert (s["stack.cpu_cores.plant"], s["stack.cpu_cores.recorder"]) == (0.8, 0.1)
     assert s["timing.wifi.cpu_s"] == 0.5  # the emulated Wi-Fi is no robot's
+
+
+def test_cpu_of_a_child_that_exited_on_its_own_is_read_before_it_is_reaped() -> None:
+    """The sim plant ends the run by exiting: its CPU is read from /proc while it is a zombie."""
+    import sys
+    import tempfile
+
+    from cabletow.launcher import stack
+    from cabletow.launcher.supervisor import Supervisor
+    burn = "import time\nt = time.process_time() + 0.4\nwhile time.process_time() < t: pass"
+    with tempfile.TemporaryDirectory() as d:
+        sup = Supervisor(d, lambda s: None)
+        sup.start(stack.ProcessSpec("burner", [sys.executable, "-c", burn], stack.PLANT, {}))
+        deadline = time.monotonic() + 30
+        events: list = []
+        while not events and time.monotonic() < deadline:
+            time.sleep(0.02)
+            events = [e for e in sup.poll() if e[0] == "exited"]
+        assert events and 0.35 <= sup.children["burner"].cpu_s < 2.0
