@@ -32,7 +32,7 @@ def test_only_the_exchange_channels_cross_at_their_rates() -> None:
     for link in ("quadruped_link", "quadrotor_link"):
         st = r["status"][link]
         assert st["peer_authenticated"] == 1.0 and st["rejected_forged"] == 0.0, link
-        assert 0.0 < st["rtt_ms"] < 50.0, link
+        assert 0.0 <= st["rtt_ms"] <= 30.0, link  # in whole 10 ms link steps: 0-2 of them on loopback
     assert r["returncodes"] == [0, 0]
 
 
