@@ -35,10 +35,11 @@ import numpy as np
 from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 
-from cabletow.robot_link.summary import link_summary
-from cabletow import channels
+from cabletow import channels, nodes
 from cabletow import verdict as V
+from cabletow.robot_link.summary import link_summary
 from cabletow.runtime import wire
+from cabletow.runtime.runner import CPU_PHASES
 
 PARAMS_METADATA = "cabletow.params"
 RUN_METADATA = "cabletow.run"
@@ -56,8 +57,7 @@ DECODED_CHANNELS = frozenset({
     "QUADROTOR_OBSERVER", "FAULT_EVENT", "QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY",
 })
 """Channels decoded in full (plus every ``STATUS_*``)."""
-LINK_PROCESS_NAMES = ("quadruped_link", "quadrotor_link")
-"""Processes whose STATUS values the summary keeps (:mod:`cabletow.robot_link.summary`)."""
+
 EXCHANGE_CHANNELS = ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY")
 NO_SEQ_CHANNELS = frozenset({"PARAM_REQUEST", "PARAM_RESPONSE"})
 """Channels whose ``seq`` is a request id, not a per-publisher counter (not gap-counted)."""
@@ -505,7 +505,7 @@ def collect(log_path: str | os.PathLike) -> LogData:
             exchange[ch]["utime"].append(utime)
             exchange[ch]["log_ns"].append(log_ns)
         else:  # STATUS_*
-            if msg.process in LINK_PROCESS_NAMES:
+            if msg.process in nodes.LINK_PROCESSES.values():  # (cabletow.robot_link.summary)
                 link_values[msg.process][int(msg.pid)] = dict(zip(msg.keys, msg.values))
             status[ch].append({
                 "t": t, "process": msg.process, "pid": int(msg.pid), "state": int(msg.state),
@@ -950,7 +950,7 @@ def _mission(s: dict[str, Any], d: LogData) -> None:
     s["mission.succeeded"], s["mission.failures"] = ok, why
 
 
-CPU_FIELDS = ("cpu_receive_ms", "cpu_step_ms", "cpu_encode_ms", "cpu_publish_ms", "cpu_other_ms")
+CPU_FIELDS = tuple(f"cpu_{phase}_ms" for phase in (*CPU_PHASES, "other"))
 """CPU per step by phase, from each process's STATUS (:func:`cabletow.runtime.runner.LcmRunner._add_cpu_figures`)."""
 TIMING_FIELDS = ("p50_ms", "p99_ms", "max_ms", "deadline_misses", "restarts", "fallbacks", "seq_gaps",
                  "lockstep_timeouts", "exceptions", "reports", *CPU_FIELDS)
@@ -964,7 +964,6 @@ LAUNCHER_KEYS = ("launcher.completed", "launcher.exit_code", "launcher.reason", 
 @functools.cache
 def known_keys() -> frozenset[str]:
     """Every scalar key a summary of a full run can hold (what a campaign criterion may name)."""
-    from cabletow import nodes
     empty = LogData(path="", metadata={}, run={}, scenario=None, scenario_name=None, duration_s=None)
     keys = set(compute(empty))
     keys |= {f"timing.{p}.{f}" for p in nodes.CONTROL_PROCESSES for f in TIMING_FIELDS}

@@ -27,7 +27,7 @@ from pathlib import Path
 import lcm
 
 from cabletow import msgs, nodes
-from cabletow.nodes.robot_link import RobotLinkNode, split_datagrams
+from cabletow.nodes.robot_link import RobotLinkNode, pack_datagrams, split_datagrams
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
 from cabletow.runtime.process import ParamError, build_node, node_parser, parse_set
@@ -110,11 +110,8 @@ class LinkShell:
                 break  # e.g. ICMP port unreachable reported on the socket: the peer is not up yet
             items.append(data)
         if items and self.deliver is not None:
-            m = msgs.link_datagrams_t()
+            m = pack_datagrams(items)
             m.utime, m.seq = utime, self.seq
-            m.n_datagrams, m.sizes = len(items), [len(x) for x in items]
-            m.data = b"".join(items)
-            m.n_bytes = len(m.data)
             self.seq += 1
             self.deliver(self.node.rx_channel, wire.encode(m))
 
