@@ -30,6 +30,9 @@ CHANNELS: dict[str, type] = {
     "QUADROTOR_TRAJECTORY": msgs.predicted_trajectory_t,
     "PX4_MAVLINK_RX": msgs.mavlink_frames_t,   # px4_link's MAVLink traffic, for the log and replay
     "PX4_MAVLINK_TX": msgs.mavlink_frames_t,
+    # unitree_link's datagrams with the A1's motion controller (SDK LowState in, LowCmd out)
+    "UNITREE_UDP_RX": msgs.link_datagrams_t,
+    "UNITREE_UDP_TX": msgs.link_datagrams_t,
     # the robot-to-robot link's datagrams (each robot's link process; cabletow/nodes/robot_link.py)
     "ROBOT_LINK_RX_QUADRUPED": msgs.link_datagrams_t,
     "ROBOT_LINK_TX_QUADRUPED": msgs.link_datagrams_t,

@@ -193,3 +193,23 @@ def mission_goal_to_msg(v: T.MissionGoal) -> msgs.mission_goal_t:
 def mission_goal_from_msg(m: msgs.mission_goal_t) -> T.MissionGoal:
     return T.MissionGoal(from_utime(m.utime), _a(m.payload_goal), float(m.speed), _a(m.formation_offset),
                          float(m.quadrotor_height), int(m.phase))
+
+
+# --------------------------------------------------------------------------- raw datagrams
+def pack_datagrams(items: list[bytes]) -> msgs.link_datagrams_t:
+    """UDP datagrams of one step as one message (the robot link's, unitree_link's)."""
+    m = msgs.link_datagrams_t()
+    m.n_datagrams = len(items)
+    m.sizes = [len(x) for x in items]
+    m.data = b"".join(items)
+    m.n_bytes = len(m.data)
+    return m
+
+
+def split_datagrams(m: msgs.link_datagrams_t) -> list[bytes]:
+    """The datagrams of :func:`pack_datagrams`' message, in order."""
+    out, at = [], 0
+    for size in m.sizes:
+        out.append(bytes(m.data[at:at + size]))
+        at += size
+    return out

@@ -265,6 +265,8 @@ class Launcher:
                     extra = None
                     if self.topo and name == "px4_link":
                         extra = self.topo.px4_link_args()
+                    elif name == "unitree_link":
+                        extra = self.topo.unitree_link_args() if self.topo else stack.UNITREE_LINK_LOCAL_ARGS
                     elif self.topo and name in nodes.LINK_PROCESSES.values():
                         extra = self.topo.link_args(cfg.sides[name], key_file)
                     self.sup.start(stack.control_spec(cfg, name, ns(cfg.sides.get(name, "")), extra))
@@ -275,7 +277,8 @@ class Launcher:
                          f"starting the sim plant ({cfg.scenario}, {cfg.duration_s:g}s, "
                          f"{'lockstep' if cfg.lockstep else 'real time'})")
                 bind, remote = self.topo.px4_addresses() if self.topo else (None, None)
-                self.sup.start(stack.plant_spec(cfg, None, bind, remote))
+                a1 = self.topo.a1_addresses() if self.topo else None
+                self.sup.start(stack.plant_spec(cfg, None, bind, remote, a1))
                 ok = self._wait(lambda: self.sim_utime >= 0 or self.plant_done, PLANT_START_TIMEOUT_S,
                                 "the sim plant's first SIM_CLOCK tick")
             if ok:

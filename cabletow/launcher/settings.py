@@ -113,6 +113,7 @@ def from_json(text: str) -> RunConfig:
 SIDES: dict[str, str] = {
     **{p: "quadruped" for p in nodes.QUADRUPED_PROCESSES},
     **{p: "quadrotor" for p in nodes.QUADROTOR_PROCESSES},
+    **{p: "quadruped" for p in nodes.INTERFACE_PROCESSES.values()},
     # the toy pipeline of the runtime tests, one node per robot so --split has traffic to carry
     "toy_source": "quadruped",
     "toy_filter": "quadrotor",
@@ -243,6 +244,16 @@ def _with_links(names: tuple[str, ...], sides: dict[str, str]) -> tuple[tuple[st
     return names, sides, ",".join(extra)
 
 
+def _with_interface(names: tuple[str, ...], sides: dict[str, str],
+                    interface: str) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The process list with the one between the WBC and the A1's motors added (unitree_link for
+    ``quadruped.interface=unitree_udp``), when the WBC runs."""
+    process = nodes.INTERFACE_PROCESSES.get(interface.strip())
+    if process is None or "quadruped_wbc" not in names or process in names:
+        return tuple(names), sides
+    return tuple(names) + (process,), {**sides, process: SIDES[process]}
+
+
 def _class_outputs(name: str) -> tuple[str, ...]:
     entry = nodes.REGISTRY[name]
     return tuple(getattr(getattr(importlib.import_module(entry.module), entry.node_class), "outputs", ()) or ())
@@ -264,6 +275,8 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
                 raise ConfigError(f"--split: no robot side for {n!r}; give it as {n}@quadruped or {n}@quadrotor")
         names, sides, link_extra = _with_links(names, sides)
     warnings: list[str] = []
+    pairs = parse_pairs(sets)
+    names, sides = _with_interface(names, sides, pairs.get("quadruped.interface", "lcm"))
 
     # faults: all parsed before anything starts
     parsed: list[F.Fault] = []
@@ -277,7 +290,6 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
             raise ConfigError(f"fault {f.spec!r}: {f.target!r} is not a launched process "
                               f"(launched: {', '.join(names)})")
 
-    pairs = parse_pairs(sets)
     link_sets = {k: v for k, v in pairs.items() if k.startswith("link.")}
     link = _link_settings(link_sets)
     if link_sets and not split:

@@ -63,6 +63,8 @@ BRIDGE = "br0"
 MCAST_ROUTE = "224.0.0.0/4"
 LCM_GROUP, LCM_PORT = "239.255.76.67", 7667
 PX4_EMULATOR_PORT, PX4_LINK_PORT = 14580, 14540
+A1_EMULATOR_PORT, UNITREE_LINK_PORT = 8007, 8080
+"""The A1's low-level port and the SDK client's (legged SDK 3.2)."""
 _NAME_RE = re.compile(r"^ctw(\d+)-(plant|quadruped|quadrotor|wifi|intruder|probe)$")
 
 
@@ -250,6 +252,14 @@ class Topology:
     def px4_link_args(self) -> list[str]:
         """px4_link's MAVLink endpoints in the quadrotor namespace."""
         return ["--autopilot", f"{HUB_IP}:{PX4_EMULATOR_PORT}", "--bind", f"0.0.0.0:{PX4_LINK_PORT}"]
+
+    def a1_addresses(self) -> tuple[str, str]:
+        """(--a1-bind, --a1-remote) of the sim plant's A1 emulator."""
+        return f"0.0.0.0:{A1_EMULATOR_PORT}", f"{QUADRUPED_IP}:{UNITREE_LINK_PORT}"
+
+    def unitree_link_args(self) -> list[str]:
+        """unitree_link's endpoints in the quadruped namespace."""
+        return ["--robot", f"{HUB_IP}:{A1_EMULATOR_PORT}", "--bind", f"0.0.0.0:{UNITREE_LINK_PORT}"]
 
     def link_args(self, side: str, key_file: str) -> list[str]:
         """The robot link's addresses in ``side``'s namespace: it sends to the access point."""

@@ -121,13 +121,24 @@ def control_spec(cfg: RunConfig, name: str, netns: str | None = None,
                        netns=netns, side=cfg.sides.get(name, ""))
 
 
+UNITREE_LINK_LOCAL_ARGS = ["--robot", "127.0.0.1:8007", "--bind", "127.0.0.1:8080"]
+"""unitree_link's endpoints in a one-namespace run: the sim plant's A1 emulator on loopback."""
+
+
+def low_cmd_source(cfg: RunConfig) -> str:
+    """The process whose commands reach the plant's A1: the WBC, or the one between them."""
+    interface = cfg.scenario_sets.get("quadruped.interface", "lcm")
+    return nodes.INTERFACE_PROCESSES.get(interface, "quadruped_wbc")
+
+
 def plant_spec(cfg: RunConfig, netns: str | None = None, px4_bind: str | None = None,
-               px4_remote: str | None = None) -> ProcessSpec:
+               px4_remote: str | None = None, a1: tuple[str, str] | None = None) -> ProcessSpec:
+    """a1: (--a1-bind, --a1-remote) of the A1 emulator across ``--split``."""
     argv = [python(), "-m", "processes.sim_plant", cfg.scenario, "--lcm-url", cfg.lcm_url,
             "--duration", repr(cfg.duration_s)]
     if cfg.lockstep:
         argv.append("--lockstep")
-        if "quadruped_wbc" not in cfg.processes:
+        if low_cmd_source(cfg) not in cfg.processes:
             argv.append("--no-wait-low-cmd")
         if "px4_link" not in cfg.processes:
             argv.append("--no-wait-mavlink")
@@ -140,6 +151,8 @@ def plant_spec(cfg: RunConfig, netns: str | None = None, px4_bind: str | None = 
         argv += ["--px4-bind", px4_bind]
     if px4_remote:
         argv += ["--px4-remote", px4_remote]
+    if a1:
+        argv += ["--a1-bind", a1[0], "--a1-remote", a1[1]]
     if cfg.viewer:
         argv.append("--viewer")
     return ProcessSpec("sim_plant", wrap(argv, netns), PLANT, base_env(cfg), netns=netns)

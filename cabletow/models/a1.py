@@ -75,3 +75,13 @@ def robots_dir() -> pathlib.Path:
 def urdf_path() -> pathlib.Path:
     """The A1 URDF shipped by example-robot-data."""
     return robots_dir() / "a1_description" / "urdf" / "a1.urdf"
+
+
+@functools.cache
+def joint_position_limits() -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) joint position limits, Unitree order [rad], from the URDF's ``<limit>``."""
+    import xml.etree.ElementTree as ET
+    joints = {j.get("name"): j.find("limit") for j in ET.parse(urdf_path()).getroot().iter("joint")}
+    lower = np.array([float(joints[n].get("lower")) for n in JOINT_NAMES])
+    upper = np.array([float(joints[n].get("upper")) for n in JOINT_NAMES])
+    return lower, upper

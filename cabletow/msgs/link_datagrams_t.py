@@ -9,9 +9,11 @@ import struct
 
 class link_datagrams_t(object):
     """
-    Datagrams of the robot-to-robot link in one step, channel ROBOT_LINK_RX_<SIDE> (what the link
-    process of that robot received from the peer) and ROBOT_LINK_TX_<SIDE> (what it sends): each
-    a complete signed link datagram (cabletow/robot_link/datagram.py), back to back.
+    UDP datagrams of one step, back to back, each complete as on the wire. Channels
+    ROBOT_LINK_RX_<SIDE> / ROBOT_LINK_TX_<SIDE>: what that robot's link process received from the
+    peer / sends to it, each a signed link datagram (cabletow/robot_link/datagram.py).
+    UNITREE_UDP_RX / UNITREE_UDP_TX: unitree_link's LowState datagrams from the A1 / LowCmd
+    datagrams to it (legged SDK 3.2, cabletow/unitree/protocol.py).
     """
 
     __slots__ = ["utime", "seq", "n_datagrams", "sizes", "n_bytes", "data", "crc"]

@@ -72,6 +72,8 @@ REGISTRY: dict[str, NodeEntry] = {
                                     "QuadrotorObserverNodeParams"),
     "quadrotor_mpc": NodeEntry("cabletow.nodes.quadrotor_mpc", "QuadrotorMpcNode", "QuadrotorMpcNodeParams"),
     "px4_link": NodeEntry("cabletow.nodes.px4_link", "Px4LinkNode", "Px4LinkNodeParams"),
+    # The A1's own low-level protocol (``quadruped.interface=unitree_udp``; on the robot always).
+    "unitree_link": NodeEntry("cabletow.nodes.unitree_link", "UnitreeLinkNode", "UnitreeLinkNodeParams"),
     # Each computer's end of the robot-to-robot link (DESIGN.md "Between the robots").
     "quadruped_link": NodeEntry("cabletow.nodes.robot_link", "RobotLinkNode", "QuadrupedLinkParams"),
     "quadrotor_link": NodeEntry("cabletow.nodes.robot_link", "RobotLinkNode", "QuadrotorLinkParams"),
@@ -82,6 +84,9 @@ QUADRUPED_PROCESSES = ("quadruped_estimator", "quadruped_observer", "quadruped_m
 QUADROTOR_PROCESSES = ("quadrotor_observer", "quadrotor_mpc", "px4_link")
 """The quadrotor computer's control processes (the recorder runs beside them)."""
 CONTROL_PROCESSES = QUADRUPED_PROCESSES + QUADROTOR_PROCESSES
+INTERFACE_PROCESSES = {"unitree_udp": "unitree_link"}
+"""``quadruped.interface`` -> the process between the WBC and the A1's motors (none for "lcm",
+where the sim plant reads LOW_CMD itself)."""
 LINK_PROCESSES = {"quadruped": "quadruped_link", "quadrotor": "quadrotor_link"}
 """Each computer's robot link (started on the robots, and by ``sim --split``)."""
 

@@ -29,6 +29,7 @@ import hashlib
 from dataclasses import dataclass, field
 
 from cabletow import channels, msgs
+from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.events import FAULT_EVENT
 from cabletow.robot_link import datagram as D
 from cabletow.robot_link.exchange import Exchange, other, received_by, sent_by
@@ -330,20 +331,3 @@ def shift_times(msg: object, offset_us: int) -> None:
     for name in TIME_FIELDS:
         if getattr(msg, name, 0):
             setattr(msg, name, int(getattr(msg, name)) + offset_us)
-
-
-def pack_datagrams(items: list[bytes]) -> msgs.link_datagrams_t:
-    m = msgs.link_datagrams_t()
-    m.n_datagrams = len(items)
-    m.sizes = [len(x) for x in items]
-    m.data = b"".join(items)
-    m.n_bytes = len(m.data)
-    return m
-
-
-def split_datagrams(m: msgs.link_datagrams_t) -> list[bytes]:
-    out, at = [], 0
-    for size in m.sizes:
-        out.append(bytes(m.data[at:at + size]))
-        at += size
-    return out

@@ -27,7 +27,8 @@ from pathlib import Path
 import lcm
 
 from cabletow import msgs, nodes
-from cabletow.nodes.robot_link import RobotLinkNode, pack_datagrams, split_datagrams
+from cabletow.codec import pack_datagrams, split_datagrams
+from cabletow.nodes.robot_link import RobotLinkNode
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
 from cabletow.runtime.process import ParamError, build_node, node_parser, parse_set

@@ -74,6 +74,8 @@ class LcmRunner:
     lockstep: wait for each step's producer ticks (sim clock only).
     pre_step / post_step: hooks for a shell that owns another link (px4_link's MAVLink).
     routes: output channels published elsewhere than on ``lc`` (see ``self.routes``).
+    shell_inputs: input channels the shell delivers itself (``driver.on_message``: what its own
+        link received), not subscribed here; the shell may publish them for the log.
     """
 
     def __init__(self, node: Node, url: str | None = None, clock: str = "sim",
@@ -82,7 +84,8 @@ class LcmRunner:
                  pre_step: Callable[[int], None] | None = None,
                  post_step: Callable[[int], None] | None = None,
                  lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None,
-                 routes: dict[str, Callable[[str, bytes], None]] | None = None):
+                 routes: dict[str, Callable[[str, bytes], None]] | None = None,
+                 shell_inputs: tuple[str, ...] = ()):
         self.node = node
         self.lc = lc or lcm.LCM(url or lcm_url())
         self.clock = clock
@@ -119,6 +122,8 @@ class LcmRunner:
         self._newest_tick = -1
         """Newest SIM_CLOCK tick heard [us]; an older or equal one is a repeat."""
         for spec in node.inputs:
+            if spec.channel in shell_inputs:
+                continue
             sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
         if self.clock == "sim":

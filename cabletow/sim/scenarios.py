@@ -134,6 +134,20 @@ class ObserverSpec:
     """High-gain parameter epsilon of (6), (7) [s]."""
 
 
+INTERFACES = ("lcm", "unitree_udp")
+
+
+@dataclass(frozen=True)
+class QuadrupedSpec:
+    interface: str = "lcm"
+    """How the plant's A1 meets the stack: "lcm" (LOW_STATE / LOW_CMD on the bus, the fast path)
+    or "unitree_udp" (the A1's own LowState / LowCmd datagrams, through unitree_link)."""
+
+    def __post_init__(self) -> None:
+        if self.interface not in INTERFACES:
+            raise ValueError(f"quadruped.interface must be one of {', '.join(INTERFACES)}, got {self.interface!r}")
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str = "indoor"
@@ -151,6 +165,7 @@ class Scenario:
     wind: WindSpec = field(default_factory=WindSpec)
     terrain: TerrainSpec = field(default_factory=TerrainSpec)
     observer: ObserverSpec = field(default_factory=ObserverSpec)
+    quadruped: QuadrupedSpec = field(default_factory=QuadrupedSpec)
 
 
 SCENARIO_NAMES: tuple[str, ...] = ("indoor", "outdoor", "obstacle", "push", "terrain", "payload")

@@ -26,6 +26,7 @@ from cabletow import codec, msgs
 from cabletow.runtime import wire
 from cabletow.runtime.node import to_utime
 from cabletow.sim import scenarios as S
+from cabletow.sim.a1_emulator import A1Emulator
 from cabletow.sim.plant import GroundTruth, Plant, Push
 from cabletow.sim.px4_emulator import Px4Emulator
 
@@ -64,12 +65,15 @@ class SimPlantService:
                  params: ServiceParams = ServiceParams(), duration_s: float | None = None,
                  px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
                  px4_remote: tuple[str, int] = ("127.0.0.1", 14540),
-                 faults: tuple = (), wait_low_cmd: bool = True, wait_mavlink: bool = True):
+                 faults: tuple = (), wait_low_cmd: bool = True, wait_mavlink: bool = True,
+                 a1_bind: tuple[str, int] = ("127.0.0.1", 8007), a1_remote: tuple[str, int] = ("127.0.0.1", 8080)):
         """faults: :class:`~cabletow.runtime.faults.Fault` of kind ``mavlink-loss`` (MAVLink
         blocked both ways over [t0, t1)) and ``push`` (force ``vector`` on the A1 trunk over
         [t0, t1)); others are ignored. Each is announced on FAULT_EVENT when it starts.
         wait_low_cmd / wait_mavlink: in lockstep, wait for that command source at all (False
-        when the launcher runs no quadruped_wbc / px4_link)."""
+        when the launcher runs no quadruped_wbc / px4_link).
+        a1_bind / a1_remote: the A1 emulator's address and where it first sends, with
+        ``quadruped.interface=unitree_udp`` (then the A1 is reached only through them)."""
         self.scenario = scenario
         self.params = params
         self.lc = lc
@@ -77,6 +81,9 @@ class SimPlantService:
         self.duration_s = scenario.duration_s if duration_s is None else duration_s
         self.plant = Plant(S.plant_params(scenario), seed=scenario.seed)
         self.px4 = Px4Emulator(bind=px4_bind, remote=px4_remote)
+        self.a1 = A1Emulator(a1_bind, a1_remote) if scenario.quadruped.interface == "unitree_udp" else None
+        self.a1_cmd_time_s = 0.0
+        """When the A1 emulator's newest command arrived [s] (the motors' own time-out counts from it)."""
         self.substeps = max(1, int(round(params.tick_s / self.plant.timestep_s)))
         self.stop_event = threading.Event()
         self.seq: dict[str, int] = collections.defaultdict(int)
@@ -101,8 +108,8 @@ class SimPlantService:
         self.controllers: Callable[[int], None] | None = None
         """In-process runs (:mod:`cabletow.sim.closed_loop`): called after each tick's publish
         with its utime, in place of the lockstep wait, to step the controllers synchronously."""
-        sub = lc.subscribe("LOW_CMD", self._on_low_cmd)
-        sub.set_queue_capacity(2000)
+        if self.a1 is None:
+            lc.subscribe("LOW_CMD", self._on_low_cmd).set_queue_capacity(2000)
 
     # -- LCM -------------------------------------------------------------------------------------
     def _on_low_cmd(self, channel: str, data: bytes) -> None:
@@ -222,12 +229,11 @@ class SimPlantService:
         # its clock and a message it loses belongs to the newest tick it heard; in realtime it
         # goes before, so a runner stepping on the clock has this tick's state.
         self._publish_sensors(t)
-        low_state = codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping"))
         if not self.lockstep:
-            self.publish("LOW_STATE", low_state)
+            self._send_low_state(utime)
         self.publish("SIM_CLOCK", clock)
         if self.lockstep:
-            self._tick_low_state = self.publish("LOW_STATE", low_state)
+            self._tick_low_state = self._send_low_state(utime)
         if self.controllers is not None:
             self.controllers(utime)
             while self._handle(0) > 0:
@@ -241,7 +247,12 @@ class SimPlantService:
         else:
             while self._handle(0) > 0:
                 pass
-        if self.last_cmd is not None:
+            self._poll_a1(t)
+        if self.a1 is not None:
+            cmd = self.a1.low_command(self.a1_cmd_time_s)
+            if cmd is not None:
+                plant.apply_low_command(cmd, self.a1_cmd_time_s)
+        elif self.last_cmd is not None:
             plant.apply_low_command(codec.low_cmd_from_msg(self.last_cmd), t)
         for k in range(self.substeps):
             ts = plant.time
@@ -249,12 +260,41 @@ class SimPlantService:
             plant.apply_quadrotor_wrench(thrust, torque)
             plant.step(1)
 
+    def _send_low_state(self, utime: int) -> bytes:
+        """This tick's low-level state: LOW_STATE on the bus, or a LowState datagram from the
+        A1 emulator. Returns what was sent (repeated while the tick waits)."""
+        plant = self.plant
+        if self.a1 is not None:
+            return self.a1.send_state(plant.low_state(), utime)
+        return self.publish("LOW_STATE", codec.low_state_to_msg(plant.low_state(), int(plant.motor_mode == "damping")))
+
+    def _repeat_low_state(self) -> None:
+        if self._tick_low_state is None:
+            return
+        if self.a1 is not None:
+            self.a1.resend(self._tick_low_state)
+        else:
+            self.lc.publish("LOW_STATE", self._tick_low_state)
+
+    def _poll_a1(self, t: float) -> None:
+        if self.a1 is not None and self.a1.poll():
+            self.a1_cmd_time_s = t
+            self.dead.discard("LOW_CMD")
+
+    def _need_low_cmd(self, utime: int) -> bool:
+        if "LOW_CMD" in self.dead:
+            return False
+        if self.a1 is not None:
+            return self.a1.answered_tick != utime & 0xFFFFFFFF
+        return self.cmd_utime < utime
+
     def _wait_commands(self, t: float, utime: int) -> None:
         deadline = time.monotonic() + self.params.lockstep_timeout_s
         next_repeat = time.monotonic() + self.params.tick_repeat_s
         want_px4 = self._due(t, self.params.px4_link_period_s) and t >= self.mavlink_blocked_until
         while True:
-            need_cmd = "LOW_CMD" not in self.dead and self.cmd_utime < utime
+            self._poll_a1(t)
+            need_cmd = self._need_low_cmd(utime)
             need_px4 = want_px4 and "MAVLINK" not in self.dead and self.px4.last_setpoint_time_boot_ms < int(round(t * 1000))
             if not (need_cmd or need_px4):
                 return
@@ -274,12 +314,13 @@ class SimPlantService:
                 clock = msgs.sim_clock_t()
                 clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(self.params.tick_s), True
                 self.publish("SIM_CLOCK", clock)
-                if self._tick_low_state is not None:
-                    self.lc.publish("LOW_STATE", self._tick_low_state)
+                self._repeat_low_state()
                 if need_px4:
                     self.px4.repeat_streams()  # a restarted px4_link waits for the tick's telemetry
                 next_repeat = time.monotonic() + self.params.tick_repeat_s
-            if need_cmd:
+            if need_cmd and self.a1 is not None:
+                self.a1.wait(min(0.02, remaining))
+            elif need_cmd:
                 self._handle(max(1, min(20, int(remaining * 1000))))
             if need_px4:
                 before = self.px4.last_setpoint_time_boot_ms
@@ -300,6 +341,8 @@ class SimPlantService:
 
     def close(self) -> None:
         self.px4.close()
+        if self.a1 is not None:
+            self.a1.close()
 
 
 def _body(name: str, b, t: float, idx: int) -> msgs.body_pose_t:
@@ -363,6 +406,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="PX4 emulator's UDP address (default %(default)s)")
     ap.add_argument("--px4-remote", default="127.0.0.1:14540", metavar="HOST:PORT",
                     help="where the PX4 emulator sends (px4_link; default %(default)s)")
+    ap.add_argument("--a1-bind", default="127.0.0.1:8007", metavar="HOST:PORT",
+                    help="A1 emulator's UDP address, with quadruped.interface=unitree_udp (default %(default)s)")
+    ap.add_argument("--a1-remote", default="127.0.0.1:8080", metavar="HOST:PORT",
+                    help="where the A1 emulator sends until it hears unitree_link (default %(default)s)")
     args = ap.parse_args(argv)
     from cabletow.runtime import faults as F
     try:
@@ -378,7 +425,8 @@ def main(argv: list[str] | None = None) -> int:
     svc = SimPlantService(sc, lcm.LCM(args.lcm_url), lockstep=args.lockstep, duration_s=duration,
                           px4_bind=_host_port(args.px4_bind), px4_remote=_host_port(args.px4_remote),
                           faults=tuple(fault_list), wait_low_cmd=not args.no_wait_low_cmd,
-                          wait_mavlink=not args.no_wait_mavlink)
+                          wait_mavlink=not args.no_wait_mavlink,
+                          a1_bind=_host_port(args.a1_bind), a1_remote=_host_port(args.a1_remote))
     signal.signal(signal.SIGINT, lambda *_: svc.stop_event.set())
     signal.signal(signal.SIGTERM, lambda *_: svc.stop_event.set())
     viewer = None

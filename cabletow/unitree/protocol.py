@@ -1,9 +1,10 @@
 """The A1's low-level UDP protocol: Unitree legged SDK 3.2's LowCmd and LowState datagrams.
 
 The layout follows the SDK's ``comm.h`` (``#pragma pack(1)``, little-endian on the robot's ARM
-and on x86): the structs are written out field by field below, with their sizes. Each datagram
-ends with a CRC-32 that the SDK computes word-wise (``crc32_core``): over the first
-``sizeof(struct) // 4 - 1`` little-endian 32-bit words, MSB first, polynomial 0x04C11DB7,
+and on x86). Each struct is written out below twice: as a :mod:`struct` format (the sizes the
+tests check) and as the packed numpy dtype that packs and unpacks whole datagrams at once.
+Each datagram ends with a CRC-32 that the SDK computes word-wise (``crc32_core``): over the
+first ``sizeof(struct) // 4 - 1`` little-endian 32-bit words, MSB first, polynomial 0x04C11DB7,
 initial value 0xFFFFFFFF, no final XOR. That is CRC-32/MPEG-2 over each word's bytes in
 big-endian order, which :func:`sdk_crc32` computes with zlib (bit-reflected input and output).
 
@@ -24,7 +25,7 @@ SDK_VERSION = "unitree_legged_sdk 3.2 (A1)"
 LOWLEVEL = 0xFF
 """``levelFlag`` of a low-level datagram."""
 MOTOR_SERVO, MOTOR_IDLE = 0x0A, 0x00
-"""Motor ``mode``: closed loop (tau + kp (q - q_des) + kd (dq - dq_des)), or off."""
+"""Motor ``mode``: closed loop (tau + kp (q_des - q) + kd (dq_des - dq)), or off."""
 N_MOTORS, N_SLOTS = 12, 20
 ROBOT_IP, ROBOT_PORT, LOCAL_PORT = "192.168.123.10", 8007, 8080
 """The A1's motion controller's low-level address, and the SDK's local port for LOWLEVEL."""
@@ -41,6 +42,7 @@ LOW_STATE_SIZE = HEAD.size + IMU.size + N_SLOTS * MOTOR_STATE.size + STATE_TAIL.
 OFFSETS = {
     "low_cmd.motor_cmd": HEAD.size,
     "low_cmd.led": HEAD.size + N_SLOTS * MOTOR_CMD.size,
+    "low_cmd.reserve": LOW_CMD_SIZE - 8,
     "low_cmd.crc": LOW_CMD_SIZE - 4,
     "low_state.imu": HEAD.size,
     "low_state.motor_state": HEAD.size + IMU.size,
@@ -50,11 +52,26 @@ OFFSETS = {
 }
 """Byte offsets of the fields the tests check against the SDK's layout."""
 
+_HEAD = [("levelFlag", "u1"), ("commVersion", "<u2"), ("robotID", "<u2"), ("SN", "<u4"), ("bandWidth", "u1")]
+_MOTOR_CMD = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("tau", "<f4"), ("Kp", "<f4"), ("Kd", "<f4"),
+                       ("reserve", "<u4", (3,))])
+_MOTOR_STATE = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("ddq", "<f4"), ("tauEst", "<f4"),
+                         ("q_raw", "<f4"), ("dq_raw", "<f4"), ("ddq_raw", "<f4"), ("temperature", "i1"),
+                         ("reserve", "<u4", (2,))])
+_IMU = np.dtype([("quaternion", "<f4", (4,)), ("gyroscope", "<f4", (3,)), ("accelerometer", "<f4", (3,)),
+                 ("rpy", "<f4", (3,)), ("temperature", "i1")])
+LOW_CMD_DTYPE = np.dtype(_HEAD + [("motorCmd", _MOTOR_CMD, (N_SLOTS,)), ("led", "u1", (4, 3)),
+                                  ("wirelessRemote", "u1", (40,)), ("reserve", "<u4"), ("crc", "<u4")])
+LOW_STATE_DTYPE = np.dtype(_HEAD + [("imu", _IMU), ("motorState", _MOTOR_STATE, (N_SLOTS,)),
+                                    ("footForce", "<i2", (4,)), ("footForceEst", "<i2", (4,)), ("tick", "<u4"),
+                                    ("wirelessRemote", "u1", (40,)), ("reserve", "<u4"), ("crc", "<u4")])
+assert (LOW_CMD_DTYPE.itemsize, LOW_STATE_DTYPE.itemsize) == (LOW_CMD_SIZE, LOW_STATE_SIZE)
+
 _REVERSE_BITS = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 
 
 class ProtocolError(ValueError):
-    """A datagram that is not a valid LowCmd / LowState (wrong size, level, CRC)."""
+    """A datagram that is not a valid LowCmd / LowState (wrong size, level, CRC, non-finite)."""
 
 
 def sdk_crc32(data: bytes) -> int:
@@ -64,20 +81,25 @@ def sdk_crc32(data: bytes) -> int:
     return int(f"{reflected:032b}"[::-1], 2)
 
 
-def _seal(body: bytes, size: int) -> bytes:
-    """``body`` (everything before the crc) with the CRC of its first ``size // 4 - 1`` words."""
-    crc = sdk_crc32(body[:(size // 4 - 1) * 4])
-    return body + struct.pack("<I", crc)
+def _seal(record: np.ndarray) -> bytes:
+    """The datagram of ``record``, its last field the CRC of its first ``size // 4 - 1`` words
+    (as the SDK computes it; for 730 and 891 bytes these stop short of the crc field)."""
+    body = record.tobytes()
+    return body[:-4] + struct.pack("<I", sdk_crc32(body[:(len(body) // 4 - 1) * 4]))
 
 
-def _check(data: bytes, size: int, what: str) -> None:
-    if len(data) != size:
-        raise ProtocolError(f"{what}: {len(data)} bytes, {size} expected")
-    crc = struct.unpack_from("<I", data, size - 4)[0]
-    if crc != sdk_crc32(data[:(size // 4 - 1) * 4]):
+def _record(data: bytes, dtype: np.dtype, what: str) -> np.void:
+    if len(data) != dtype.itemsize:
+        raise ProtocolError(f"{what}: {len(data)} bytes, {dtype.itemsize} expected")
+    if struct.unpack_from("<I", data, len(data) - 4)[0] != sdk_crc32(data[:(len(data) // 4 - 1) * 4]):
         raise ProtocolError(f"{what}: CRC mismatch")
     if data[0] != LOWLEVEL:
         raise ProtocolError(f"{what}: levelFlag {data[0]:#x}, not LOWLEVEL")
+    return np.frombuffer(data, dtype=dtype)[0]
+
+
+def _zeros(n: int) -> np.ndarray:
+    return np.zeros(n)
 
 
 @dataclass
@@ -85,31 +107,35 @@ class LowCmd:
     """The command to the 12 motors (SDK order), per motor: mode, q, dq, tau, kp, kd."""
 
     mode: np.ndarray = field(default_factory=lambda: np.full(N_MOTORS, MOTOR_SERVO, dtype=np.uint8))
-    q: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    dq: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    tau: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    kp: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    kd: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    q: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    dq: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    tau: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    kp: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    kd: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    reserve: int = 0
+    """The SDK's unused ``reserve`` word: unitree_link puts there the ``tick`` of the LowState
+    the command answers (the motion controller ignores it; the sim plant's emulator matches
+    commands to its ticks with it in lockstep)."""
 
     def pack(self) -> bytes:
-        parts = [HEAD.pack(LOWLEVEL, 0, 0, 0, 0)]
-        for i in range(N_SLOTS):
-            if i < N_MOTORS:
-                parts.append(MOTOR_CMD.pack(int(self.mode[i]), self.q[i], self.dq[i], self.tau[i], self.kp[i],
-                                            self.kd[i], 0, 0, 0))
-            else:
-                parts.append(MOTOR_CMD.pack(MOTOR_IDLE, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0))
-        parts.append(CMD_TAIL.pack(*([0] * 52), 0, 0)[:-4])
-        return _seal(b"".join(parts), LOW_CMD_SIZE)
+        r = np.zeros(1, dtype=LOW_CMD_DTYPE)
+        r["levelFlag"] = LOWLEVEL
+        m = r["motorCmd"][0]
+        m["mode"][:N_MOTORS] = self.mode
+        m["q"][:N_MOTORS], m["dq"][:N_MOTORS], m["tau"][:N_MOTORS] = self.q, self.dq, self.tau
+        m["Kp"][:N_MOTORS], m["Kd"][:N_MOTORS] = self.kp, self.kd
+        r["reserve"] = self.reserve & 0xFFFFFFFF
+        return _seal(r)
 
     @classmethod
     def unpack(cls, data: bytes) -> "LowCmd":
-        _check(data, LOW_CMD_SIZE, "LowCmd")
-        rows = [MOTOR_CMD.unpack_from(data, HEAD.size + i * MOTOR_CMD.size) for i in range(N_MOTORS)]
-        a = np.array([r[:6] for r in rows], dtype=float)
-        if not np.all(np.isfinite(a)):
+        r = _record(data, LOW_CMD_DTYPE, "LowCmd")
+        m = r["motorCmd"][:N_MOTORS]
+        out = cls(m["mode"].copy(), *(m[k].astype(float) for k in ("q", "dq", "tau", "Kp", "Kd")),
+                  reserve=int(r["reserve"]))
+        if not all(np.all(np.isfinite(v)) for v in (out.q, out.dq, out.tau, out.kp, out.kd)):
             raise ProtocolError("LowCmd: non-finite motor command")
-        return cls(a[:, 0].astype(np.uint8), a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5])
+        return out
 
 
 @dataclass
@@ -117,37 +143,38 @@ class LowState:
     """What the motion controller reports: IMU, the 12 motors, the four foot sensors, its tick."""
 
     quaternion: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
-    gyroscope: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    accelerometer: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    q: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    dq: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    tau_est: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
-    foot_force: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    gyroscope: np.ndarray = field(default_factory=lambda: _zeros(3))
+    accelerometer: np.ndarray = field(default_factory=lambda: _zeros(3))
+    q: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    dq: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    tau_est: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    foot_force: np.ndarray = field(default_factory=lambda: _zeros(4))
     """Raw sensor counts (int16 on the wire)."""
     tick_us: int = 0
+    """The motion controller's clock [µs] (uint32 on the wire: wraps every 71.6 min)."""
 
     def pack(self) -> bytes:
-        parts = [HEAD.pack(LOWLEVEL, 0, 0, 0, 0),
-                 IMU.pack(*self.quaternion, *self.gyroscope, *self.accelerometer, 0.0, 0.0, 0.0, 0)]
-        for i in range(N_SLOTS):
-            if i < N_MOTORS:
-                parts.append(MOTOR_STATE.pack(MOTOR_SERVO, self.q[i], self.dq[i], 0.0, self.tau_est[i], self.q[i],
-                                              self.dq[i], 0.0, 0, 0, 0))
-            else:
-                parts.append(MOTOR_STATE.pack(0, *([0.0] * 7), 0, 0, 0))
-        force = np.clip(np.round(self.foot_force), -32768, 32767).astype(int)
-        parts.append(STATE_TAIL.pack(*force, *force, self.tick_us & 0xFFFFFFFF, *([0] * 40), 0, 0)[:-4])
-        return _seal(b"".join(parts), LOW_STATE_SIZE)
+        r = np.zeros(1, dtype=LOW_STATE_DTYPE)
+        r["levelFlag"] = LOWLEVEL
+        imu = r["imu"]
+        imu["quaternion"], imu["gyroscope"], imu["accelerometer"] = self.quaternion, self.gyroscope, self.accelerometer
+        m = r["motorState"][0]
+        m["mode"][:N_MOTORS] = MOTOR_SERVO
+        m["q"][:N_MOTORS] = m["q_raw"][:N_MOTORS] = self.q
+        m["dq"][:N_MOTORS] = m["dq_raw"][:N_MOTORS] = self.dq
+        m["tauEst"][:N_MOTORS] = self.tau_est
+        force = np.clip(np.round(self.foot_force), -32768, 32767)
+        r["footForce"] = r["footForceEst"] = force
+        r["tick"] = self.tick_us & 0xFFFFFFFF
+        return _seal(r)
 
     @classmethod
     def unpack(cls, data: bytes) -> "LowState":
-        _check(data, LOW_STATE_SIZE, "LowState")
-        imu = IMU.unpack_from(data, HEAD.size)
-        base = HEAD.size + IMU.size
-        rows = np.array([MOTOR_STATE.unpack_from(data, base + i * MOTOR_STATE.size)[1:5] for i in range(N_MOTORS)])
-        tail = STATE_TAIL.unpack_from(data, base + N_SLOTS * MOTOR_STATE.size)
-        s = cls(np.array(imu[0:4]), np.array(imu[4:7]), np.array(imu[7:10]), rows[:, 0], rows[:, 1], rows[:, 3],
-                np.array(tail[0:4], dtype=float), int(tail[8]))
+        r = _record(data, LOW_STATE_DTYPE, "LowState")
+        imu, m = r["imu"], r["motorState"][:N_MOTORS]
+        s = cls(imu["quaternion"].astype(float), imu["gyroscope"].astype(float), imu["accelerometer"].astype(float),
+                m["q"].astype(float), m["dq"].astype(float), m["tauEst"].astype(float),
+                r["footForce"].astype(float), int(r["tick"]))
         if not all(np.all(np.isfinite(v)) for v in (s.quaternion, s.gyroscope, s.accelerometer, s.q, s.dq, s.tau_est)):
             raise ProtocolError("LowState: non-finite value")
         return s

@@ -8,7 +8,8 @@ import os
 import pytest
 
 from cabletow import channels, msgs, nodes
-from cabletow.nodes.robot_link import RobotLinkNode, pack_datagrams, split_datagrams
+from cabletow.codec import pack_datagrams, split_datagrams
+from cabletow.nodes.robot_link import RobotLinkNode
 from cabletow.robot_link import datagram as D
 from cabletow.robot_link.exchange import EXCHANGE, sent_by
 from cabletow.runtime import wire
