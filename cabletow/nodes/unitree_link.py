@@ -104,7 +104,7 @@ class UnitreeLinkNode(Node):
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         """Damping, sent to the motors (nothing else is trustworthy after a failed step)."""
-        return {TX: pack_datagrams([sdk_from_low_command(damping(t, self.params.safety), self.state_tick).pack()])}
+        return {TX: [pack_datagrams([sdk_from_low_command(damping(t, self.params.safety), self.state_tick).pack()])]}
 
     def status_values(self) -> dict[str, float]:
         v = {k: float(self.counts[k]) for k in ("rx_datagrams", "tx_datagrams", "rejected_malformed",

@@ -26,6 +26,8 @@ import numpy as np
 from cabletow.models import a1
 from cabletow.types import LowCommand
 
+TIME_EPS_S = 1e-9
+"""Float sums of µs stamps: a command exactly ``command_timeout_s`` old is still in time [s]."""
 START, DAMPING, RAMP, NORMAL = "start", "damping", "ramp", "normal"
 """Modes: no command yet (damping), damping after commands stopped, ramping in, commanded."""
 
@@ -68,7 +70,7 @@ class MotorSafety:
         """What to send at ``t`` [s] given the newest command (None: none valid) and the measured
         joint positions (None: no state from the robot yet)."""
         p = self.params
-        usable = cmd is not None and q is not None and t - cmd.t <= p.command_timeout_s and _finite(cmd)
+        usable = cmd is not None and q is not None and t - cmd.t <= p.command_timeout_s + TIME_EPS_S and _finite(cmd)
         if not usable:
             if self.mode in (RAMP, NORMAL):
                 self.mode = DAMPING

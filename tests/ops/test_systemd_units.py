@@ -23,8 +23,9 @@ DEFAULT_PREFIX = "/opt/cabletow"
 TARGETS = ("quadruped", "quadrotor", "sim")
 
 UNIT_FILES = sorted(p.name for p in [*DEPLOY.glob("*.service"), *DEPLOY.glob("*.target")])
-LINKS = tuple(nodes.LINK_PROCESSES.values())
-"""Each robot's link: on the robot computers only (a simulation host has one bus)."""
+LINKS = tuple(nodes.LINK_PROCESSES.values()) + tuple(nodes.INTERFACE_PROCESSES.values())
+"""Each robot's link and the A1's motor link: on the robot computers only (a simulation host has
+one bus, and its plant reads LOW_CMD)."""
 INSTANCES = [f"cabletow@{p}.service" for p in nodes.CONTROL_PROCESSES + LINKS]
 OPTIONAL_DROPINS = sorted((DEPLOY / "optional").glob("*.conf"))
 
@@ -145,7 +146,7 @@ def test_every_unit_named_exists() -> None:
 def test_targets_start_each_computers_processes() -> None:
     want = {
         "cabletow-quadruped.target": {f"cabletow@{p}.service" for p in nodes.QUADRUPED_PROCESSES}
-        | {"cabletow@quadruped_link.service"},
+        | {"cabletow@quadruped_link.service", "cabletow@unitree_link.service"},
         "cabletow-quadrotor.target": {f"cabletow@{p}.service" for p in nodes.QUADROTOR_PROCESSES}
         | {"cabletow@quadrotor_link.service"},
         "cabletow-sim.target": {f"cabletow@{p}.service" for p in nodes.CONTROL_PROCESSES}
@@ -162,6 +163,7 @@ def test_members_are_part_of_their_targets() -> None:
     expected = {p: {"cabletow-quadruped.target", "cabletow-sim.target"} for p in nodes.QUADRUPED_PROCESSES}
     expected |= {p: {"cabletow-quadrotor.target", "cabletow-sim.target"} for p in nodes.QUADROTOR_PROCESSES}
     expected |= {link: {f"cabletow-{side}.target"} for side, link in nodes.LINK_PROCESSES.items()}
+    expected["unitree_link"] = {"cabletow-quadruped.target"}
     dirs = {d.name for d in DEPLOY.glob("cabletow@*.service.d")}
     assert dirs == {f"cabletow@{p}.service.d" for p in nodes.CONTROL_PROCESSES + LINKS}
     for proc, targets in expected.items():
@@ -210,7 +212,7 @@ def test_example_env_file_has_every_setting() -> None:
 
 
 def test_links_get_the_key_as_a_credential() -> None:
-    for link in LINKS:
+    for link in nodes.LINK_PROCESSES.values():
         role = parse_unit(DEPLOY / f"cabletow@{link}.service.d" / "10-role.conf")
         assert one(role, "Service", "LoadCredential") == "link.key:/etc/cabletow/link.key", link
 

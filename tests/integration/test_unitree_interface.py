@@ -1,0 +1,84 @@
+"""The whole quadruped chain through the A1's own wire format: `cabletow sim` with
+``quadruped.interface=unitree_udp`` (the sim plant's A1 emulator <-> unitree_link over UDP,
+legged SDK 3.2 datagrams), as a full `indoor` mission and with the WBC killed mid-trot.
+
+Figures: AMD EPYC (AVX2), 2 cores, 2026-12-21 (lockstep: the same on a loaded machine).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+
+import pytest
+
+from cabletow import msgs
+from cabletow.codec import split_datagrams
+from cabletow.mcaplog.reader import iter_lcm_messages
+from cabletow.nodes.unitree_link import UnitreeLinkNodeParams
+from cabletow.unitree import protocol as P
+from tests.launcher.helpers import fault_events, sim, summary
+
+pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
+
+A1_WIRE = ["--set", "quadruped.interface=unitree_udp"]
+KILL_AT_S, KILL_RUN_S = 9.0, 12.0
+RUNS = {
+    "indoor": ["indoor", *A1_WIRE],
+    "kill": ["indoor", "--duration", str(KILL_RUN_S), *A1_WIRE, "--fault", f"kill:quadruped_wbc@{KILL_AT_S:g}"],
+}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, dict]:
+    tmp = tmp_path_factory.mktemp("a1_wire")
+    with cf.ThreadPoolExecutor(len(RUNS)) as pool:
+        outs = {name: pool.submit(sim, [*args, "--log", str(tmp / f"{name}.mcap")], timeout=1500)
+                for name, args in RUNS.items()}
+    done = {}
+    for name, future in outs.items():
+        out = future.result()
+        assert out.returncode == 0, f"{name}: {out.stderr[-3000:]}"
+        done[name] = summary(tmp / f"{name}.mcap")
+    return done
+
+
+def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> None:
+    s = runs["indoor"]
+    assert s["completed"] and s["launcher.reason"] == "completed"
+    assert not s["quadruped.fell"] and not s["quadrotor.crashed"]
+    # issue 6's indoor lines, then guards near today's figures (the LCM interface's in brackets)
+    assert s["payload.final_error_m"] <= 0.3 and s["min_separation_m"] >= 0.5
+    assert s["quadruped.track_rms_m"] <= 0.10 and s["quadrotor.formation_rms_m"] <= 0.25
+    assert s["quadruped.max_tilt_deg"] <= 10.0
+    assert s["quadruped.track_rms_m"] <= 0.035                   # measured 0.0171 (0.017)
+    assert s["quadrotor.formation_rms_m"] <= 0.03                # measured 0.0138 (0.014)
+    assert s["payload.final_error_m"] <= 0.08                    # measured 0.039 (0.040)
+    assert s["messages.dropped"] == 0 and s["launcher.restarts"] == 0
+    for p in ("unitree_link", "quadruped_wbc", "quadruped_estimator"):
+        assert s[f"timing.{p}.lockstep_timeouts"] == 0 and s[f"timing.{p}.exceptions"] == 0, p
+    assert s["timing.unitree_link.fallbacks"] == 0               # never damped: every command in time
+    tx = list(iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]))
+    assert len(tx) == pytest.approx(40.0 / 0.002, abs=2)        # one LowCmd per 500 Hz tick
+    assert s["quadruped.max_tilt_deg"] <= 0.9                    # measured 0.44 (0.40)
+
+
+def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -> None:
+    s = runs["kill"]
+    assert s["completed"] and not s["quadruped.fell"] and s["launcher.restarts"] == 1
+    timeout = UnitreeLinkNodeParams().safety.command_timeout_s
+    events = [e for e in fault_events(s["log"]) if e.process in ("unitree_link", "quadruped_wbc", "launcher")]
+    kill = next(e for e in events if e.kind == "injected")
+    damp = next(e for e in events if e.process == "unitree_link" and e.kind == "fallback")
+    back = next(e for e in events if e.process == "unitree_link" and e.kind == "recovered")
+    restarted = next(e for e in events if e.kind == "recovered" and e.process == "launcher")
+    last_cmd = max(msgs.low_cmd_t.decode(m.data).utime for m in iter_lcm_messages(s["log"], ["LOW_CMD"])
+                   if msgs.low_cmd_t.decode(m.data).utime <= damp.utime)
+    assert kill.utime <= last_cmd + 2000 + 1 and damp.utime - last_cmd <= (timeout + 0.002) * 1e6 + 1
+    assert restarted.utime <= back.utime
+    # damping on the wire from then until the restarted WBC's commands come back
+    for m in iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]):
+        batch = msgs.link_datagrams_t.decode(m.data)
+        if damp.utime <= batch.utime < back.utime:
+            assert P.LowCmd.unpack(split_datagrams(batch)[0]).kp.max() == 0.0
+    assert s["quadruped.max_tilt_deg"] <= 3.0                    # measured 1.3
+    assert s["quadruped.track_rms_m"] <= 0.07                    # measured 0.035 (tow begun at 7.4 s)
