@@ -21,7 +21,7 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass, field
 
-from cabletow import codec
+from cabletow import codec, msgs
 from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
 from cabletow.runtime import plausibility
@@ -68,7 +68,7 @@ class UnitreeLinkNode(Node):
     def step(self, t: float, inbox: Inbox) -> Outputs:
         out: dict[str, list] = collections.defaultdict(list)
         self.now = t
-        received = self._newest_state(t, inbox)
+        received, low_state = self._newest_state(t, inbox)
         if received is not None:
             self.state, self.state_t = received, t
         cmd_msg = inbox.get(LOW_CMD)
@@ -76,8 +76,9 @@ class UnitreeLinkNode(Node):
         q = self.state.q if self.state is not None else None
         sent = self.safety.command(t, cmd, q)
         damped = self.safety.mode == DAMPING
-        if received is not None:
-            out[LOW_STATE].append(codec.low_state_to_msg(received, motor_mode=int(damped)))
+        if low_state is not None:
+            low_state.motor_mode = int(damped)
+            out[LOW_STATE].append(low_state)
         out[TX].append(pack_datagrams([sdk_from_low_command(sent, self.state_tick).pack()]))
         detail = f"no LOW_CMD for {self.params.safety.command_timeout_s:g} s" if damped else "LOW_CMD again"
         out[FAULT_EVENT].extend(self.events.update(t, "damping" if damped else "", detail))
@@ -85,8 +86,9 @@ class UnitreeLinkNode(Node):
         self.counts["tx_datagrams"] += 1
         return dict(out)
 
-    def _newest_state(self, t: float, inbox: Inbox) -> LowState | None:
-        newest = None
+    def _newest_state(self, t: float, inbox: Inbox) -> tuple[LowState | None, msgs.low_state_t | None]:
+        """The newest valid LowState received, and it as LOW_STATE."""
+        newest, newest_msg = None, None
         for batch in inbox.all(RX):
             for data in split_datagrams(batch):
                 self.counts["rx_datagrams"] += 1
@@ -96,11 +98,12 @@ class UnitreeLinkNode(Node):
                     self.counts["rejected_malformed"] += 1
                     continue
                 state = low_state_from_sdk(sdk, t, self.params.foot_force_n_per_count)
-                if plausibility.violation(codec.low_state_to_msg(state)) is not None:
+                msg = codec.low_state_to_msg(state)
+                if plausibility.violation(msg) is not None:
                     self.counts["rejected_implausible"] += 1
                     continue
-                newest, self.state_tick = state, sdk.tick_us
-        return newest
+                newest, newest_msg, self.state_tick = state, msg, sdk.tick_us
+        return newest, newest_msg
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         """Damping, sent to the motors (nothing else is trustworthy after a failed step)."""

@@ -133,7 +133,7 @@ class LowCmd:
         m = r["motorCmd"][:N_MOTORS]
         out = cls(m["mode"].copy(), *(m[k].astype(float) for k in ("q", "dq", "tau", "Kp", "Kd")),
                   reserve=int(r["reserve"]))
-        if not all(np.all(np.isfinite(v)) for v in (out.q, out.dq, out.tau, out.kp, out.kd)):
+        if not np.isfinite(np.concatenate([out.q, out.dq, out.tau, out.kp, out.kd])).all():
             raise ProtocolError("LowCmd: non-finite motor command")
         return out
 
@@ -175,6 +175,6 @@ class LowState:
         s = cls(imu["quaternion"].astype(float), imu["gyroscope"].astype(float), imu["accelerometer"].astype(float),
                 m["q"].astype(float), m["dq"].astype(float), m["tauEst"].astype(float),
                 r["footForce"].astype(float), int(r["tick"]))
-        if not all(np.all(np.isfinite(v)) for v in (s.quaternion, s.gyroscope, s.accelerometer, s.q, s.dq, s.tau_est)):
+        if not np.isfinite(np.concatenate([s.quaternion, s.gyroscope, s.accelerometer, s.q, s.dq, s.tau_est])).all():
             raise ProtocolError("LowState: non-finite value")
         return s

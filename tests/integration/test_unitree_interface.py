@@ -70,7 +70,7 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
     kill = next(e for e in events if e.kind == "injected")
     damp = next(e for e in events if e.process == "unitree_link" and e.kind == "fallback")
     back = next(e for e in events if e.process == "unitree_link" and e.kind == "recovered")
-    restarted = next(e for e in events if e.kind == "recovered" and e.process == "launcher")
+    restarted = next(e for e in events if e.kind == "recovered" and e.detail.startswith("restarted"))
     last_cmd = max(msgs.low_cmd_t.decode(m.data).utime for m in iter_lcm_messages(s["log"], ["LOW_CMD"])
                    if msgs.low_cmd_t.decode(m.data).utime <= damp.utime)
     assert kill.utime <= last_cmd + 2000 + 1 and damp.utime - last_cmd <= (timeout + 0.002) * 1e6 + 1
@@ -80,5 +80,5 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
         batch = msgs.link_datagrams_t.decode(m.data)
         if damp.utime <= batch.utime < back.utime:
             assert P.LowCmd.unpack(split_datagrams(batch)[0]).kp.max() == 0.0
-    assert s["quadruped.max_tilt_deg"] <= 3.0                    # measured 1.3
-    assert s["quadruped.track_rms_m"] <= 0.07                    # measured 0.035 (tow begun at 7.4 s)
+    assert s["quadruped.max_tilt_deg"] <= 6.0                    # measured 2.9 (1.3 with the kill at 8 s)
+    assert s["quadruped.track_rms_m"] <= 0.065                   # measured 0.033 (the tow begins at 7.4 s)

@@ -11,9 +11,12 @@ from cabletow import nodes
 from cabletow.launcher.stack import node_outputs
 
 
-@pytest.mark.parametrize("name", nodes.CONTROL_PROCESSES)
+PROCESSES = nodes.CONTROL_PROCESSES + tuple(nodes.INTERFACE_PROCESSES.values())
+
+
+@pytest.mark.parametrize("name", PROCESSES)
 def test_event_inputs_from_other_control_processes_are_used_from_before_the_step(name: str) -> None:
-    from_others = {c for other in nodes.CONTROL_PROCESSES if other != name for c in node_outputs(other)}
+    from_others = {c for other in PROCESSES if other != name for c in node_outputs(other)}
     node = nodes.build(name)
     racy = [i.channel for i in node.inputs
             if i.period_s is None and i.channel in from_others and not i.before_step]
