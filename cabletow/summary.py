@@ -38,6 +38,7 @@ from mcap.stream_reader import StreamReader
 from cabletow import channels, nodes
 from cabletow import verdict as V
 from cabletow.robot_link.summary import link_summary
+from cabletow.unitree.summary import unitree_summary
 from cabletow.runtime import wire
 from cabletow.runtime.runner import CPU_PHASES
 
@@ -505,7 +506,8 @@ def collect(log_path: str | os.PathLike) -> LogData:
             exchange[ch]["utime"].append(utime)
             exchange[ch]["log_ns"].append(log_ns)
         else:  # STATUS_*
-            if msg.process in nodes.LINK_PROCESSES.values():  # (cabletow.robot_link.summary)
+            if msg.process in (*nodes.LINK_PROCESSES.values(), *nodes.INTERFACE_PROCESSES.values()):
+                # (cabletow.robot_link.summary, cabletow.unitree.summary)
                 link_values[msg.process][int(msg.pid)] = dict(zip(msg.keys, msg.values))
             status[ch].append({
                 "t": t, "process": msg.process, "pid": int(msg.pid), "state": int(msg.state),
@@ -930,6 +932,7 @@ def compute(d: LogData) -> dict[str, Any]:
         s[f"exchange.{ch}.max_wall_gap_s"] = float(np.max(np.diff(ln))) if ln.size > 1 else None
 
     s.update(link_summary(d.link_values))
+    s.update(unitree_summary(d.link_values.get("unitree_link", {})))
     s["faults"] = fault_summary(d)
     _mission(s, d)
     return _clean(s)

@@ -57,6 +57,8 @@ def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> Non
     for p in ("unitree_link", "quadruped_wbc", "quadruped_estimator"):
         assert s[f"timing.{p}.lockstep_timeouts"] == 0 and s[f"timing.{p}.exceptions"] == 0, p
     assert s["timing.unitree_link.fallbacks"] == 0               # never damped: every command in time
+    assert s["unitree_link.damping_entries"] == 0 and s["unitree_link.rejected_malformed"] == 0
+    assert s["unitree_link.rejected_implausible"] == 0 and s["unitree_link.rx_datagrams"] >= 19_500
     tx = list(iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]))
     assert len(tx) == pytest.approx(40.0 / 0.002, abs=2)        # one LowCmd per 500 Hz tick
     assert s["quadruped.max_tilt_deg"] <= 0.9                    # measured 0.44 (0.40)
@@ -74,7 +76,7 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
     last_cmd = max(msgs.low_cmd_t.decode(m.data).utime for m in iter_lcm_messages(s["log"], ["LOW_CMD"])
                    if msgs.low_cmd_t.decode(m.data).utime <= damp.utime)
     assert kill.utime <= last_cmd + 2000 + 1 and damp.utime - last_cmd <= (timeout + 0.002) * 1e6 + 1
-    assert restarted.utime <= back.utime
+    assert restarted.utime <= back.utime and s["unitree_link.damping_entries"] == 1
     # damping on the wire from then until the restarted WBC's commands come back
     for m in iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]):
         batch = msgs.link_datagrams_t.decode(m.data)

@@ -50,6 +50,21 @@ def test_bad_command_lines_raise_config_errors(sets, fault, match) -> None:
         cfg(sets=sets, faults=[fault] if fault else [])
 
 
+def test_the_a1_protocol_interface_adds_unitree_link_and_the_plant_waits_for_it() -> None:
+    c = build_config("indoor", log_path="/tmp/x.mcap", sets=["quadruped.interface=unitree_udp"],
+                     faults=["kill:unitree_link@3"])
+    assert c.processes[-1] == "unitree_link" and c.sides["unitree_link"] == "quadruped"
+    assert c.scenario_dict["quadruped"]["interface"] == "unitree_udp"
+    plant = stack.plant_spec(c).argv
+    assert "--no-wait-low-cmd" not in plant and "quadruped.interface=unitree_udp" in plant
+    without_wbc = build_config("indoor", log_path="/tmp/x.mcap", sets=["quadruped.interface=unitree_udp"],
+                               processes="quadruped_estimator")
+    assert "unitree_link" not in without_wbc.processes and "--no-wait-low-cmd" in stack.plant_spec(without_wbc).argv
+    assert "unitree_link" not in build_config("indoor", log_path="/tmp/x.mcap").processes
+    with pytest.raises(ConfigError, match="quadruped.interface must be one of lcm, unitree_udp"):
+        build_config("indoor", log_path="/tmp/x.mcap", sets=["quadruped.interface=can"])
+
+
 def test_processes_sides_and_default_list() -> None:
     names, sides = settings.parse_processes("toy_source@quadrotor,toy_filter")
     assert names == ("toy_source", "toy_filter") and sides == {"toy_source": "quadrotor", "toy_filter": "quadrotor"}
