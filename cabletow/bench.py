@@ -39,6 +39,7 @@ ENTRIES: dict[str, Callable[[], dict]] = {
     "contact_forces.update": _lazy("cabletow.quadruped.contact_forces", "bench_contact_forces"),
     "quadruped_wbc.step": _lazy("cabletow.quadruped.wbc", "bench_wbc"),
     "quadrotor_observer.step": _lazy("cabletow.quadrotor.mpc_casadi", "bench_quadrotor_observer"),
+    "unitree_link.step": _lazy("cabletow.unitree.bench", "bench_unitree_link"),
 }
 MULTI: dict[str, Callable[[], dict]] = {
     # functions returning several entries at once (solve + ratio against CasADi/IPOPT)
