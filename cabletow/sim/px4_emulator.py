@@ -86,6 +86,12 @@ _RATE_FIELDS_IGNORE = (
     | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
     | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 )
+_REQUIRED_PARAMS = {
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: 1,      # param1 arm; param2 (force magic) optional
+    mavlink.MAV_CMD_DO_SET_MODE: 2,               # base mode, main mode; param3 (sub mode) optional
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: 2,      # message id, interval
+}
+"""Leading parameters each supported COMMAND_LONG needs finite; the rest may be NaN (unused)."""
 
 
 @dataclass(frozen=True)
@@ -465,9 +471,15 @@ class Px4Logic:
 
     def _on_command(self, t: float, msg) -> list:
         self.counters["commands"] += 1
-        params = (msg.param1, msg.param2, msg.param3)
-        if not all(math.isfinite(v) for v in params):
-            return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Command rejected: non-finite params")
+        required = _REQUIRED_PARAMS.get(msg.command, 0)
+        used = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)[:required]
+        bad = [i + 1 for i, v in enumerate(used) if not math.isfinite(v)]
+        if bad:
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, f"Command rejected: param{bad[0]} not finite")
+        # MAVLink: an unused parameter may be NaN ("not set"); PX4 reads it as its default, 0
+        for i in range(required + 1, 8):
+            if not math.isfinite(getattr(msg, f"param{i}")):
+                setattr(msg, f"param{i}", 0.0)
         if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._on_arm(t, msg)
         if msg.command == mavlink.MAV_CMD_DO_SET_MODE:

@@ -96,6 +96,21 @@ def test_arming_is_acked_and_shown_in_heartbeat(rig):
     assert hb.system_status == mavlink.MAV_STATE_ACTIVE
 
 
+def test_unused_command_params_may_be_nan_as_mavsdk_sends_them(rig):
+    nan = math.nan
+    rig.run(0.6, stream_setpoints(0.0))
+    rig.command(SET_MODE, CUSTOM, 6.0, nan, nan, nan, nan, nan)   # MAVSDK leaves unused params NaN
+    rig.run(0.1, stream_setpoints(0.0))
+    rig.command(ARM, 1.0, nan, nan, nan, nan, nan, nan)
+    rig.run(0.1, stream_setpoints(0.0))
+    assert acks(rig, SET_MODE) == [mavlink.MAV_RESULT_ACCEPTED] and acks(rig, ARM) == [mavlink.MAV_RESULT_ACCEPTED]
+    assert rig.emu.logic.armed and rig.emu.logic.mode == MODE_OFFBOARD
+    rig.command(ARM, nan, 0.0)                                    # a NaN where the command needs a value
+    rig.run(0.1, stream_setpoints(0.0))
+    assert acks(rig, ARM)[-1] == mavlink.MAV_RESULT_DENIED and rig.emu.logic.armed
+    assert any("param1 not finite" in str(m.text) for m in rig.of_type("STATUSTEXT"))
+
+
 def test_arming_denied_with_reason_when_tilted():
     rig = EmulatorRig(body=RigidBody())
     rig.body.q = frames.quat_from_euler_zyx(1.0, 0.0, 0.0)
