@@ -21,7 +21,9 @@ Conventions
 from __future__ import annotations
 
 import ast
+import dataclasses
 import functools
+import importlib
 import json
 import math
 import os
@@ -37,6 +39,7 @@ from mcap.stream_reader import StreamReader
 
 from cabletow import channels, nodes
 from cabletow import verdict as V
+from cabletow.observers import figures as observer_figures
 from cabletow.robot_link.summary import link_summary
 from cabletow.unitree.summary import unitree_summary
 from cabletow.runtime import wire
@@ -689,6 +692,36 @@ def _observer_errors(d: LogData, obs: dict[str, np.ndarray], key: str, truth: np
     return _rms(_norm_rows(est[good] - tr[good])), _rms(_norm_rows(tr[good])), int(good.sum())
 
 
+def observer_gains(d: LogData, node: str) -> tuple[float, float, float]:
+    """(gamma_1, gamma_2, epsilon) of the velocity channel (6c)/(7c) of ``node`` as the run
+    used them (the log's cabletow.params), else the node's defaults."""
+    params = _json_or_text((d.metadata.get(PARAMS_METADATA) or {}).get(node, ""))
+    if not isinstance(params, dict):
+        entry = nodes.REGISTRY[node]
+        params = dataclasses.asdict(getattr(importlib.import_module(entry.module), entry.params_class)())
+    return float(params["gamma_1"]), float(params["gamma_2"]), float(params["epsilon"])
+
+
+def _implementation_figures(d: LogData, obs: dict[str, np.ndarray], key: str, truth: np.ndarray | None,
+                            mask: np.ndarray, node: str, start: float | None,
+                            end: float | None) -> tuple[float | None, float | None]:
+    """Implementation error and worst 2 s bias of an observer over the tow (see
+    :mod:`cabletow.observers.figures`)."""
+    if truth is None or not obs or not d.gt or not mask.any() or start is None or end is None:
+        return None, None
+    k1, k2, eps = observer_gains(d, node)
+    t = d.gt["t"]
+    ideal = observer_figures.ideal_estimate(t, truth, k1, k2, eps)
+    o = _sorted(obs)
+    idx, ok = nearest(o["t"], t)
+    use = mask & ok
+    if not use.any():
+        return None, None
+    est = o[key][idx[use]]
+    return (observer_figures.implementation_error(est, ideal[use], truth[use]),
+            observer_figures.worst_window_bias(t[use], est - truth[use], start, end))
+
+
 def _rel(err: float | None, truth: float | None) -> float | None:
     if err is None or truth is None or truth <= 0.0:
         return None
@@ -888,6 +921,14 @@ def compute(d: LogData) -> dict[str, Any]:
     s["observer.quadrotor_samples"] = n2
     s["observer.quadruped_total_force_rms_error_n"] = e3
     s["observer.quadrotor_total_rms_error"] = e4
+    # against what each observer's own filter makes of the truth (cabletow.observers.figures)
+    for robot, obs, key, node, bias_key in (("quadruped", d.qp_obs, "force", "quadruped_observer", "bias_n"),
+                                            ("quadrotor", d.qr_obs, "tau_2", "quadrotor_observer", "bias")):
+        total = (f_qp + gt["push_force"] if robot == "quadruped" else
+                 f_qr + gt["wind_force"] / d.quadrotor_mass_kg) if gt else None
+        imp, bias = _implementation_figures(d, obs, key, total, gmask, node, start, end)
+        s[f"observer.{robot}_implementation_error"] = imp
+        s[f"observer.{robot}_{bias_key}"] = bias
 
     # --- timing
     decode_errors = 0
