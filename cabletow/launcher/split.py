@@ -42,6 +42,7 @@ import subprocess
 from dataclasses import dataclass
 
 from cabletow.launcher.settings import LinkSettings
+from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 
 WIFI_SUBNET = "10.214.0"
 AP_IP, INTRUDER_IP = f"{WIFI_SUBNET}.1", f"{WIFI_SUBNET}.66"
@@ -63,8 +64,7 @@ BRIDGE = "br0"
 MCAST_ROUTE = "224.0.0.0/4"
 LCM_GROUP, LCM_PORT = "239.255.76.67", 7667
 PX4_EMULATOR_PORT, PX4_LINK_PORT = 14580, 14540
-A1_EMULATOR_PORT, UNITREE_LINK_PORT = 8007, 8080
-"""The A1's low-level port and the SDK client's (legged SDK 3.2)."""
+A1_EMULATOR_PORT, UNITREE_LINK_PORT = ROBOT_PORT, LOCAL_PORT
 _NAME_RE = re.compile(r"^ctw(\d+)-(plant|quadruped|quadrotor|wifi|intruder|probe)$")
 
 

@@ -20,6 +20,7 @@ from cabletow.launcher.settings import RunConfig
 from cabletow.mcaplog.recorder import READY_LINE as RECORDER_READY
 from cabletow.runtime import faults as F
 from cabletow.runtime.runner import REMOTE_CHANNELS_ENV
+from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 
 CONTROL, PLANT, RECORDER, LINK = "control", "plant", "recorder", "link"
 
@@ -121,7 +122,7 @@ def control_spec(cfg: RunConfig, name: str, netns: str | None = None,
                        netns=netns, side=cfg.sides.get(name, ""))
 
 
-UNITREE_LINK_LOCAL_ARGS = ["--robot", "127.0.0.1:8007", "--bind", "127.0.0.1:8080"]
+UNITREE_LINK_LOCAL_ARGS = ["--robot", f"127.0.0.1:{ROBOT_PORT}", "--bind", f"127.0.0.1:{LOCAL_PORT}"]
 """unitree_link's endpoints in a one-namespace run: the sim plant's A1 emulator on loopback."""
 
 

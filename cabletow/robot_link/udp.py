@@ -31,7 +31,7 @@ from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.robot_link import RobotLinkNode
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
-from cabletow.runtime.process import ParamError, build_node, node_parser, parse_set
+from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 
 LINK_PORT = 17600
@@ -79,13 +79,6 @@ def load_key(path: Path) -> bytes:
     if len(key) < KEY_MIN_BYTES:
         raise LinkKeyError(f"the link key {path} holds {len(key)} bytes, at least {KEY_MIN_BYTES} are needed: {hint}")
     return key
-
-
-def address(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise ValueError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)
 
 
 class LinkShell:

@@ -73,6 +73,14 @@ def apply_sets(params, sets: dict[str, str]):
     return params
 
 
+def address(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` of a process's UDP endpoint (``--bind``, ``--peer``, ``--robot``)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
 def node_parser(name: str, description: str | None = None) -> argparse.ArgumentParser:
     """The options every node process takes (a process with its own link adds to them)."""
     ap = argparse.ArgumentParser(prog=f"cabletow run {name}", description=description or f"Run the {name} node over LCM.")

@@ -54,7 +54,7 @@ class A1Emulator:
             except (BlockingIOError, InterruptedError):
                 return got
             except OSError:
-                continue  # an ICMP error reported on the socket
+                return got  # an ICMP error reported on the socket: the rest next tick
             try:
                 cmd = P.LowCmd.unpack(data)
             except P.ProtocolError:

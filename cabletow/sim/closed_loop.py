@@ -48,6 +48,9 @@ class ClosedLoop:
         px4_bind = px4_bind or ("127.0.0.1", free_udp_port())
         px4_remote = px4_remote or ("127.0.0.1", free_udp_port())
         self.lc = lcm.LCM("memq://")
+        if scenario.quadruped.interface != "lcm":
+            raise ValueError(f"quadruped.interface={scenario.quadruped.interface} reaches the A1 through "
+                             "unitree_link, a process of its own: run it with `cabletow sim`")
         self.service = SimPlantService(scenario, self.lc, lockstep=False, duration_s=scenario.duration_s,
                                        px4_bind=px4_bind, px4_remote=px4_remote)
         self.service.controllers = self._step_nodes

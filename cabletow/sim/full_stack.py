@@ -34,9 +34,6 @@ class FullStack(ClosedLoop):
 
         cfg = build_config(scenario, duration_s=duration_s, log_path=record or "unused.mcap", sets=tuple(sets))
         sc = S.apply_overrides(S.scenario(scenario), cfg.scenario_sets) if cfg.scenario_sets else S.scenario(scenario)
-        if sc.quadruped.interface != "lcm":
-            raise ValueError(f"quadruped.interface={sc.quadruped.interface} runs the A1 through unitree_link, "
-                             "a process of its own: use `cabletow sim`")
         built = [nodes.build(name, json.loads(cfg.node_params[name])) if name in cfg.node_params
                  else nodes.build(name) for name in ORDER]
         self.nodes = {n.name: n for n in built}

@@ -2,11 +2,14 @@
 emulator on LCM and MAVLink, as the time master of a simulated run.
 
 Every control tick (``tick_s``, 2 ms) it publishes the sensors that are due (lidar odometry
-with latency, point cloud, ground truth, the operator's mission goal), the low-level state,
-and last the ``SIM_CLOCK`` tick — so a node that receives the tick already has every message
-the plant produced for it. In lockstep it then waits (bounded) for the tick's ``LOW_CMD`` and,
-on px4_link's ticks, for the SET_ATTITUDE_TARGET stamped with the tick, before stepping the
-physics; in real-time mode it paces itself to the wall clock like hardware.
+with latency, point cloud, ground truth, the operator's mission goal), the ``SIM_CLOCK`` tick
+and the low-level state (in lockstep after the clock, so that what a runner waits for comes
+after the tick it belongs to; in real time before it). The low-level state is LOW_STATE on the
+bus, or with ``quadruped.interface=unitree_udp`` a LowState datagram from the A1 emulator. In
+lockstep the plant then waits (bounded) for the tick's command — the ``LOW_CMD`` stamped with
+the tick, or the LowCmd datagram whose ``reserve`` word names it — and, on px4_link's ticks,
+for the SET_ATTITUDE_TARGET stamped with the tick, before stepping the physics; in real-time
+mode it paces itself to the wall clock like hardware.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from cabletow.runtime import wire
 from cabletow.runtime.node import to_utime
 from cabletow.sim import scenarios as S
 from cabletow.sim.a1_emulator import A1Emulator
+from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 from cabletow.sim.plant import GroundTruth, Plant, Push
 from cabletow.sim.px4_emulator import Px4Emulator
 
@@ -66,7 +70,8 @@ class SimPlantService:
                  px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
                  px4_remote: tuple[str, int] = ("127.0.0.1", 14540),
                  faults: tuple = (), wait_low_cmd: bool = True, wait_mavlink: bool = True,
-                 a1_bind: tuple[str, int] = ("127.0.0.1", 8007), a1_remote: tuple[str, int] = ("127.0.0.1", 8080)):
+                 a1_bind: tuple[str, int] = ("127.0.0.1", ROBOT_PORT),
+                 a1_remote: tuple[str, int] = ("127.0.0.1", LOCAL_PORT)):
         """faults: :class:`~cabletow.runtime.faults.Fault` of kind ``mavlink-loss`` (MAVLink
         blocked both ways over [t0, t1)) and ``push`` (force ``vector`` on the A1 trunk over
         [t0, t1)); others are ignored. Each is announced on FAULT_EVENT when it starts.
@@ -279,7 +284,8 @@ class SimPlantService:
     def _poll_a1(self, t: float) -> None:
         if self.a1 is not None and self.a1.poll():
             self.a1_cmd_time_s = t
-            self.dead.discard("LOW_CMD")
+            if self.a1.answered_tick == to_utime(t) & 0xFFFFFFFF and "LOW_CMD" not in self.never_wait:
+                self.dead.discard("LOW_CMD")  # unitree_link answers the ticks again: wait for it again
 
     def _need_low_cmd(self, utime: int) -> bool:
         if "LOW_CMD" in self.dead:
@@ -406,9 +412,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="PX4 emulator's UDP address (default %(default)s)")
     ap.add_argument("--px4-remote", default="127.0.0.1:14540", metavar="HOST:PORT",
                     help="where the PX4 emulator sends (px4_link; default %(default)s)")
-    ap.add_argument("--a1-bind", default="127.0.0.1:8007", metavar="HOST:PORT",
+    ap.add_argument("--a1-bind", default=f"127.0.0.1:{ROBOT_PORT}", metavar="HOST:PORT",
                     help="A1 emulator's UDP address, with quadruped.interface=unitree_udp (default %(default)s)")
-    ap.add_argument("--a1-remote", default="127.0.0.1:8080", metavar="HOST:PORT",
+    ap.add_argument("--a1-remote", default=f"127.0.0.1:{LOCAL_PORT}", metavar="HOST:PORT",
                     help="where the A1 emulator sends until it hears unitree_link (default %(default)s)")
     args = ap.parse_args(argv)
     from cabletow.runtime import faults as F

@@ -1,8 +1,8 @@
 """The A1's low-level UDP protocol: Unitree legged SDK 3.2's LowCmd and LowState datagrams.
 
 The layout follows the SDK's ``comm.h`` (``#pragma pack(1)``, little-endian on the robot's ARM
-and on x86). Each struct is written out below twice: as a :mod:`struct` format (the sizes the
-tests check) and as the packed numpy dtype that packs and unpacks whole datagrams at once.
+and on x86), each struct written out below as a packed numpy dtype (numpy adds no padding to a
+dtype built from a field list), which packs and unpacks a whole datagram at once.
 Each datagram ends with a CRC-32 that the SDK computes word-wise (``crc32_core``): over the
 first ``sizeof(struct) // 4 - 1`` little-endian 32-bit words, MSB first, polynomial 0x04C11DB7,
 initial value 0xFFFFFFFF, no final XOR. That is CRC-32/MPEG-2 over each word's bytes in
@@ -30,42 +30,24 @@ N_MOTORS, N_SLOTS = 12, 20
 ROBOT_IP, ROBOT_PORT, LOCAL_PORT = "192.168.123.10", 8007, 8080
 """The A1's motion controller's low-level address, and the SDK's local port for LOWLEVEL."""
 
-HEAD = struct.Struct("<BHHIB")                 # levelFlag, commVersion, robotID, SN, bandWidth
-MOTOR_CMD = struct.Struct("<B5f3I")            # mode, q, dq, tau, Kp, Kd, reserve[3]
-MOTOR_STATE = struct.Struct("<B7fb2I")         # mode, q, dq, ddq, tauEst, q_raw, dq_raw, ddq_raw, temperature, reserve[2]
-IMU = struct.Struct("<4f3f3f3fb")              # quaternion, gyroscope, accelerometer, rpy, temperature
-CMD_TAIL = struct.Struct("<12B40BII")          # led[4] (r, g, b), wirelessRemote[40], reserve, crc
-STATE_TAIL = struct.Struct("<4h4hI40BII")      # footForce[4], footForceEst[4], tick, wirelessRemote[40], reserve, crc
-
-LOW_CMD_SIZE = HEAD.size + N_SLOTS * MOTOR_CMD.size + CMD_TAIL.size          # 10 + 660 + 60 = 730
-LOW_STATE_SIZE = HEAD.size + IMU.size + N_SLOTS * MOTOR_STATE.size + STATE_TAIL.size  # 10 + 53 + 760 + 68 = 891
-OFFSETS = {
-    "low_cmd.motor_cmd": HEAD.size,
-    "low_cmd.led": HEAD.size + N_SLOTS * MOTOR_CMD.size,
-    "low_cmd.reserve": LOW_CMD_SIZE - 8,
-    "low_cmd.crc": LOW_CMD_SIZE - 4,
-    "low_state.imu": HEAD.size,
-    "low_state.motor_state": HEAD.size + IMU.size,
-    "low_state.foot_force": HEAD.size + IMU.size + N_SLOTS * MOTOR_STATE.size,
-    "low_state.tick": HEAD.size + IMU.size + N_SLOTS * MOTOR_STATE.size + 16,
-    "low_state.crc": LOW_STATE_SIZE - 4,
-}
-"""Byte offsets of the fields the tests check against the SDK's layout."""
-
 _HEAD = [("levelFlag", "u1"), ("commVersion", "<u2"), ("robotID", "<u2"), ("SN", "<u4"), ("bandWidth", "u1")]
-_MOTOR_CMD = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("tau", "<f4"), ("Kp", "<f4"), ("Kd", "<f4"),
+MOTOR_CMD = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("tau", "<f4"), ("Kp", "<f4"), ("Kd", "<f4"),
                        ("reserve", "<u4", (3,))])
-_MOTOR_STATE = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("ddq", "<f4"), ("tauEst", "<f4"),
+MOTOR_STATE = np.dtype([("mode", "u1"), ("q", "<f4"), ("dq", "<f4"), ("ddq", "<f4"), ("tauEst", "<f4"),
                          ("q_raw", "<f4"), ("dq_raw", "<f4"), ("ddq_raw", "<f4"), ("temperature", "i1"),
                          ("reserve", "<u4", (2,))])
-_IMU = np.dtype([("quaternion", "<f4", (4,)), ("gyroscope", "<f4", (3,)), ("accelerometer", "<f4", (3,)),
+IMU = np.dtype([("quaternion", "<f4", (4,)), ("gyroscope", "<f4", (3,)), ("accelerometer", "<f4", (3,)),
                  ("rpy", "<f4", (3,)), ("temperature", "i1")])
-LOW_CMD_DTYPE = np.dtype(_HEAD + [("motorCmd", _MOTOR_CMD, (N_SLOTS,)), ("led", "u1", (4, 3)),
+LOW_CMD_DTYPE = np.dtype(_HEAD + [("motorCmd", MOTOR_CMD, (N_SLOTS,)), ("led", "u1", (4, 3)),
                                   ("wirelessRemote", "u1", (40,)), ("reserve", "<u4"), ("crc", "<u4")])
-LOW_STATE_DTYPE = np.dtype(_HEAD + [("imu", _IMU), ("motorState", _MOTOR_STATE, (N_SLOTS,)),
+LOW_STATE_DTYPE = np.dtype(_HEAD + [("imu", IMU), ("motorState", MOTOR_STATE, (N_SLOTS,)),
                                     ("footForce", "<i2", (4,)), ("footForceEst", "<i2", (4,)), ("tick", "<u4"),
                                     ("wirelessRemote", "u1", (40,)), ("reserve", "<u4"), ("crc", "<u4")])
-assert (LOW_CMD_DTYPE.itemsize, LOW_STATE_DTYPE.itemsize) == (LOW_CMD_SIZE, LOW_STATE_SIZE)
+LOW_CMD_SIZE, LOW_STATE_SIZE = LOW_CMD_DTYPE.itemsize, LOW_STATE_DTYPE.itemsize   # 730, 891 bytes
+OFFSETS = {f"{name}.{fld}": dtype.fields[fld][1]
+           for name, dtype in (("low_cmd", LOW_CMD_DTYPE), ("low_state", LOW_STATE_DTYPE))
+           for fld in dtype.names}
+"""Byte offset of each top-level field (``low_state.tick``, ``low_cmd.crc``, ...)."""
 
 _REVERSE_BITS = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 
@@ -98,20 +80,16 @@ def _record(data: bytes, dtype: np.dtype, what: str) -> np.void:
     return np.frombuffer(data, dtype=dtype)[0]
 
 
-def _zeros(n: int) -> np.ndarray:
-    return np.zeros(n)
-
-
 @dataclass
 class LowCmd:
     """The command to the 12 motors (SDK order), per motor: mode, q, dq, tau, kp, kd."""
 
     mode: np.ndarray = field(default_factory=lambda: np.full(N_MOTORS, MOTOR_SERVO, dtype=np.uint8))
-    q: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    dq: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    tau: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    kp: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    kd: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
+    q: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    dq: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    tau: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    kp: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    kd: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
     reserve: int = 0
     """The SDK's unused ``reserve`` word: unitree_link puts there the ``tick`` of the LowState
     the command answers (the motion controller ignores it; the sim plant's emulator matches
@@ -143,12 +121,12 @@ class LowState:
     """What the motion controller reports: IMU, the 12 motors, the four foot sensors, its tick."""
 
     quaternion: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
-    gyroscope: np.ndarray = field(default_factory=lambda: _zeros(3))
-    accelerometer: np.ndarray = field(default_factory=lambda: _zeros(3))
-    q: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    dq: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    tau_est: np.ndarray = field(default_factory=lambda: _zeros(N_MOTORS))
-    foot_force: np.ndarray = field(default_factory=lambda: _zeros(4))
+    gyroscope: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accelerometer: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    q: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    dq: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    tau_est: np.ndarray = field(default_factory=lambda: np.zeros(N_MOTORS))
+    foot_force: np.ndarray = field(default_factory=lambda: np.zeros(4))
     """Raw sensor counts (int16 on the wire)."""
     tick_us: int = 0
     """The motion controller's clock [µs] (uint32 on the wire: wraps every 71.6 min)."""

@@ -8,9 +8,10 @@
   the first step where the newest command is older than ``command_timeout_s``.
 * **A ramp, never a jump**: when commands (re)start, after start-up or damping, the position
   targets move from the pose the joints hold at that moment to the commanded ones over
-  ``ramp_s``, and the velocity targets scale up alike. The PD torque of the first command is
-  then the damping it replaces; the feed-forward torque (the controller's gravity
-  compensation, which the stance legs need at once) is applied as commanded, within its limit.
+  ``ramp_s`` (within the joint range), and the velocity targets scale up alike. The first
+  command's PD torque is then only its velocity term (-kd dq), no pull towards a distant pose;
+  the feed-forward torque (the controller's gravity compensation, which the stance legs need
+  at once) is applied as commanded, within its limit.
 
 :class:`MotorSafety` is pure: it turns (time, newest command, measured joints) into the
 command to send, and remembers only its mode and the ramp's start.
@@ -80,12 +81,18 @@ class MotorSafety:
         if self.mode in (START, DAMPING):
             self.mode, self.ramp_t0, self.ramp_q0 = RAMP, t, np.asarray(q, float).copy()
         limited = self._limit(cmd)
-        alpha = 1.0 if p.ramp_s <= 0.0 else min(1.0, (t - self.ramp_t0) / p.ramp_s)
+        alpha = 1.0 if p.ramp_s <= 0.0 else min(1.0, max(0.0, (t - self.ramp_t0) / p.ramp_s))
         if alpha >= 1.0:
             self.mode = NORMAL
             return LowCommand(t, limited.tau_ff, limited.q_des, limited.dq_des, limited.kp, limited.kd)
-        q_des = self.ramp_q0 + alpha * (limited.q_des - self.ramp_q0)
+        q_des = np.clip(self.ramp_q0 + alpha * (limited.q_des - self.ramp_q0), self.lower, self.upper)
         return LowCommand(t, limited.tau_ff, q_des, alpha * limited.dq_des, limited.kp, limited.kd)
+
+    def force_damping(self) -> None:
+        """Damp from now on (the caller sends :func:`damping`); the next command ramps in."""
+        if self.mode in (RAMP, NORMAL):
+            self.counts["damping_entries"] += 1
+        self.mode = DAMPING
 
     def _limit(self, c: LowCommand) -> LowCommand:
         p = self.params

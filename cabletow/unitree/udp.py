@@ -10,8 +10,9 @@ produced (``UNITREE_UDP_TX``); both channels are also published, for the log.
 The robot answers each LowCmd with a LowState, so the loop runs at the rate this process
 sends. In lockstep (sim clock) ``pre_step`` first waits, bounded by ``--state-timeout`` of wall
 time, for the LowState of the step's tick (the sim plant's A1 emulator sends it right after the
-tick's SIM_CLOCK); it waits only while the states have been arriving every tick, so a silent
-robot costs one time-out, not one per tick.
+tick's SIM_CLOCK); it waits only while the robot is heard, so a silent robot costs this process
+one time-out, not one per tick. Datagrams from any other address than ``--robot`` are counted
+and dropped.
 """
 
 from __future__ import annotations
@@ -26,19 +27,14 @@ from cabletow import msgs
 from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.unitree_link import RX, TX, UnitreeLinkNode
 from cabletow.runtime import wire
-from cabletow.runtime.process import ParamError, build_node, node_parser, parse_set
+from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 from cabletow.unitree import protocol as P
 
 MAX_READ_PER_STEP = 64
 """Datagrams read per step at most [-] (the robot sends one per command)."""
-
-
-def address(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise ValueError(f"expected HOST:PORT, got {text!r}")
-    return host, int(port)
+STATE_TIMEOUT_S = 0.5
+"""Lockstep: longest wall-clock wait for a tick's LowState [s]."""
 
 
 def state_tick(data: bytes) -> int | None:
@@ -52,7 +48,7 @@ class UnitreeShell:
     """pre_step reads the socket into the node's inbox; :meth:`send` writes its LowCmd."""
 
     def __init__(self, node: UnitreeLinkNode, sock: socket.socket, robot: tuple[str, int], lockstep: bool,
-                 wait_timeout_s: float = 0.5, log=None):
+                 wait_timeout_s: float = STATE_TIMEOUT_S, log=None):
         self.node, self.sock, self.robot = node, sock, robot
         self.lockstep, self.wait_timeout_s = lockstep, wait_timeout_s
         self.deliver = None
@@ -61,19 +57,26 @@ class UnitreeShell:
         """Publishes on the LCM bus (set once the runner exists): the datagrams go in the log."""
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.waiting = True
-        self.timeouts = self.send_errors = 0
+        """Lockstep: wait for the tick's LowState (True while the robot is heard)."""
+        self.timeouts = self.send_errors = self.foreign = 0
         self.seq = 0
         self._last_error = ""
 
     def _read(self, items: list[bytes]) -> None:
         for _ in range(MAX_READ_PER_STEP):
             try:
-                data, _ = self.sock.recvfrom(P.LOW_STATE_SIZE + 1)
+                data, sender = self.sock.recvfrom(P.LOW_STATE_SIZE + 1)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return  # ICMP port unreachable reported on the socket: the robot is not up yet
+            self._keep(items, data, sender)
+
+    def _keep(self, items: list[bytes], data: bytes, sender: tuple[str, int]) -> None:
+        if sender == self.robot:
             items.append(data)
+        else:
+            self.foreign += 1  # only the motion controller speaks for the motors
 
     def pre_step(self, utime: int) -> None:
         items: list[bytes] = []
@@ -91,14 +94,17 @@ class UnitreeShell:
                     break
                 self.sock.settimeout(remaining)
                 try:
-                    data, _ = self.sock.recvfrom(P.LOW_STATE_SIZE + 1)
-                    items.append(data)
+                    data, sender = self.sock.recvfrom(P.LOW_STATE_SIZE + 1)
+                    self._keep(items, data, sender)
                 except (socket.timeout, OSError):
                     pass
                 finally:
                     self.sock.setblocking(False)
                 self._read(items)
-        self.waiting = has_tick() or not self.lockstep
+        # a robot heard this step is waited for next tick, even if this tick's state came late
+        self.waiting = bool(items) or not self.lockstep
+        self.node.shell_counts = {"state_timeouts": self.timeouts, "send_errors": self.send_errors,
+                                  "foreign_datagrams": self.foreign}
         if items and self.deliver is not None:
             m = pack_datagrams(items)
             m.utime, m.seq = utime, self.seq
@@ -128,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"local UDP address (default $CABLETOW_A1_BIND or 0.0.0.0:{P.LOCAL_PORT})")
     ap.add_argument("--robot", default=os.environ.get("CABLETOW_A1_ADDRESS", f"{P.ROBOT_IP}:{P.ROBOT_PORT}"),
                     help=f"the A1's motion controller (default $CABLETOW_A1_ADDRESS or {P.ROBOT_IP}:{P.ROBOT_PORT})")
-    ap.add_argument("--state-timeout", type=float, default=0.5, metavar="S",
+    ap.add_argument("--state-timeout", type=float, default=STATE_TIMEOUT_S, metavar="S",
                     help="lockstep: longest wall-clock wait for a tick's LowState [s] (default %(default)s)")
     args = ap.parse_args(argv)
     try:

@@ -25,11 +25,16 @@ def sdk_crc32_reference(words: list[int]) -> int:
 
 def test_sizes_and_offsets_are_the_sdk_layout() -> None:
     # comm.h with #pragma pack(1): MotorCmd 33 bytes, MotorState 38, IMU 53
-    assert (P.MOTOR_CMD.size, P.MOTOR_STATE.size, P.IMU.size) == (33, 38, 53)
+    assert (P.MOTOR_CMD.itemsize, P.MOTOR_STATE.itemsize, P.IMU.itemsize) == (33, 38, 53)
     assert P.LOW_CMD_SIZE == 730 and P.LOW_STATE_SIZE == 891
-    assert P.OFFSETS["low_cmd.motor_cmd"] == 10 and P.OFFSETS["low_cmd.led"] == 670
-    assert P.OFFSETS["low_state.motor_state"] == 63 and P.OFFSETS["low_state.foot_force"] == 823
+    assert P.OFFSETS["low_cmd.motorCmd"] == 10 and P.OFFSETS["low_cmd.led"] == 670
+    assert P.OFFSETS["low_cmd.wirelessRemote"] == 682 and P.OFFSETS["low_cmd.reserve"] == 722
+    assert P.OFFSETS["low_cmd.crc"] == 726
+    assert P.OFFSETS["low_state.imu"] == 10 and P.OFFSETS["low_state.motorState"] == 63
+    assert P.OFFSETS["low_state.footForce"] == 823 and P.OFFSETS["low_state.footForceEst"] == 831
     assert P.OFFSETS["low_state.tick"] == 839 and P.OFFSETS["low_state.crc"] == 887
+    # within the structs: MotorCmd q after mode, Kp after q, dq, tau; IMU's temperature last
+    assert (P.MOTOR_CMD.fields["q"][1], P.MOTOR_CMD.fields["Kp"][1], P.IMU.fields["temperature"][1]) == (1, 13, 52)
     cmd = P.LowCmd(q=np.arange(12) * 0.1, kp=np.full(12, 20.0))
     data = cmd.pack()
     assert len(data) == 730 and data[0] == P.LOWLEVEL

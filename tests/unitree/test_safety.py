@@ -72,3 +72,19 @@ def test_position_targets_stay_in_the_urdf_range_and_nan_is_no_command() -> None
     bad = cmd(0.1)
     bad.tau_ff[3] = np.nan
     assert s.command(0.1, bad, STAND).kp[0] == 0.0 and s.mode == DAMPING
+
+
+def test_after_forced_damping_the_next_command_ramps_in_within_the_joint_range() -> None:
+    lower, _ = a1.joint_position_limits()
+    s = MotorSafety(MotorSafetyParams(ramp_s=0.5))
+    s.command(0.0, cmd(0.0), STAND)
+    s.command(0.6, cmd(0.6), STAND)
+    assert s.mode == NORMAL
+    s.force_damping()                                             # a failed step sent damping
+    assert s.mode == DAMPING and s.counts["damping_entries"] == 1
+    lying = STAND.copy()
+    lying[2] = lower[2] - 0.1                                     # a calf beyond its URDF stop
+    back = s.command(0.7, cmd(0.7), lying)
+    assert s.mode == RAMP and back.q_des[2] == pytest.approx(lower[2]) and np.allclose(back.q_des[:2], STAND[:2])
+    early = s.command(0.65, cmd(0.65), lying)                     # time going back: no extrapolation
+    assert np.all(early.q_des >= lower)

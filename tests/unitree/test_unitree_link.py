@@ -81,7 +81,7 @@ def test_a_silent_wbc_is_damped_within_the_declared_time_and_announced() -> None
             break
         t = round(t + 0.002, 6)
     assert t - 0.002 <= timeout + node.period_s + 1e-9
-    assert [(e.kind, e.detail) for e in events] == [("fallback", f"damping: no LOW_CMD for {timeout:g} s")]
+    assert [(e.kind, e.detail) for e in events] == [("fallback", f"damping: no valid LOW_CMD within {timeout:g} s")]
     assert out[LOW_STATE][0].motor_mode == 1
     back = node.step(t + 0.002, inbox([state_datagram(round((t + 0.002) * 1e6))], wbc_command(t)))
     assert [e.kind for e in back["FAULT_EVENT"]] == ["recovered"] and sent(back).kp.max() == 5.0
@@ -93,18 +93,11 @@ def test_safe_output_is_damping() -> None:
     assert np.all(cmd.kp == 0.0) and np.all(cmd.kd == node.params.safety.damping_kd_nm_s_rad)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_the_shell_and_the_a1_emulator_speak_the_wire_format_over_udp() -> None:
-    link_port = _free_port()
-    emulator = A1Emulator(("127.0.0.1", 0), ("127.0.0.1", link_port))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", link_port))
+    sock.bind(("127.0.0.1", 0))
     sock.setblocking(False)
+    emulator = A1Emulator(("127.0.0.1", 0), sock.getsockname())
     node = UnitreeLinkNode()
     shell = UnitreeShell(node, sock, emulator.sock.getsockname(), lockstep=True, wait_timeout_s=2.0)
     delivered = []
@@ -124,6 +117,12 @@ def test_the_shell_and_the_a1_emulator_speak_the_wire_format_over_udp() -> None:
         emulator.wait(2.0)
         assert not emulator.poll() and emulator.counters["rejected_malformed"] == 1
         assert shell.timeouts == 0 and emulator.counters["rx_datagrams"] == 3
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:     # a LowState from elsewhere
+            stranger.sendto(state_datagram(8000), sock.getsockname())
+            shell.lockstep = False
+            emulator.wait(0.2)
+            shell.pre_step(8000)
+        assert shell.foreign == 1 and node.shell_counts["foreign_datagrams"] == 1
     finally:
         sock.close()
         emulator.close()
