@@ -26,11 +26,12 @@ from pathlib import Path
 
 import lcm
 
-from cabletow import msgs, nodes
-from cabletow.codec import pack_datagrams, split_datagrams
+from cabletow import nodes
+from cabletow.codec import pack_datagrams
 from cabletow.nodes.robot_link import RobotLinkNode
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
+from cabletow.runtime.datagram_sender import DatagramSender
 from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 
@@ -90,8 +91,7 @@ class LinkShell:
         """``driver.on_message`` of the runner (set once the runner exists)."""
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.seq = 0
-        self.send_errors = 0
-        self._last_send_error = ""
+        self.sender = DatagramSender(sock, peer, node.name, self.log)
 
     def pre_step(self, utime: int) -> None:
         items = []
@@ -109,16 +109,12 @@ class LinkShell:
             self.seq += 1
             self.deliver(self.node.rx_channel, wire.encode(m))
 
-    def send(self, channel: str, data: bytes) -> None:
-        m = wire.decode(data, msgs.link_datagrams_t)
-        for datagram in split_datagrams(m):
-            try:
-                self.sock.sendto(datagram, self.peer)
-            except OSError as exc:  # no route yet, buffer full: counted, the link goes on
-                self.send_errors += 1
-                if str(exc) != self._last_send_error:
-                    self._last_send_error = str(exc)
-                    self.log(f"{self.node.name}: sending to {self.peer[0]}:{self.peer[1]} failed: {exc}")
+    def send(self, channel: str, data: bytes) -> None:  # noqa: ARG002
+        self.sender.send(data)
+
+    @property
+    def send_errors(self) -> int:
+        return self.sender.errors
 
     def post_step(self, utime: int) -> None:  # noqa: ARG002
         for line in self.node.warnings:

@@ -23,10 +23,10 @@ import struct
 import sys
 import time
 
-from cabletow import msgs
-from cabletow.codec import pack_datagrams, split_datagrams
+from cabletow.codec import pack_datagrams
 from cabletow.nodes.unitree_link import RX, TX, UnitreeLinkNode
 from cabletow.runtime import wire
+from cabletow.runtime.datagram_sender import DatagramSender
 from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 from cabletow.unitree import protocol as P
@@ -58,9 +58,9 @@ class UnitreeShell:
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.waiting = True
         """Lockstep: wait for the tick's LowState (True while the robot is heard)."""
-        self.timeouts = self.send_errors = self.foreign = 0
+        self.timeouts = self.foreign = 0
         self.seq = 0
-        self._last_error = ""
+        self.sender = DatagramSender(sock, robot, "unitree_link", self.log)
 
     def _read(self, items: list[bytes]) -> None:
         for _ in range(MAX_READ_PER_STEP):
@@ -103,7 +103,7 @@ class UnitreeShell:
                 self._read(items)
         # a robot heard this step is waited for next tick, even if this tick's state came late
         self.waiting = bool(items) or not self.lockstep
-        self.node.shell_counts = {"state_timeouts": self.timeouts, "send_errors": self.send_errors,
+        self.node.shell_counts = {"state_timeouts": self.timeouts, "send_errors": self.sender.errors,
                                   "foreign_datagrams": self.foreign}
         if items and self.deliver is not None:
             m = pack_datagrams(items)
@@ -115,14 +115,7 @@ class UnitreeShell:
                 self.publish(RX, data)
 
     def send(self, channel: str, data: bytes) -> None:
-        for datagram in split_datagrams(wire.decode(data, msgs.link_datagrams_t)):
-            try:
-                self.sock.sendto(datagram, self.robot)
-            except OSError as exc:  # no route yet, buffer full: counted, the loop goes on
-                self.send_errors += 1
-                if str(exc) != self._last_error:
-                    self._last_error = str(exc)
-                    self.log(f"unitree_link: sending to {self.robot[0]}:{self.robot[1]} failed: {exc}")
+        self.sender.send(data)
         if self.publish is not None:
             self.publish(channel, data)
 

@@ -10,13 +10,11 @@ code gives the same figures on a loaded machine; across CPUs they agree to round
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-
 import pytest
 
 from cabletow import nodes
 from cabletow.mcaplog.reader import iter_lcm_messages
-from tests.launcher.helpers import sim, summary
+from tests.launcher.helpers import sim_runs
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
 
@@ -43,16 +41,7 @@ with each robot in its own namespace, over a bad Wi-Fi with an intruder on it.""
 def runs(tmp_path_factory) -> dict[str, dict]:
     """The three runs at once, each in its own network namespace: lockstep makes each one's
     messages the same however the machine is shared, and together they keep both cores busy."""
-    tmp = tmp_path_factory.mktemp("missions")
-    with cf.ThreadPoolExecutor(len(RUNS)) as pool:
-        outs = {name: pool.submit(sim, [*args, "--log", str(tmp / f"{name}.mcap")], timeout=1500)
-                for name, args in RUNS.items()}
-    done = {}
-    for name, future in outs.items():
-        out = future.result()
-        assert out.returncode == 0, f"{name}: {out.stderr[-3000:]}"
-        done[name] = summary(tmp / f"{name}.mcap")
-    return done
+    return sim_runs(RUNS, tmp_path_factory.mktemp("missions"))
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,6 @@ Figures: AMD EPYC (AVX2), 2 cores, 2026-12-21 (lockstep: the same on a loaded ma
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-
 import pytest
 
 from cabletow import msgs
@@ -16,7 +14,7 @@ from cabletow.codec import split_datagrams
 from cabletow.mcaplog.reader import iter_lcm_messages
 from cabletow.nodes.unitree_link import UnitreeLinkNodeParams
 from cabletow.unitree import protocol as P
-from tests.launcher.helpers import fault_events, sim, summary
+from tests.launcher.helpers import fault_events, sim_runs
 
 pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
 
@@ -30,16 +28,7 @@ RUNS = {
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, dict]:
-    tmp = tmp_path_factory.mktemp("a1_wire")
-    with cf.ThreadPoolExecutor(len(RUNS)) as pool:
-        outs = {name: pool.submit(sim, [*args, "--log", str(tmp / f"{name}.mcap")], timeout=1500)
-                for name, args in RUNS.items()}
-    done = {}
-    for name, future in outs.items():
-        out = future.result()
-        assert out.returncode == 0, f"{name}: {out.stderr[-3000:]}"
-        done[name] = summary(tmp / f"{name}.mcap")
-    return done
+    return sim_runs(RUNS, tmp_path_factory.mktemp("a1_wire"))
 
 
 def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> None:

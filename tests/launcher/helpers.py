@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import pathlib
 import subprocess
@@ -24,6 +25,21 @@ def cabletow_argv() -> list[str]:
 def sim(args: list[str], timeout: float = 120, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(cabletow_argv() + ["sim", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=REPO, **kw)
+
+
+def sim_runs(runs: dict[str, list[str]], tmp: pathlib.Path, timeout: float = 1500) -> dict[str, dict]:
+    """``cabletow sim`` once per entry of ``runs`` (name -> arguments), all at once, each logging
+    to ``tmp/<name>.mcap`` in its own network namespace; their summaries by name. Lockstep makes
+    each one's messages the same however the machine is shared."""
+    with cf.ThreadPoolExecutor(len(runs)) as pool:
+        outs = {name: pool.submit(sim, [*args, "--log", str(tmp / f"{name}.mcap")], timeout=timeout)
+                for name, args in runs.items()}
+    done = {}
+    for name, future in outs.items():
+        out = future.result()
+        assert out.returncode == 0, f"{name}: {out.stderr[-3000:]}"
+        done[name] = summary(tmp / f"{name}.mcap")
+    return done
 
 
 def sim_popen(args: list[str]) -> subprocess.Popen:
