@@ -72,6 +72,10 @@ def test_payload_tow_holds_the_measured_figures(payload_runs) -> None:
     assert s["min_separation_m"] >= 1.2                          # measured 1.303 (margin 0.1 m)
     assert s["observer.quadrotor_relative_error"] <= 0.18        # measured 0.088
     assert s["observer.quadruped_relative_error"] <= 0.75        # measured 0.50 (1.0 = an observer reading 0)
+    # against each observer's own filter run on the true force (cabletow/observers/figures.py)
+    assert s["observer.quadruped_implementation_error"] <= 0.58  # measured 0.288
+    assert s["observer.quadruped_bias_n"] <= 1.1                 # measured 0.53 N
+    assert s["observer.quadrotor_implementation_error"] <= 0.03  # measured 0.014 (the emulated PX4 is exact)
     assert s["messages.decode_errors"] == 0
     assert_nothing_lost(s)
     for ch in ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY"):  # the robots heard each other throughout
