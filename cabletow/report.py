@@ -22,6 +22,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from cabletow import summary as S  # noqa: E402
 from cabletow import verdict as V  # noqa: E402
+from cabletow.observers import figures as observer_figures  # noqa: E402
 
 DPI = 110
 
@@ -246,11 +247,17 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
     t = d.gt["t"]
     fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
     missing = []
+    # what each observer's own filter makes of the true disturbance (cabletow.observers.figures)
+    ideal = {robot: observer_figures.ideal_estimate(t, total, *S.observer_gains(d, f"{robot}_observer"))
+             for robot, total in (("quadruped", d.gt["cable.quadruped.force"] + d.gt["push_force"]),
+                                  ("quadrotor", (d.gt["cable.quadrotor.force"] + d.gt["wind_force"])
+                                   / d.quadrotor_mass_kg))}
     for k, lab in enumerate("xyz"):
         ax = axes[0, k]
         _phase_spans(ax, d, label=False)
         truth = d.gt["cable.quadruped.force"][:, k]
         ax.plot(t, truth, color="k", lw=1, label="true cable force")
+        ax.plot(t, ideal["quadruped"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
         estimate = np.zeros(0)
         if d.qp_obs:
             o = S._sorted(d.qp_obs)
@@ -264,6 +271,7 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
         _phase_spans(ax, d, label=False)
         truth = d.gt["cable.quadrotor.force"][:, k] / d.quadrotor_mass_kg
         ax.plot(t, truth, color="k", lw=1, label="true cable force / m")
+        ax.plot(t, ideal["quadrotor"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
         estimate = np.zeros(0)
         if d.qr_obs:
             o = S._sorted(d.qr_obs)
@@ -284,7 +292,9 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
     _save(fig, path)
     return ("Observer estimates vs ground truth: top, the quadruped's estimated external force "
             "(force_world = m R tau_2) vs the quadruped cable's force_on_robot; bottom, the "
-            f"quadrotor's tau_2 vs its cable's force_on_robot / {d.quadrotor_mass_kg:g} kg."
+            f"quadrotor's tau_2 vs its cable's force_on_robot / {d.quadrotor_mass_kg:g} kg. Dashed: the "
+            "same observer run on the true disturbance alone (H_eps F), what a perfect implementation "
+            "would estimate (observer.*_implementation_error)."
             + (f" Missing: {', '.join(missing)}." if missing else ""))
 
 
