@@ -220,6 +220,29 @@ def box_clearance_xy(xy: np.ndarray, center: Any, size: Any) -> np.ndarray:
     return outside + inside
 
 
+def segments_hit_box(a: np.ndarray, b: np.ndarray, center: Any, size: Any) -> np.ndarray:
+    """Whether each segment a[i]-b[i] (N, 3) passes through a box standing on the floor
+    (footprint centre x-y, full size x, y, z) [bool (N,)]: the slab test."""
+    a, b = np.asarray(a, float).reshape(-1, 3), np.asarray(b, float).reshape(-1, 3)
+    lo = np.array([center[0] - 0.5 * size[0], center[1] - 0.5 * size[1], 0.0])
+    hi = np.array([center[0] + 0.5 * size[0], center[1] + 0.5 * size[1], size[2]])
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - a) / d, (hi - a) / d
+    parallel = np.abs(d) < 1e-12
+    inside_slab = (a >= lo) & (a <= hi)
+    t_near = np.where(parallel, np.where(inside_slab, -np.inf, np.inf), np.minimum(t1, t2))
+    t_far = np.where(parallel, np.where(inside_slab, np.inf, -np.inf), np.maximum(t1, t2))
+    enter, leave = t_near.max(axis=1), t_far.min(axis=1)
+    return (enter <= leave) & (leave >= 0.0) & (enter <= 1.0)
+
+
+def _episodes(flags: np.ndarray) -> int:
+    """Number of runs of True in a boolean series."""
+    f = np.asarray(flags, dtype=bool)
+    return int(f[0]) + int(np.sum(f[1:] & ~f[:-1])) if f.size else 0
+
+
 def _find_mass(obj: Any, path: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], float]]:
     found = []
     if isinstance(obj, dict):
@@ -485,9 +508,9 @@ def collect(log_path: str | os.PathLike) -> LogData:
             for cname in _CABLES:
                 cb = cables.get(cname)
                 if cb is None:
-                    row.extend([math.nan, False, nan3])
+                    row.extend([math.nan, False, nan3, math.nan])
                 else:
-                    row.extend([cb.tension, bool(cb.taut), list(cb.force_on_robot)])
+                    row.extend([cb.tension, bool(cb.taut), list(cb.force_on_robot), cb.length - cb.rest_length])
             row.extend([list(msg.push_force), list(msg.wind_force), msg.payload_mass,
                         bool(msg.quadruped_fell), bool(msg.quadrotor_crashed)])
             gt_rows.append(tuple(row))
@@ -574,7 +597,7 @@ def _gt_arrays(rows: list[tuple]) -> dict[str, np.ndarray]:
     for b in _BODIES:
         names += [f"{b}.p", f"{b}.quat"]
     for c in _CABLES:
-        names += [f"cable.{c}.tension", f"cable.{c}.taut", f"cable.{c}.force"]
+        names += [f"cable.{c}.tension", f"cable.{c}.taut", f"cable.{c}.force", f"cable.{c}.stretch"]
     names += ["push_force", "wind_force", "payload_mass", "quadruped_fell", "quadrotor_crashed"]
     out = _arrays(rows, tuple(names))
     if out:
@@ -690,6 +713,25 @@ def _observer_errors(d: LogData, obs: dict[str, np.ndarray], key: str, truth: np
     if not good.any():
         return None, None, 0
     return _rms(_norm_rows(est[good] - tr[good])), _rms(_norm_rows(tr[good])), int(good.sum())
+
+
+def cable_figures(d: LogData, tow: np.ndarray) -> dict[str, Any]:
+    """Each cable's largest stretch beyond its length over the run, the fraction of the tow it
+    was taut, and the times a cable passed through an obstacle: the straight line between the
+    robot's and the payload's body origins (within 0.15 m of the attachments) through a box."""
+    gt, out = d.gt, {}
+    for c in _CABLES:
+        stretch = gt[f"cable.{c}.stretch"] if gt else np.zeros(0)
+        finite = stretch[np.isfinite(stretch)]
+        out[f"cable.{c}.max_stretch_m"] = float(max(0.0, finite.max())) if finite.size else None
+        out[f"cable.{c}.taut_fraction"] = float(np.mean(gt[f"cable.{c}.taut"][tow])) if gt and tow.any() else None
+    crossing = np.zeros(gt["t"].size if gt else 0, dtype=bool)
+    for ob in d.obstacles if gt else []:
+        for robot in ("quadruped", "quadrotor"):
+            crossing |= segments_hit_box(gt[f"{robot}.p"], gt["payload.p"], ob["center"], ob["size"])
+    out["cable.obstacle_crossings"] = _episodes(crossing) if gt else None
+    out["cable.obstacle_crossing_s"] = float(crossing.sum() * np.median(np.diff(gt["t"]))) if crossing.any() else (0.0 if gt else None)
+    return out
 
 
 def observer_gains(d: LogData, node: str) -> tuple[float, float, float]:
@@ -898,6 +940,7 @@ def compute(d: LogData) -> dict[str, Any]:
     s["min_obstacle_clearance_m"] = min(both) if both else None
     s["quadruped.min_obstacle_clearance_m"] = qp_clear
     s["quadrotor.min_obstacle_clearance_m"] = qr_clear
+    s.update(cable_figures(d, gmask))
 
     # --- observers
     if gt:

@@ -313,14 +313,26 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     return m.reshape(3, 3)
 
 
-def cable_tension(d: mujoco.MjData, idx: W.WorldIndex, name: str) -> float:
-    """Tension of cable ``name`` in the last step [N]: its tendon limit-constraint force in
-    ``d.efc_force`` (pull only; 0 when slack or non-finite)."""
+def cable_tension(m: mujoco.MjModel, d: mujoco.MjData, idx: W.WorldIndex, name: str) -> float:
+    """Tension of cable ``name`` in the last step [N] (pull only; 0 when slack or non-finite):
+    a rigid cable's tendon limit-constraint force in ``d.efc_force``; an elastic one's spring
+    and damper, k (l - L) + c dl/dt beyond its length L, at the state the step's forces were
+    computed at (``d.ten_length``, ``d.ten_velocity``)."""
     tid = idx.cable_tendons[name]
-    n = d.nefc
-    rows = (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id[:n] == tid)
-    tension = float(np.sum(np.maximum(d.efc_force[:n][rows], 0.0)))
+    if m.tendon_limited[tid]:
+        n = d.nefc
+        rows = (d.efc_type[:n] == mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON) & (d.efc_id[:n] == tid)
+        tension = float(np.sum(np.maximum(d.efc_force[:n][rows], 0.0)))
+    else:
+        stretch = float(d.ten_length[tid]) - float(m.tendon_lengthspring[tid, 1])
+        tension = 0.0 if stretch <= 0.0 else max(0.0, float(m.tendon_stiffness[tid]) * stretch
+                                                  + float(m.tendon_damping[tid]) * float(d.ten_velocity[tid]))
     return tension if math.isfinite(tension) else 0.0
+
+
+def rest_length(m: mujoco.MjModel, tid: int) -> float:
+    """Length L of a cable tendon [m]: where its limit or its spring's dead band ends."""
+    return float(m.tendon_range[tid, 1] if m.tendon_limited[tid] else m.tendon_lengthspring[tid, 1])
 
 
 def cable_direction(kin: mujoco.MjData, idx: W.WorldIndex, name: str
@@ -342,13 +354,13 @@ def cable_truth(m: mujoco.MjModel, d: mujoco.MjData, idx: W.WorldIndex, name: st
     last step."""
     kin = d if kin is None else kin
     a, b, length, u = cable_direction(kin, idx, name)
-    tension = cable_tension(d, idx, name)
+    tension = cable_tension(m, d, idx, name)
     taut = tension > 0.0
     if mean_tension_n is not None:
         tension = mean_tension_n
     f = tension * u
     return CableTruth(
-        length_m=length, rest_length_m=float(m.tendon_range[idx.cable_tendons[name], 1]),
+        length_m=length, rest_length_m=rest_length(m, idx.cable_tendons[name]),
         taut=taut, tension_n=tension, force_on_robot_world_n=f, force_on_payload_world_n=-f,
         robot_end_world_m=a, payload_end_world_m=b,
     )
@@ -400,6 +412,11 @@ class Plant:
         n_window = max(1, round(params.truth.cable_force_window_s / self.timestep_s))
         self._cable_steps = {name: collections.deque(maxlen=n_window)
                              for name in (W.CABLE_QUADRUPED, W.CABLE_QUADROTOR)}
+        cp = params.world.cable
+        self._cable_damping = {} if cp.model != "elastic" else {
+            self.idx.cable_tendons[W.CABLE_QUADRUPED]: cp.quadruped_damping_n_s_m,
+            self.idx.cable_tendons[W.CABLE_QUADROTOR]: cp.quadrotor_damping_n_s_m}
+        """Elastic cables: tendon id -> its damping while taut [N·s/m]."""
         self.set_rotor_thrusts(np.zeros(4))
 
     # ----------------------------------------------------------------------- time, stepping
@@ -429,6 +446,7 @@ class Plant:
             d.ctrl[idx.motor_actuators] = motor_torque(
                 self._motor_mode, self._cmd, q, dq, self.params.low_level)
             self._apply_disturbances(t)
+            self._damp_taut_cables()
             mujoco.mj_step(m, d)
             self._record_cable_forces()
             self._advance_gust()
@@ -436,10 +454,18 @@ class Plant:
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise FloatingPointError(f"physics diverged at t={d.time:.4f} s (non-finite state)")
 
+    def _damp_taut_cables(self) -> None:
+        """An elastic cable's damper acts only while it is taut (a slack line damps nothing):
+        MuJoCo's tendon damping is switched on for the step when the cable was beyond its
+        length at the last step's state (1 ms earlier)."""
+        m, d = self.model, self.data
+        for tid, c in self._cable_damping.items():
+            m.tendon_damping[tid] = c if d.ten_length[tid] > m.tendon_lengthspring[tid, 1] else 0.0
+
     def _record_cable_forces(self) -> None:
         """Append this step's cable tensions."""
         for name, steps in self._cable_steps.items():
-            steps.append(cable_tension(self.data, self.idx, name))
+            steps.append(cable_tension(self.model, self.data, self.idx, name))
 
     def _cable_mean(self, name: str) -> float | None:
         """Mean tension of cable ``name`` over the window [N] (None before the first step)."""

@@ -56,12 +56,27 @@ class PayloadSpec:
 class CableLength:
     length: float = field(metadata={"bounds": (0.3, 10.0)})
     """Cable length L (taut at L) [m]."""
+    stiffness: float = field(default=2400.0, metadata={"bounds": (50.0, 1e6)})
+    """With ``cable.model=elastic``: stiffness beyond L [N/m]. Default: a 1 mm nylon
+    monofilament (E ≈ 3 GPa, A = 0.79 mm², EA ≈ 2.4 kN) 1 m long, EA / L; it stretches 6 mm
+    under 15 N."""
+    damping: float = field(default=10.0, metadata={"bounds": (0.0, 1e4)})
+    """With ``cable.model=elastic``: damping while taut [N·s/m] (about 0.1 of critical for the
+    1.5 kg payload on the default quadruped cable)."""
 
 
 @dataclass(frozen=True)
 class CableSpec:
     quadruped: CableLength = field(default_factory=lambda: CableLength(1.0))
-    quadrotor: CableLength = field(default_factory=lambda: CableLength(1.5))
+    quadrotor: CableLength = field(default_factory=lambda: CableLength(1.5, stiffness=1600.0))
+    """The quadrotor's: the same line 1.5 m long (EA / L = 1.6 kN/m)."""
+    model: str = "rigid"
+    """"rigid" (each cable a stiff length limit) or "elastic" (a tension-only spring-damper with
+    a dead band up to its length)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in W.CABLE_MODELS:
+            raise ValueError(f"cable.model must be one of {', '.join(W.CABLE_MODELS)}, got {self.model!r}")
 
 
 @dataclass(frozen=True)
@@ -310,7 +325,11 @@ def world_params(s: Scenario) -> W.WorldParams:
         friction_patches=s.world.friction_patches,
         payload=W.PayloadParams(mass_kg=s.payload.mass, friction=s.payload.friction),
         cable=W.CableParams(quadruped_length_m=s.cable.quadruped.length,
-                            quadrotor_length_m=s.cable.quadrotor.length),
+                            quadrotor_length_m=s.cable.quadrotor.length, model=s.cable.model,
+                            quadruped_stiffness_n_m=s.cable.quadruped.stiffness,
+                            quadruped_damping_n_s_m=s.cable.quadruped.damping,
+                            quadrotor_stiffness_n_m=s.cable.quadrotor.stiffness,
+                            quadrotor_damping_n_s_m=s.cable.quadrotor.damping),
     )
 
 

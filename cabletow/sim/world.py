@@ -46,6 +46,7 @@ CABLE_QUADRUPED = "cable_quadruped"
 CABLE_QUADROTOR = "cable_quadrotor"
 SITE_QUADRUPED_TOW = "quadruped_tow"
 SITE_QUADROTOR_TOW = "quadrotor_tow"
+CABLE_MODELS = ("rigid", "elastic")
 SITE_PAYLOAD_QUADRUPED = "payload_quadruped_attach"
 SITE_PAYLOAD_QUADROTOR = "payload_quadrotor_attach"
 SITE_IMU = "imu"
@@ -125,6 +126,17 @@ class CableParams:
     """Length L of the quadruped's cable (taut at L) [m]."""
     quadrotor_length_m: float = 1.5
     """Length L^q of the quadrotor's cable [m]."""
+    model: str = "rigid"
+    """"rigid": each cable a tendon length limit (a stiff constraint, ``solref_*``); "elastic":
+    a tension-only spring with a dead band up to L, damped only while taut."""
+    quadruped_stiffness_n_m: float = 2400.0
+    """Elastic: the quadruped cable's stiffness beyond L [N/m] (EA / L)."""
+    quadruped_damping_n_s_m: float = 10.0
+    """Elastic: the quadruped cable's damping while taut [N·s/m]."""
+    quadrotor_stiffness_n_m: float = 1600.0
+    """Elastic: the quadrotor cable's stiffness beyond L^q [N/m]."""
+    quadrotor_damping_n_s_m: float = 10.0
+    """Elastic: the quadrotor cable's damping while taut [N·s/m]."""
     solref_timeconst_s: float = 0.01
     """Limit-constraint time constant (cable elasticity; >= 2 timesteps) [s]."""
     solref_dampratio: float = 1.0
@@ -354,13 +366,21 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
 
     # --- cables
     cp = params.cable
-    for name, a, b, L in (
-        (CABLE_QUADRUPED, SITE_QUADRUPED_TOW, SITE_PAYLOAD_QUADRUPED, cp.quadruped_length_m),
-        (CABLE_QUADROTOR, SITE_QUADROTOR_TOW, SITE_PAYLOAD_QUADROTOR, cp.quadrotor_length_m),
+    if cp.model not in CABLE_MODELS:
+        raise ValueError(f"cable model must be one of {', '.join(CABLE_MODELS)}, got {cp.model!r}")
+    for name, a, b, L, k in (
+        (CABLE_QUADRUPED, SITE_QUADRUPED_TOW, SITE_PAYLOAD_QUADRUPED, cp.quadruped_length_m, cp.quadruped_stiffness_n_m),
+        (CABLE_QUADROTOR, SITE_QUADROTOR_TOW, SITE_PAYLOAD_QUADROTOR, cp.quadrotor_length_m, cp.quadrotor_stiffness_n_m),
     ):
-        t = spec.add_tendon(name=name, limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                            range=[0.0, L], width=0.004, rgba=[0.1, 0.1, 0.1, 1])
-        t.solref_limit = [cp.solref_timeconst_s, cp.solref_dampratio]
+        if cp.model == "rigid":
+            t = spec.add_tendon(name=name, limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                                range=[0.0, L], width=0.004, rgba=[0.1, 0.1, 0.1, 1])
+            t.solref_limit = [cp.solref_timeconst_s, cp.solref_dampratio]
+        else:  # a spring with a dead band [0, L]: no force while slack (MuJoCo's two springlengths)
+            t = spec.add_tendon(name=name, limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                                width=0.004, rgba=[0.1, 0.1, 0.1, 1])
+            t.springlength = [0.0, L]
+            t.stiffness = [k, 0.0, 0.0]  # linear term only
         t.wrap_site(a)
         t.wrap_site(b)
     return spec

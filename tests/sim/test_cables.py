@@ -34,9 +34,9 @@ def test_taut_cable_pulls_robot_and_payload_towards_each_other():
     assert dut.ground_truth().payload.v_world[0] > 0.0  # and the payload forwards
 
 
-def _hanging_world(payload_mass_kg: float):
+def _hanging_world(payload_mass_kg: float, model: str = "rigid"):
     wp = W.WorldParams(payload=W.PayloadParams(mass_kg=payload_mass_kg),
-                       cable=W.CableParams(quadruped_length_m=20.0))
+                       cable=W.CableParams(quadruped_length_m=20.0, model=model))
     spec = W.build_spec(wp)
     zq = 2.5
     spec.body(W.QUADROTOR_BODY).pos = [-2.0, 0.0, zq]
@@ -66,6 +66,29 @@ def test_hanging_payload_tension_equals_weight():
         assert not P.cable_truth(m, d, idx, W.CABLE_QUADRUPED).taut
 
 
+def test_an_elastic_cable_stretches_by_weight_over_stiffness_and_pushes_nothing_when_slack():
+    k = W.CableParams().quadrotor_stiffness_n_m
+    for mass in (1.5, 3.0):
+        m, idx, d = _hanging_world(mass, model="elastic")
+        tid = idx.cable_tendons[W.CABLE_QUADROTOR]
+        m.tendon_damping[tid] = W.CableParams().quadrotor_damping_n_s_m  # taut throughout
+        d.qpos[:] = W.initial_qpos(m, idx)
+        for _ in range(3000):
+            err = W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]
+            d.ctrl[idx.motor_actuators] = 60.0 * err - 2.0 * d.qvel[idx.joint_dof]
+            mujoco.mj_step(m, d)
+        c = P.cable_truth(m, d, idx, W.CABLE_QUADROTOR)
+        weight = mass * GRAVITY_M_S2
+        assert c.taut and abs(c.tension_n - weight) < 0.02 * weight, (c.tension_n, weight)
+        stretch = float(d.ten_length[tid]) - c.rest_length_m
+        assert abs(stretch - weight / k) < 0.03 * weight / k, (stretch, weight / k)   # 9 mm for 1.5 kg
+    slack = P.Plant(P.PlantParams(world=W.WorldParams(cable=W.CableParams(model="elastic"))), seed=0)
+    slack.step(200)
+    for c in (slack.ground_truth().cable_quadruped, slack.ground_truth().cable_quadrotor):
+        assert c.length_m < c.rest_length_m and not c.taut and c.tension_n == 0.0
+    assert np.all(slack.model.tendon_damping == 0.0)  # slack: no damper either
+
+
 def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
     """Ground truth reports the tension averaged over TruthParams.cable_force_window_s of
     physics steps (a single step's constraint force rings on a sliding payload)."""
@@ -76,7 +99,7 @@ def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
     per_step = []
     for _ in range(12):
         dut.step(1)
-        per_step.append(P.cable_tension(dut.data, dut.idx, W.CABLE_QUADRUPED))
+        per_step.append(P.cable_tension(dut.model, dut.data, dut.idx, W.CABLE_QUADRUPED))
     c = dut.ground_truth().cable_quadruped
     assert np.ptp(per_step[-5:]) > 0.1   # the tension moves over the window...
     np.testing.assert_allclose(c.tension_n, np.mean(per_step[-5:]), rtol=1e-12)   # ...its mean
