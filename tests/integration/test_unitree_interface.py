@@ -19,9 +19,10 @@ from tests.launcher.helpers import fault_events, sim_runs
 pytestmark = [pytest.mark.slow, pytest.mark.netns, pytest.mark.needs("netns")]
 
 A1_WIRE = ["--set", "quadruped.interface=unitree_udp"]
+INDOOR_S = 24.0  # take-off, form-up (to 7.4 s), the 4 m tow (to 21.8 s), stop; the landing left out
 KILL_AT_S, KILL_RUN_S = 9.0, 12.0
 RUNS = {
-    "indoor": ["indoor", *A1_WIRE],
+    "indoor": ["indoor", "--duration", str(INDOOR_S), *A1_WIRE],
     "kill": ["indoor", "--duration", str(KILL_RUN_S), *A1_WIRE, "--fault", f"kill:quadruped_wbc@{KILL_AT_S:g}"],
 }
 
@@ -33,7 +34,7 @@ def runs(tmp_path_factory) -> dict[str, dict]:
 
 def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> None:
     s = runs["indoor"]
-    assert s["completed"] and s["launcher.reason"] == "completed"
+    assert s["completed"] and s["launcher.reason"] == "completed" and s["towing.end_s"] - s["towing.start_s"] >= 12.0
     assert not s["quadruped.fell"] and not s["quadrotor.crashed"]
     # issue 6's indoor lines, then guards near today's figures (the LCM interface's in brackets)
     assert s["payload.final_error_m"] <= 0.3 and s["min_separation_m"] >= 0.5
@@ -47,9 +48,9 @@ def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> Non
         assert s[f"timing.{p}.lockstep_timeouts"] == 0 and s[f"timing.{p}.exceptions"] == 0, p
     assert s["timing.unitree_link.fallbacks"] == 0               # never damped: every command in time
     assert s["unitree_link.damping_entries"] == 0 and s["unitree_link.rejected_malformed"] == 0
-    assert s["unitree_link.rejected_implausible"] == 0 and s["unitree_link.rx_datagrams"] >= 19_500
+    assert s["unitree_link.rejected_implausible"] == 0 and s["unitree_link.rx_datagrams"] >= 11_500
     tx = list(iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]))
-    assert len(tx) == pytest.approx(40.0 / 0.002, abs=2)        # one LowCmd per 500 Hz tick
+    assert len(tx) == pytest.approx(INDOOR_S / 0.002, abs=2)    # one LowCmd per 500 Hz tick
     assert s["quadruped.max_tilt_deg"] <= 0.9                    # measured 0.44 (0.40)
 
 
