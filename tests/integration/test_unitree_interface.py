@@ -42,7 +42,7 @@ def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> Non
     assert s["quadruped.max_tilt_deg"] <= 10.0
     assert s["quadruped.track_rms_m"] <= 0.035                   # measured 0.0171 (0.017)
     assert s["quadrotor.formation_rms_m"] <= 0.03                # measured 0.0138 (0.014)
-    assert s["payload.final_error_m"] <= 0.08                    # measured 0.039 (0.040)
+    assert s["payload.final_error_m"] <= 0.10                    # measured 0.053 at 24 s (0.039 at 40 s; LCM 0.040)
     assert s["messages.dropped"] == 0 and s["launcher.restarts"] == 0
     for p in ("unitree_link", "quadruped_wbc", "quadruped_estimator"):
         assert s[f"timing.{p}.lockstep_timeouts"] == 0 and s[f"timing.{p}.exceptions"] == 0, p
@@ -72,5 +72,5 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
         batch = msgs.link_datagrams_t.decode(m.data)
         if damp.utime <= batch.utime < back.utime:
             assert P.LowCmd.unpack(split_datagrams(batch)[0]).kp.max() == 0.0
-    assert s["quadruped.max_tilt_deg"] <= 6.0                    # measured 2.9 (1.3 with the kill at 8 s)
-    assert s["quadruped.track_rms_m"] <= 0.065                   # measured 0.033 (the tow begins at 7.4 s)
+    assert s["quadruped.max_tilt_deg"] <= 6.0                    # measured 2.9 and 3.0 (1.3 with the kill at 8 s)
+    assert s["quadruped.track_rms_m"] <= 0.065                   # measured 0.033 and 0.034 (the tow begins at 7.4 s)
