@@ -50,14 +50,19 @@ def _hanging_world(payload_mass_kg: float, model: str = "rigid"):
     return m, W.index(m), mujoco.MjData(m)
 
 
+def _settle(m, idx, d, steps: int) -> None:
+    """From the initial pose, ``steps`` physics steps with the A1 holding its stand by a joint PD."""
+    d.qpos[:] = W.initial_qpos(m, idx)
+    for _ in range(steps):
+        err = W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]
+        d.ctrl[idx.motor_actuators] = 60.0 * err - 2.0 * d.qvel[idx.joint_dof]
+        mujoco.mj_step(m, d)
+
+
 def test_hanging_payload_tension_equals_weight():
     for mass in (1.5, 3.0):
         m, idx, d = _hanging_world(mass)
-        d.qpos[:] = W.initial_qpos(m, idx)
-        for _ in range(2000):
-            err = W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]
-            d.ctrl[idx.motor_actuators] = 60.0 * err - 2.0 * d.qvel[idx.joint_dof]
-            mujoco.mj_step(m, d)
+        _settle(m, idx, d, 2000)
         c = P.cable_truth(m, d, idx, W.CABLE_QUADROTOR)
         weight = mass * GRAVITY_M_S2
         assert c.taut
@@ -72,11 +77,7 @@ def test_an_elastic_cable_stretches_by_weight_over_stiffness_and_pushes_nothing_
         m, idx, d = _hanging_world(mass, model="elastic")
         tid = idx.cable_tendons[W.CABLE_QUADROTOR]
         m.tendon_damping[tid] = W.CableParams().quadrotor_damping_n_s_m  # taut throughout
-        d.qpos[:] = W.initial_qpos(m, idx)
-        for _ in range(3000):
-            err = W.a1.STAND_JOINT_POSITIONS_RAD - d.qpos[idx.joint_qpos]
-            d.ctrl[idx.motor_actuators] = 60.0 * err - 2.0 * d.qvel[idx.joint_dof]
-            mujoco.mj_step(m, d)
+        _settle(m, idx, d, 3000)
         c = P.cable_truth(m, d, idx, W.CABLE_QUADROTOR)
         weight = mass * GRAVITY_M_S2
         assert c.taut and abs(c.tension_n - weight) < 0.02 * weight, (c.tension_n, weight)
