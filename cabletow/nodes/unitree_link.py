@@ -20,10 +20,7 @@
 from __future__ import annotations
 
 import collections
-import dataclasses
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from cabletow import codec, msgs
 from cabletow.codec import pack_datagrams, split_datagrams
@@ -111,8 +108,7 @@ class UnitreeLinkNode(Node):
                 msg = codec.low_state_to_msg(state)
                 # foot forces are judged after calibration, not here: with a wrong scale every
                 # state would be refused and the scale could not be read off LOW_STATE
-                checked = codec.low_state_to_msg(dataclasses.replace(state, foot_force=np.zeros(4)))
-                if plausibility.violation(checked) is not None:
+                if plausibility.violation(msg, ignore=("foot_force",)) is not None:
                     self.counts["rejected_implausible"] += 1
                     continue
                 newest, newest_msg, self.state_tick = state, msg, sdk.tick_us

@@ -56,8 +56,9 @@ def _flat(value: Any):
         yield value
 
 
-def violation(msg: object) -> str | None:
-    """The first implausible field of ``msg`` as text, or None."""
+def violation(msg: object, ignore: tuple[str, ...] = ()) -> str | None:
+    """The first implausible field of ``msg`` as text, or None; fields in ``ignore`` are not
+    judged (a value whose scale is not known yet)."""
     name = type(msg).__name__
     for field in UNIT_QUATERNIONS.get(name, ()):
         q = list(_flat(getattr(msg, field)))
@@ -65,6 +66,8 @@ def violation(msg: object) -> str | None:
         if abs(norm - 1.0) > QUAT_NORM_TOL:
             return f"{field} has norm {norm:.6g}, not a rotation"
     for field, (lo, hi) in BOUNDS.get(name, {}).items():
+        if field in ignore:
+            continue
         for x in _flat(getattr(msg, field)):
             if not lo <= x <= hi:
                 return f"field {field} = {x:.6g} outside [{lo:g}, {hi:g}]"

@@ -30,9 +30,9 @@ from cabletow.runtime import wire
 from cabletow.runtime.node import to_utime
 from cabletow.sim import scenarios as S
 from cabletow.sim.a1_emulator import A1Emulator
-from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 from cabletow.sim.plant import GroundTruth, Plant, Push
 from cabletow.sim.px4_emulator import Px4Emulator
+from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 
 
 @dataclass(frozen=True)
@@ -87,8 +87,6 @@ class SimPlantService:
         self.plant = Plant(S.plant_params(scenario), seed=scenario.seed)
         self.px4 = Px4Emulator(bind=px4_bind, remote=px4_remote)
         self.a1 = A1Emulator(a1_bind, a1_remote) if scenario.quadruped.interface == "unitree_udp" else None
-        self.a1_cmd_time_s = 0.0
-        """When the A1 emulator's newest command arrived [s] (the motors' own time-out counts from it)."""
         self.substeps = max(1, int(round(params.tick_s / self.plant.timestep_s)))
         self.stop_event = threading.Event()
         self.seq: dict[str, int] = collections.defaultdict(int)
@@ -253,11 +251,7 @@ class SimPlantService:
             while self._handle(0) > 0:
                 pass
             self._poll_a1(t)
-        if self.a1 is not None:
-            cmd = self.a1.low_command(self.a1_cmd_time_s)
-            if cmd is not None:
-                plant.apply_low_command(cmd, self.a1_cmd_time_s)
-        elif self.last_cmd is not None:
+        if self.a1 is None and self.last_cmd is not None:
             plant.apply_low_command(codec.low_cmd_from_msg(self.last_cmd), t)
         for k in range(self.substeps):
             ts = plant.time
@@ -282,8 +276,10 @@ class SimPlantService:
             self.lc.publish("LOW_STATE", self._tick_low_state)
 
     def _poll_a1(self, t: float) -> None:
+        """Hand the motors a command the A1 emulator received, as received at ``t`` (their own
+        time-out counts from it)."""
         if self.a1 is not None and self.a1.poll():
-            self.a1_cmd_time_s = t
+            self.plant.apply_low_command(self.a1.low_command(t), t)
             if self.a1.answered_tick == to_utime(t) & 0xFFFFFFFF and "LOW_CMD" not in self.never_wait:
                 self.dead.discard("LOW_CMD")  # unitree_link answers the ticks again: wait for it again
 

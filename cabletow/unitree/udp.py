@@ -18,6 +18,7 @@ and dropped.
 from __future__ import annotations
 
 import os
+import select
 import socket
 import struct
 import sys
@@ -92,14 +93,7 @@ class UnitreeShell:
                     self.log(f"unitree_link: no LowState for t={utime / 1e6:.3f}s within {self.wait_timeout_s:g} s; "
                              "not waiting until it is back")
                     break
-                self.sock.settimeout(remaining)
-                try:
-                    data, sender = self.sock.recvfrom(P.LOW_STATE_SIZE + 1)
-                    self._keep(items, data, sender)
-                except (socket.timeout, OSError):
-                    pass
-                finally:
-                    self.sock.setblocking(False)
+                select.select([self.sock], [], [], remaining)
                 self._read(items)
         # a robot heard this step is waited for next tick, even if this tick's state came late
         self.waiting = bool(items) or not self.lockstep
