@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import lcm
 
 from cabletow import msgs, nodes
 from cabletow.launcher import record, stack
@@ -51,6 +50,7 @@ from cabletow.launcher.wifi import READY_LINE as WIFI_READY
 from cabletow.mcaplog.recorder import recorder_url
 from cabletow.runtime import faults as F
 from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 RECORDER_READY_TIMEOUT_S = 30.0
@@ -61,6 +61,8 @@ PLANT_START_TIMEOUT_S = 60.0
 RECORDER_STOP_TIMEOUT_S = 30.0
 CONTROL_STOP_TIMEOUT_S = 10.0
 CPU_SAMPLE_PERIOD_S = 1.0
+CLOCK_PERIOD_US = 10_000
+"""The SIM_CLOCK ticks the launcher hears (its lane, :meth:`cabletow.runtime.bus.Bus.subscribe_clock`) [us]."""
 """How often each child's CPU time is read from /proc [s]."""
 
 
@@ -124,7 +126,7 @@ class Launcher:
         self.run_dir = Path(f"{cfg.log_path}.d")
         self.progress = _Progress(cfg.duration_s)
         self.sup = Supervisor(self.run_dir, self.say, sim_time=lambda: self.sim_utime / 1e6 if self.sim_utime >= 0 else None)
-        self.lc = lcm.LCM(recorder_url(cfg.lcm_url))  # big receive buffer: it hears the whole bus
+        self.lc = Bus(recorder_url(cfg.lcm_url))  # big receive buffers: the clock's lane is busy
         self.faults = FaultSchedule(cfg.parsed_faults(), self.sup, self._publish_fault, self.say)
         self.sim_utime = -1
         self.clock_wall: list[tuple[float, int]] = []
@@ -136,7 +138,8 @@ class Launcher:
         self.t_start = time.monotonic()
         self.t_plant = None
         self.cpu_at_first_tick: dict[str, float] = {}
-        self.lc.subscribe("SIM_CLOCK", self._on_clock).set_queue_capacity(5000)
+        # progress, faults and the real-time factor need no finer time than 10 ms
+        self.lc.subscribe_clock(self._on_clock, CLOCK_PERIOD_US).set_queue_capacity(5000)
         self.lc.subscribe("STATUS_.*", self._on_status).set_queue_capacity(1000)
 
     # -- small helpers -------------------------------------------------------------------

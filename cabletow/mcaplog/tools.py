@@ -677,9 +677,9 @@ def play(
     if speed < 0:
         raise ValueError(f"speed must be >= 0, got {speed}")
     if lc is None:
-        import lcm
+        from cabletow.runtime.bus import Bus
 
-        lc = lcm.LCM(lc_url)
+        lc = Bus(lc_url)
     publish = lc.publish  # type: ignore[attr-defined]
     rep = PlayReport()
     t_wall0 = clock()

@@ -24,13 +24,13 @@ import sys
 import time
 from pathlib import Path
 
-import lcm
 
 from cabletow import nodes
 from cabletow.codec import pack_datagrams
 from cabletow.nodes.robot_link import RobotLinkNode
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
 from cabletow.runtime.datagram_sender import DatagramSender
 from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
@@ -155,7 +155,7 @@ def main(name: str, argv: list[str] | None = None) -> int:
     sock.bind(bind)
     sock.setblocking(False)
     shell = LinkShell(node, sock, peer)
-    local = lcm.LCM(args.local_lcm_url) if args.local_lcm_url else None
+    local = Bus(args.local_lcm_url) if args.local_lcm_url else None
     runner = LcmRunner(node, args.lcm_url, clock=args.clock, lockstep=not args.no_lockstep,
                        pre_step=shell.pre_step, post_step=shell.post_step)
     bus = local.publish if local is not None else runner.lc.publish

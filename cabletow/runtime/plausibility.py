@@ -48,12 +48,13 @@ UNIT_QUATERNIONS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _flat(value: Any):
-    if isinstance(value, (list, tuple)):
-        for v in value:
-            yield from _flat(v)
-    else:
-        yield value
+def _flat(value: Any) -> list:
+    """The elements of a (nested) array field as one list; a scalar as a list of one."""
+    if not isinstance(value, (list, tuple)):
+        return [value]
+    if value and isinstance(value[0], (list, tuple)):
+        return [x for v in value for x in _flat(v)]
+    return value  # type: ignore[return-value]
 
 
 def violation(msg: object, ignore: tuple[str, ...] = ()) -> str | None:
@@ -61,14 +62,17 @@ def violation(msg: object, ignore: tuple[str, ...] = ()) -> str | None:
     judged (a value whose scale is not known yet)."""
     name = type(msg).__name__
     for field in UNIT_QUATERNIONS.get(name, ()):
-        q = list(_flat(getattr(msg, field)))
+        q = _flat(getattr(msg, field))
         norm = math.sqrt(sum(x * x for x in q))
         if abs(norm - 1.0) > QUAT_NORM_TOL:
             return f"{field} has norm {norm:.6g}, not a rotation"
     for field, (lo, hi) in BOUNDS.get(name, {}).items():
         if field in ignore:
             continue
-        for x in _flat(getattr(msg, field)):
+        values = _flat(getattr(msg, field))
+        if values and lo <= min(values) and max(values) <= hi:
+            continue
+        for x in values:  # (min and max skip a NaN; this finds it, or the value out of bounds)
             if not lo <= x <= hi:
                 return f"field {field} = {x:.6g} outside [{lo:g}, {hi:g}]"
     return None

@@ -22,9 +22,11 @@ import lcm
 
 from cabletow import channels, msgs
 from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.faults import TransportFaults
 from cabletow.runtime.node import Node, to_utime
+from cabletow.runtime.profiling import profiled
 from cabletow.runtime.sdnotify import SdNotify
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -83,11 +85,11 @@ class LcmRunner:
                  lockstep_timeout_s: float | None = None,
                  pre_step: Callable[[int], None] | None = None,
                  post_step: Callable[[int], None] | None = None,
-                 lc: lcm.LCM | None = None, log: Callable[[str], None] | None = None,
+                 lc: lcm.LCM | Bus | None = None, log: Callable[[str], None] | None = None,
                  routes: dict[str, Callable[[str, bytes], None]] | None = None,
                  shell_inputs: tuple[str, ...] = ()):
         self.node = node
-        self.lc = lc or lcm.LCM(url or lcm_url())
+        self.lc = lc or Bus(url or lcm_url())
         self.clock = clock
         self.lockstep = lockstep and clock == "sim"
         self.status_period_us = to_utime(status_period_s)
@@ -127,7 +129,10 @@ class LcmRunner:
             sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
         if self.clock == "sim":
-            self.lc.subscribe("SIM_CLOCK", self._on_clock).set_queue_capacity(QUEUE_CAPACITY)
+            subscribe_clock = getattr(self.lc, "subscribe_clock", None)  # (an lcm.LCM has no lanes)
+            sub = subscribe_clock(self._on_clock, to_utime(node.period_s)) if subscribe_clock else \
+                self.lc.subscribe("SIM_CLOCK", self._on_clock)
+            sub.set_queue_capacity(QUEUE_CAPACITY)
         self.lc.subscribe("PARAM_REQUEST", self._on_param).set_queue_capacity(100)
 
     # -- handlers --------------------------------------------------------------------------------
@@ -140,25 +145,27 @@ class LcmRunner:
                 self._lost_at[channel] = tick
             for deliver_at, payload in out:
                 if deliver_at <= t + 1e-7:
-                    self._deliver(channel, payload)
+                    self._deliver(channel, payload, tick)
                 else:
-                    heapq.heappush(self._delayed, (deliver_at, len(self._delayed), channel, payload))
+                    heapq.heappush(self._delayed, (deliver_at, len(self._delayed), channel, payload, tick))
             return
         self._deliver(channel, data)
 
-    def _deliver(self, channel: str, data: bytes) -> None:
+    def _deliver(self, channel: str, data: bytes, tick: int | None = None) -> None:
+        """Hand one payload to the node; ``tick``: its producer tick, when known before a fault
+        garbled it."""
         cpu0 = time.process_time()
         accepted = self.driver.on_message(channel, data) is not None
         self.driver.cpu_s["receive"] += time.process_time() - cpu0
         if accepted:
             self.dead.discard(channel)
         else:
-            self._lost_at[channel] = self._arrival_tick()
+            self._lost_at[channel] = self._message_tick(channel, data) if tick is None else tick
 
     def _release_delayed(self, utime: int) -> None:
         while self._delayed and self._delayed[0][0] <= utime / 1e6 + 1e-7:  # 0.1 us: float sums of stamps
-            _, _, channel, payload = heapq.heappop(self._delayed)
-            self._deliver(channel, payload)
+            _, _, channel, payload, tick = heapq.heappop(self._delayed)
+            self._deliver(channel, payload, tick)
 
     def _on_clock(self, channel: str, data: bytes) -> None:
         try:
@@ -237,10 +244,11 @@ class LcmRunner:
         self._publish_status(0, starting=True)
         self.notify.ready(f"{self.node.name} running")
         try:
-            if self.clock == "sim":
-                self._run_sim()
-            else:
-                self._run_host()
+            with profiled(self.node.name):
+                if self.clock == "sim":
+                    self._run_sim()
+                else:
+                    self._run_host()
         finally:
             self.notify.stopping()
 
@@ -300,17 +308,17 @@ class LcmRunner:
             self._release_delayed(utime)
 
     def _arrival_tick(self) -> int:
-        """The tick a message arriving now belongs to: the newest clock tick heard. In lockstep
-        everything a runner waits for at tick U is sent after the clock U (the plant sends the
-        clock before LOW_STATE, the nodes answer the clock). So a loss at L means the message
-        of a producer tick <= L is not coming: every step waiting for that producer tick steps
-        without it."""
+        """The tick a message arriving now belongs to, at the least: the newest clock tick heard.
+        In lockstep everything a runner waits for at tick U is sent after the clock U (the plant
+        sends the clock before LOW_STATE, the nodes answer the clock), though on another lane
+        it may be read before the clock. So a loss at L means the message of a producer tick
+        <= L is not coming: every step waiting for that producer tick steps without it."""
         return max(self._now_utime, self._newest_tick)
 
     def _message_tick(self, channel: str, data: bytes) -> int:
-        """The producer tick of a message for the fault injector: its own stamp (so a delay
-        counts from when it was sent, whatever tick this runner has heard by now), or the
-        arrival tick when the stamp is unreadable or implausible (garbled)."""
+        """The producer tick of a message, for a loss or a fault: its own stamp (so a delay
+        counts from when it was sent, and a message read before its tick's clock belongs to
+        that tick), or the arrival tick when the stamp is unreadable or implausible (garbled)."""
         arrival = self._arrival_tick()
         stamp = wire.stamp_of(data, channels.type_of(channel))
         if stamp is None or abs(stamp - arrival) > CLOCK_RESTART_US:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import enum
 import functools
 import io
+import itertools
 import math
 import pathlib
 import struct
@@ -175,6 +176,62 @@ def _check_array(value: object, tname: str, dims: list, name: str, finite: bool 
         _check_scalar(item, tname, name, finite)
 
 
+def _flatten(value: object, depth: int) -> list:
+    """The elements of a ``depth``-dimensional array field, as one list."""
+    items = list(value)  # type: ignore[call-overload]
+    for _ in range(depth - 1):
+        items = list(itertools.chain.from_iterable(items))
+    return items
+
+
+@functools.cache
+def _check_plan(cls: type) -> tuple[tuple[str, ...], tuple[tuple[str, bool, int], ...]]:
+    """What :func:`_fast_check` reads of ``cls``: its array-size fields, and each float or struct
+    field as (name, is_struct, number of dimensions)."""
+    sizes: list[str] = []
+    fields: list[tuple[str, bool, int]] = []
+    for name, tname, dims in zip(cls.__slots__, cls.__typenames__, cls.__dimensions__):
+        sizes += [d for d in dims or () if isinstance(d, str)]
+        if tname in ("double", "float") or tname.startswith("cabletow.msgs."):
+            fields.append((name, tname.startswith("cabletow.msgs."), len(dims or ())))
+    return tuple(sizes), tuple(fields)
+
+
+def _collect_floats(msg: object, cls: type, out: list) -> bool:
+    """Append every float of ``msg`` (recursively) to ``out``; False when an array-size field
+    is out of range."""
+    sizes, fields = _check_plan(cls)
+    for dim in sizes:
+        if not 0 <= getattr(msg, dim) <= MAX_ARRAY_LEN:
+            return False
+    for name, is_struct, depth in fields:
+        value = getattr(msg, name)
+        if not is_struct:
+            if depth == 0:
+                out.append(value)
+            elif depth == 1:
+                out.extend(value)
+            else:
+                out.extend(_flatten(value, depth))
+            continue
+        for item in ([value] if depth == 0 else _flatten(value, depth)):
+            if not _collect_floats(item, type(item), out):
+                return False
+    return True
+
+
+def _fast_check(msg: object, cls: type, finite: bool = True) -> bool:
+    """True when :func:`_walk_check` would pass ``msg``, decided with C loops over all its floats
+    at once (a sum is finite only when every term is: no term is large enough to overflow it).
+    False says only that the walk must run to find the reason."""
+    floats: list = []
+    if not _collect_floats(msg, cls, floats):
+        return False
+    if not finite or not floats:
+        return True
+    return math.isfinite(sum(floats)) and max(map(abs, floats)) <= MAX_ABS_VALUE
+
+
 class _ExactReader(io.BytesIO):
     """``BytesIO`` whose ``read(n)`` returns exactly ``n`` bytes or raises.
 
@@ -192,6 +249,19 @@ class _ExactReader(io.BytesIO):
         if len(out) != n:
             raise DecodeError(Reject.TRUNCATED, f"wanted {n} bytes, {len(out)} left")
         return out
+
+
+@functools.cache
+def _needs_exact_reader(cls: type) -> bool:
+    """True when ``cls`` (recursively) has a string or a variable-size array: the fields whose
+    generated decoders trust ``buf.read``. The others read through ``struct.unpack``, which
+    raises on a short read by itself."""
+    for tname, dims in zip(cls.__typenames__, cls.__dimensions__):
+        if tname == "string" or any(isinstance(d, str) for d in dims or ()):
+            return True
+        if tname.startswith("cabletow.msgs.") and _needs_exact_reader(getattr(msgs, tname.rsplit(".", 1)[1])):
+            return True
+    return False
 
 
 def decode(data: bytes, expected: type | None = None, check_finite: bool = True) -> object:
@@ -212,7 +282,7 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
         cls = expected
         if fp != cls._get_packed_fingerprint():
             raise DecodeError(Reject.FINGERPRINT, f"not a {cls.__name__} ({fp.hex()})")
-    buf = _ExactReader(data)
+    buf = _ExactReader(data) if _needs_exact_reader(cls) else io.BytesIO(data)
     buf.seek(8)
     try:
         msg = cls._decode_one(buf)
@@ -227,7 +297,8 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
     if sealed(cls) and not checksum_ok(data):
         raise DecodeError(Reject.CHECKSUM, f"{cls.__name__}: crc does not match its bytes")
     # check_finite=False skips only the finiteness test: sizes are still checked in full
-    _walk_check(msg, cls, check_finite)
+    if not _fast_check(msg, cls, check_finite):
+        _walk_check(msg, cls, check_finite)
     if check_finite:
         bad = plausibility.violation(msg)
         if bad is not None:

@@ -27,7 +27,9 @@ import numpy as np
 
 from cabletow import codec, msgs
 from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
 from cabletow.runtime.node import to_utime
+from cabletow.runtime.profiling import profiled
 from cabletow.sim import scenarios as S
 from cabletow.sim.a1_emulator import A1Emulator
 from cabletow.sim.plant import GroundTruth, Plant, Push
@@ -65,7 +67,7 @@ class ServiceParams:
 
 
 class SimPlantService:
-    def __init__(self, scenario: S.Scenario, lc: lcm.LCM, lockstep: bool = True,
+    def __init__(self, scenario: S.Scenario, lc: lcm.LCM | Bus, lockstep: bool = True,
                  params: ServiceParams = ServiceParams(), duration_s: float | None = None,
                  px4_bind: tuple[str, int] = ("127.0.0.1", 14580),
                  px4_remote: tuple[str, int] = ("127.0.0.1", 14540),
@@ -424,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario_json:
         sc = S.apply_overrides(sc, {k: str(v) for k, v in json.loads(args.scenario_json).items()})
     duration = args.duration if args.duration is not None else (sc.duration_s if args.lockstep else math.inf)
-    svc = SimPlantService(sc, lcm.LCM(args.lcm_url), lockstep=args.lockstep, duration_s=duration,
+    svc = SimPlantService(sc, Bus(args.lcm_url), lockstep=args.lockstep, duration_s=duration,
                           px4_bind=_host_port(args.px4_bind), px4_remote=_host_port(args.px4_remote),
                           faults=tuple(fault_list), wait_low_cmd=not args.no_wait_low_cmd,
                           wait_mavlink=not args.no_wait_mavlink,
@@ -436,7 +438,8 @@ def main(argv: list[str] | None = None) -> int:
         import mujoco.viewer
         viewer = mujoco.viewer.launch_passive(svc.plant.model, svc.plant.data)
     try:
-        svc.run(realtime=not args.lockstep)
+        with profiled("sim_plant"):
+            svc.run(realtime=not args.lockstep)
     finally:
         if viewer is not None:
             viewer.close()

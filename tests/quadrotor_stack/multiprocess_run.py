@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 
-import lcm
+from cabletow.runtime.bus import Bus
 
 from cabletow import msgs
 from cabletow.runtime.runner import DEFAULT_LCM_URL
@@ -20,7 +20,7 @@ STACK = ("px4_link", "quadrotor_observer", "quadrotor_mpc")
 
 
 def main(seconds: float) -> None:
-    lc = lcm.LCM(DEFAULT_LCM_URL)
+    lc = Bus(DEFAULT_LCM_URL)
     status: dict[str, msgs.node_status_t] = {}
     truth: list[tuple[float, list[float]]] = []
     commands: list[int] = []

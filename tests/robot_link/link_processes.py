@@ -15,7 +15,7 @@ import tempfile
 import time
 from collections import Counter
 
-import lcm
+from cabletow.runtime.bus import Bus
 
 from cabletow import msgs
 from cabletow.robot_link import datagram as D
@@ -53,7 +53,7 @@ def trajectory(robot: int, marker: float) -> msgs.predicted_trajectory_t:
 
 class Buses:
     def __init__(self) -> None:
-        self.lc = {side: lcm.LCM(url) for side, url in BUS.items()}
+        self.lc = {side: Bus(url) for side, url in BUS.items()}
         self.got: dict[str, list[tuple[str, object]]] = {side: [] for side in BUS}
         self.status: dict[str, dict[str, float]] = {}
         for side, lc in self.lc.items():

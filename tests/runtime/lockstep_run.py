@@ -7,7 +7,7 @@ import subprocess
 import sys
 import time
 
-import lcm
+from cabletow.runtime.bus import Bus
 
 from cabletow import msgs
 from cabletow.nodes.toy import FILTERED
@@ -18,7 +18,7 @@ TICK_US = 10_000
 
 
 def main(n_ticks: int) -> None:
-    lc = lcm.LCM(DEFAULT_LCM_URL)
+    lc = Bus(DEFAULT_LCM_URL)
     ready: set[str] = set()
     outputs: dict[int, float] = {}
     status: dict[str, msgs.node_status_t] = {}
