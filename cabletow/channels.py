@@ -45,6 +45,12 @@ CHANNELS: dict[str, type] = {
     "FAULT_EVENT": msgs.fault_event_t,
 }
 
+CLOCK_ORDERED = frozenset({"QUADRUPED_ODOM", "QUADRUPED_CLOUD", "MISSION_GOAL", "OBSTACLES"})
+"""The channels some control process reads without a lockstep wait (an input with no period):
+whether its step at a tick has the message depends on the message arriving before the tick.
+They travel on the clock's lanes, in one queue with the ticks (``cabletow/runtime/bus.py``), so
+each runner has every one sent before the tick when it steps on it, as on a single bus."""
+
 STATUS_PREFIX = "STATUS_"
 """Each process publishes ``node_status_t`` on ``STATUS_<PROCESS>`` (upper case)."""
 

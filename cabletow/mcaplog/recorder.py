@@ -34,6 +34,10 @@ from cabletow.mcaplog.writer import DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_PERIOD_S, 
 
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
 QUEUE_CAPACITY = 10_000
+BATCH_S = 0.005
+"""After the first message, the recorder lets this long pass and then writes everything that
+came meanwhile: it wakes up about 200 times a second, not once per message (4,400 a second
+in a simulation), and LCM's queue holds the rest (a few dozen messages) [s]."""
 """Messages the subscription may hold before LCM drops [-] (LCM default: 30)."""
 READY_LINE = "recorder: ready"
 RECV_BUF_BYTES = 4 * 1024 * 1024
@@ -123,7 +127,10 @@ class Recorder:
         clock = self._flush_clock_s
         while not stop_event.is_set():
             try:
-                handle(timeout_ms)
+                if handle(timeout_ms) > 0:
+                    time.sleep(BATCH_S)
+                    while handle(0) > 0:
+                        pass
             except OSError:
                 # lcm_handle_timeout() returns -1 when a signal interrupts select(); the loop
                 # condition decides whether that was the stop request.

@@ -74,6 +74,8 @@ class QuadrupedWbcNode(Node):
         """When the current fallback (or normal control, "") began [s]."""
         self.status = ""
         self.n_qp_failures = 0
+        self._plan_msg = None
+        self._plan = None
 
     def step(self, t: float, inbox: Inbox) -> Outputs:
         base_msg, plan_msg = inbox.get(BASE_STATE), inbox.get(PLAN)
@@ -94,7 +96,9 @@ class QuadrupedWbcNode(Node):
             forces[:, 2] = self.wbc.kin.mass_kg * GRAVITY_M_S2 / 4.0
             return self._emit(t, LowCommand(t, cmd.tau_ff, cmd.q_des, cmd.dq_des, cmd.kp, cmd.kd),
                               forces, "stand_no_plan", np.ones(4, bool))
-        res = self.wbc.step(t, base, codec.plan_from_msg(plan_msg))
+        if plan_msg is not self._plan_msg:  # a new plan comes at 33 Hz: convert it once
+            self._plan_msg, self._plan = plan_msg, codec.plan_from_msg(plan_msg)
+        res = self.wbc.step(t, base, self._plan)
         self.status = res.status
         if not res.ok:
             self.n_qp_failures += 1

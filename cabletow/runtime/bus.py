@@ -52,7 +52,10 @@ _STATUS_PATTERN = re.compile(re.escape(channels.STATUS_PREFIX) + r"(\.\*|[A-Za-z
 
 
 def lane_offset(channel: str) -> int:
-    """Port offset of ``channel``'s lane from the monitor's port."""
+    """Port offset of ``channel``'s lane from the monitor's port (a clock-ordered channel: the
+    lane of every SIM_CLOCK tick, one of the lanes it travels on)."""
+    if channel in channels.CLOCK_ORDERED:
+        return lane_offset(CLOCK)
     if channel.startswith(channels.STATUS_PREFIX):
         return STATUS_LANE
     try:
@@ -71,7 +74,8 @@ def lane_url(url: str, offset: int) -> str | None:
 
 
 def subscription_lane(pattern: str) -> int | None:
-    """The lane a subscription to ``pattern`` listens on (None: the monitor)."""
+    """The lane a subscription to ``pattern`` listens on (None: the monitor). A clock-ordered
+    channel is heard on the clock lane of the process (see :meth:`Bus.subscribe`)."""
     if _STATUS_PATTERN.fullmatch(pattern):
         return STATUS_LANE
     if _PLAIN.fullmatch(pattern):
@@ -92,6 +96,11 @@ class Bus:
         self._listening: dict[int, lcm.LCM] = {}
         """fileno -> instance with at least one subscription (what handle_timeout waits on)."""
         self._owner: dict[object, lcm.LCM] = {}
+        self._clock_offset = lane_offset(CLOCK)
+        """The lane of this process's SIM_CLOCK ticks: its clock-ordered channels are heard there."""
+        self._clock_fd: int | None = None
+        self._ordered_subscribed = False
+        """The lane of this process's SIM_CLOCK subscription (``handle_clock_timeout`` waits on it)."""
 
     def _lane(self, offset: int) -> lcm.LCM:
         inst = self._lanes.get(offset)
@@ -102,6 +111,9 @@ class Bus:
     def _instance_for(self, pattern: str) -> lcm.LCM:
         if not self.has_lanes:
             return self.monitor
+        if pattern in channels.CLOCK_ORDERED:
+            self._ordered_subscribed = True
+            return self._lane(self._clock_offset)
         offset = subscription_lane(pattern)
         return self.monitor if offset is None else self._lane(offset)
 
@@ -114,14 +126,21 @@ class Bus:
 
     def subscribe_clock(self, handler: Callable[[str, bytes], None], period_us: int):
         """Subscribe to the SIM_CLOCK ticks a process stepping every ``period_us`` needs: the
-        lane of the longest clock period that divides it, else every tick."""
-        fitting = [p for p in CLOCK_LANES if period_us > 0 and period_us % p == 0]
-        if not self.has_lanes or not fitting:
+        lane of the longest clock period that divides it, else every tick (SIM_CLOCK's own
+        lane). The clock-ordered channels are then heard on the same lane: subscribe to the
+        clock before them."""
+        if self._ordered_subscribed:
+            raise RuntimeError("subscribe to the clock before the clock-ordered channels: they join its lane")
+        if not self.has_lanes:
             return self.subscribe(CLOCK, handler)
-        inst = self._lane(CLOCK_LANES[max(fitting)])
+        fitting = [p for p in CLOCK_LANES if period_us > 0 and period_us % p == 0]
+        if fitting:
+            self._clock_offset = CLOCK_LANES[max(fitting)]
+        inst = self._lane(self._clock_offset)
         sub = inst.subscribe(CLOCK, handler)
         self._owner[sub] = inst
         self._listening[inst.fileno()] = inst
+        self._clock_fd = inst.fileno()
         return sub
 
     def unsubscribe(self, sub) -> None:
@@ -137,6 +156,9 @@ class Bus:
             for period_us, offset in CLOCK_LANES.items():
                 if utime is not None and utime % period_us == 0:
                     self._lane(offset).publish(channel, data)
+        elif channel in channels.CLOCK_ORDERED:
+            for offset in CLOCK_LANES.values():
+                self._lane(offset).publish(channel, data)
         if self.mirror:
             self.monitor.publish(channel, data)
 
@@ -152,6 +174,33 @@ class Bus:
         for fd in ready:
             self._listening[fd].handle()
         return len(ready)
+
+    def drain(self) -> int:
+        """Dispatch every message already waiting on any lane, without waiting; returns how many."""
+        if not self.has_lanes:
+            n = 0
+            while self.monitor.handle_timeout(0) > 0:
+                n += 1
+            return n
+        n = 0
+        while self._listening:
+            ready, _, _ = select.select(list(self._listening), [], [], 0)
+            if not ready:
+                return n
+            for fd in ready:
+                self._listening[fd].handle()
+            n += len(ready)
+        return n
+
+    def handle_clock_timeout(self, timeout_ms: int) -> int:
+        """Wait up to ``timeout_ms`` for a tick of this process's SIM_CLOCK subscription (and
+        for nothing else), then dispatch whatever waits on every lane. A process between two of
+        its steps wakes up for its next tick, not for each message it will read at that step:
+        they wait in LCM's queues (each holds QUEUE_CAPACITY) until then."""
+        if not self.has_lanes or self._clock_fd is None:
+            return self.handle_timeout(timeout_ms)
+        select.select([self._clock_fd], [], [], max(timeout_ms, 0) / 1000)
+        return self.drain()
 
     def handle(self) -> None:
         """Dispatch one message, waiting as long as it takes."""

@@ -123,15 +123,16 @@ class LcmRunner:
         self._last_step_utime = -1
         self._newest_tick = -1
         """Newest SIM_CLOCK tick heard [us]; an older or equal one is a repeat."""
-        for spec in node.inputs:
-            if spec.channel in shell_inputs:
-                continue
-            sub = self.lc.subscribe(spec.channel, self._on_input)
-            sub.set_queue_capacity(QUEUE_CAPACITY)
+        # the clock first: the inputs that travel with it join its lane (bus.py)
         if self.clock == "sim":
             subscribe_clock = getattr(self.lc, "subscribe_clock", None)  # (an lcm.LCM has no lanes)
             sub = subscribe_clock(self._on_clock, to_utime(node.period_s)) if subscribe_clock else \
                 self.lc.subscribe("SIM_CLOCK", self._on_clock)
+            sub.set_queue_capacity(QUEUE_CAPACITY)
+        for spec in node.inputs:
+            if spec.channel in shell_inputs:
+                continue
+            sub = self.lc.subscribe(spec.channel, self._on_input)
             sub.set_queue_capacity(QUEUE_CAPACITY)
         self.lc.subscribe("PARAM_REQUEST", self._on_param).set_queue_capacity(100)
 
@@ -222,10 +223,13 @@ class LcmRunner:
         resp.utime = self.ticks[-1] if self.ticks else 0
         self.lc.publish("PARAM_RESPONSE", wire.encode(resp))
 
-    def _handle(self, timeout_ms: int) -> int:
-        """lc.handle_timeout that survives a signal interrupting the wait (EINTR)."""
+    def _handle(self, timeout_ms: int, until_tick: bool = False) -> int:
+        """lc.handle_timeout that survives a signal interrupting the wait (EINTR).
+        ``until_tick``: between steps, wake up for the next clock tick alone, and take the
+        messages that came meanwhile with it (a Bus; an lcm.LCM wakes for every message)."""
+        wait = getattr(self.lc, "handle_clock_timeout", None) if until_tick else None
         try:
-            return self.lc.handle_timeout(int(timeout_ms))
+            return (wait or self.lc.handle_timeout)(int(timeout_ms))
         except OSError:
             if not self.stop_event.is_set():
                 self.log(f"{self.node.name}: lcm_handle_timeout failed; retrying")
@@ -255,7 +259,7 @@ class LcmRunner:
     def _run_sim(self) -> None:
         while not self.stop_event.is_set():
             if not self.ticks:
-                self._handle(50)
+                self._handle(50, until_tick=True)
                 # No clock (plant not started, or paused): the loop is alive, keep systemd's
                 # watchdog fed on wall time; a hung loop still stops feeding it.
                 if time.monotonic() - self._wall_at_status > 1.0:
@@ -337,8 +341,11 @@ class LcmRunner:
         while not self.stop_event.is_set():
             now = time.monotonic_ns() // 1000
             if now < next_tick:
-                self._handle(max(1, (next_tick - now) // 1000))
+                # sleep to the tick, then take what came meanwhile: one wake-up per step, not
+                # one per message (the node reads its inputs at its step only)
+                time.sleep((next_tick - now) / 1e6)
                 continue
+            self._drain()
             self._now_utime = next_tick
             self._release_delayed(next_tick)
             self._step(next_tick)
@@ -347,6 +354,18 @@ class LcmRunner:
                 missed = (now - next_tick) // period_us + 1
                 self.driver.counters.deadline_misses += int(missed)
                 next_tick += missed * period_us
+
+    def _drain(self) -> None:
+        """Dispatch every message waiting, without waiting."""
+        drain = getattr(self.lc, "drain", None)
+        if drain is not None:
+            try:
+                drain()
+            except OSError:
+                pass  # a signal during select: the rest waits for the next step
+            return
+        while self._handle(0) > 0:
+            pass
 
     def _step(self, utime: int) -> None:
         start = time.perf_counter()

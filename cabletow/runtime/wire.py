@@ -307,7 +307,10 @@ def decode(data: bytes, expected: type | None = None, check_finite: bool = True)
 
 
 def is_finite(msg: object) -> bool:
-    """True when every float field of ``msg`` (recursively) is finite."""
+    """True when every float field of ``msg`` (recursively) is finite (and within
+    MAX_ABS_VALUE, as :func:`decode` asks of it)."""
+    if _fast_check(msg, type(msg)):
+        return True
     try:
         _walk_check(msg, type(msg))
     except DecodeError:

@@ -14,7 +14,8 @@ URL = "udpm://239.255.76.67:7667?ttl=0"
 
 
 def test_every_product_channel_has_a_lane_of_its_own() -> None:
-    offsets = [bus.lane_offset(c) for c in channels.CHANNELS]
+    """(but those that travel with the clock: they share its lane)"""
+    offsets = [bus.lane_offset(c) for c in channels.CHANNELS if c not in channels.CLOCK_ORDERED]
     assert len(set(offsets)) == len(offsets)
     taken = set(offsets) | {bus.STATUS_LANE} | set(bus.CLOCK_LANES.values())
     assert len(taken) == len(offsets) + 1 + len(bus.CLOCK_LANES)
@@ -98,3 +99,99 @@ def test_lanes_carry_their_channel_and_the_monitor_everything() -> None:
     assert heard["monitor"] == ["BASE_STATE", "LOW_STATE", "QUADROTOR_STATE"] + ["SIM_CLOCK"] * 15
     assert heard["clock_all"] == list(range(0, 30_000, 2_000))
     assert heard["clock_10ms"] == [0, 10_000, 20_000]
+
+
+WAKE_SCRIPT = """
+import json, time
+from cabletow import msgs
+from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
+URL = "udpm://239.255.76.67:7667?ttl=0"
+node, sender = Bus(URL), Bus(URL)
+got = []
+node.subscribe("BASE_STATE", lambda c, d: got.append(c))
+node.subscribe_clock(lambda c, d: got.append(wire.decode(d, msgs.sim_clock_t).utime), 10_000)
+time.sleep(0.2)
+for _ in range(5):
+    sender.publish("BASE_STATE", b"x")
+time.sleep(0.1)
+t0 = time.monotonic()
+first = node.handle_clock_timeout(300)   # no tick comes: waits it out, then takes the five
+waited_s = time.monotonic() - t0
+tick = msgs.sim_clock_t()
+tick.utime = 10_000
+sender.publish("SIM_CLOCK", wire.encode(tick))
+t0 = time.monotonic()
+second = node.handle_clock_timeout(5000)  # returns with the tick, long before 5 s
+print(json.dumps({"first": first, "waited_s": waited_s, "second": second,
+                  "tick_s": time.monotonic() - t0, "got": got}))
+"""
+
+
+@pytest.mark.netns
+def test_between_steps_a_process_wakes_for_its_tick_and_takes_the_rest_with_it() -> None:
+    import json
+
+    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", WAKE_SCRIPT]), capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert r["first"] == 5 and r["waited_s"] >= 0.29  # five messages came: none of them woke it
+    assert r["second"] == 1 and r["tick_s"] < 2.0
+    assert r["got"] == ["BASE_STATE"] * 5 + [10_000]
+
+
+def test_every_input_read_without_a_lockstep_wait_travels_with_the_clock() -> None:
+    """An input with no period is not waited for: a step has it only if it came before the
+    step's tick, which on lanes holds only for the channels that share the clock's queue."""
+    from cabletow import nodes
+
+    unwaited = set()
+    for name in (*nodes.CONTROL_PROCESSES, *nodes.INTERFACE_PROCESSES.values()):
+        node = nodes.build(name)
+        shell = {"UNITREE_UDP_RX"}  # delivered by the process's own link, not heard on the bus
+        unwaited |= {i.channel for i in node.inputs if i.period_s is None and i.channel not in shell}
+    assert unwaited == channels.CLOCK_ORDERED
+    assert all(bus.lane_offset(c) == bus.lane_offset("SIM_CLOCK") for c in channels.CLOCK_ORDERED)
+
+
+def test_the_clock_comes_before_the_channels_that_join_its_lane() -> None:
+    b = bus.Bus(URL)
+    b.subscribe("OBSTACLES", lambda c, d: None)
+    with pytest.raises(RuntimeError, match="clock before"):
+        b.subscribe_clock(lambda c, d: None, 10_000)
+
+
+ORDER_SCRIPT = """
+import json, time
+from cabletow import msgs
+from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
+URL = "udpm://239.255.76.67:7667?ttl=0"
+node, sender = Bus(URL), Bus(URL)
+got = []
+node.subscribe_clock(lambda c, d: got.append("tick"), 30_000).set_queue_capacity(1000)
+node.subscribe("OBSTACLES", lambda c, d: got.append(c)).set_queue_capacity(1000)
+node.subscribe("BASE_STATE", lambda c, d: None)
+time.sleep(0.2)
+for k in range(1, 101):
+    sender.publish("OBSTACLES", b"x")
+    sender.publish("BASE_STATE", b"y")
+    tick = msgs.sim_clock_t()
+    tick.utime = 30_000 * k
+    sender.publish("SIM_CLOCK", wire.encode(tick))
+end = time.monotonic() + 1.0
+while time.monotonic() < end:
+    node.handle_timeout(10)
+print(json.dumps(got))
+"""
+
+
+@pytest.mark.netns
+def test_a_clock_ordered_channel_arrives_in_order_with_the_ticks() -> None:
+    import json
+
+    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", ORDER_SCRIPT]), capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout) == ["OBSTACLES", "tick"] * 100
