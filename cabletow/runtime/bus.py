@@ -100,6 +100,8 @@ class Bus:
         """The lane of this process's SIM_CLOCK ticks: its clock-ordered channels are heard there."""
         self._clock_fd: int | None = None
         self._ordered_subscribed = False
+        self._last_clock_utime: int | None = None
+        self._newest_on_lane: dict[int, bytes] = {}
         """The lane of this process's SIM_CLOCK subscription (``handle_clock_timeout`` waits on it)."""
 
     def _lane(self, offset: int) -> lcm.LCM:
@@ -152,15 +154,27 @@ class Bus:
             return
         self._lane(lane_offset(channel)).publish(channel, data)
         if channel == CLOCK:
-            utime = wire.stamp_of(data, msgs.sim_clock_t)
-            for period_us, offset in CLOCK_LANES.items():
-                if utime is not None and utime % period_us == 0:
-                    self._lane(offset).publish(channel, data)
+            self._publish_clock_lanes(data)
         elif channel in channels.CLOCK_ORDERED:
             for offset in CLOCK_LANES.values():
                 self._lane(offset).publish(channel, data)
         if self.mirror:
             self.monitor.publish(channel, data)
+
+    def _publish_clock_lanes(self, data: bytes) -> None:
+        """A tick on each clock lane whose period divides it. A tick published again (the plant
+        waiting for a process that missed it) means "say your newest outputs again"
+        (``LcmRunner._on_clock``): each other clock lane then repeats its own newest tick, so
+        the processes on it repeat theirs too."""
+        utime = wire.stamp_of(data, msgs.sim_clock_t)
+        repeat = utime is not None and utime == self._last_clock_utime
+        self._last_clock_utime = utime
+        for period_us, offset in CLOCK_LANES.items():
+            if utime is not None and utime % period_us == 0:
+                self._lane(offset).publish(CLOCK, data)
+                self._newest_on_lane[offset] = data
+            elif repeat and offset in self._newest_on_lane:
+                self._lane(offset).publish(CLOCK, self._newest_on_lane[offset])
 
     def handle_timeout(self, timeout_ms: int) -> int:
         """Dispatch the messages waiting on every subscribed lane, waiting up to

@@ -195,3 +195,36 @@ def test_a_clock_ordered_channel_arrives_in_order_with_the_ticks() -> None:
                          text=True, timeout=60, cwd=REPO)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout) == ["OBSTACLES", "tick"] * 100
+
+
+REPEAT_SCRIPT = """
+import json, time
+from cabletow import msgs
+from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus
+URL = "udpm://239.255.76.67:7667?ttl=0"
+mpc, plant = Bus(URL), Bus(URL)
+got = []
+mpc.subscribe_clock(lambda c, d: got.append(wire.decode(d, msgs.sim_clock_t).utime), 30_000).set_queue_capacity(100)
+time.sleep(0.2)
+for utime in (30_000, 32_000, 32_000, 32_000, 34_000):   # 32 ms: the plant waits, repeating it
+    tick = msgs.sim_clock_t()
+    tick.utime = utime
+    plant.publish("SIM_CLOCK", wire.encode(tick))
+end = time.monotonic() + 0.5
+while time.monotonic() < end:
+    mpc.handle_timeout(10)
+print(json.dumps(got))
+"""
+
+
+@pytest.mark.netns
+def test_a_repeated_tick_repeats_the_newest_tick_of_every_clock_lane() -> None:
+    """A 33 Hz process must hear that the plant waits at a tick not on its lane: its lane's
+    newest tick comes again, and the runner says its newest outputs again."""
+    import json
+
+    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", REPEAT_SCRIPT]), capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout) == [30_000, 30_000, 30_000]
