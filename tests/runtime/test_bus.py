@@ -1,5 +1,6 @@
 """The bus's lanes and monitor: each channel on its own port, everything on the monitor."""
 
+import json
 import pathlib
 import subprocess
 import sys
@@ -11,6 +12,35 @@ from cabletow.runtime import bus, netns
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 URL = "udpm://239.255.76.67:7667?ttl=0"
+
+
+SCRIPT_PREAMBLE = """
+import json, time
+import lcm
+from cabletow import msgs
+from cabletow.runtime import wire
+from cabletow.runtime.bus import Bus, lane_offset, lane_url
+URL = "udpm://239.255.76.67:7667?ttl=0"
+
+def clock_tick(utime):
+    tick = msgs.sim_clock_t()
+    tick.utime = utime
+    return wire.encode(tick)
+
+def listen(bus, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        bus.handle_timeout(10)
+"""
+
+
+def run_in_netns(script: str):
+    """Run ``script`` (after SCRIPT_PREAMBLE) in a private network namespace; what it printed,
+    as JSON."""
+    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", SCRIPT_PREAMBLE + script]), capture_output=True,
+                         text=True, timeout=60, cwd=REPO)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
 
 
 def test_every_product_channel_has_a_lane_of_its_own() -> None:
@@ -53,11 +83,6 @@ def test_a_memq_bus_is_one_queue() -> None:
 
 
 LANES_SCRIPT = """
-import json, time, lcm
-from cabletow import msgs
-from cabletow.runtime import wire
-from cabletow.runtime.bus import Bus, lane_url, lane_offset
-URL = "udpm://239.255.76.67:7667?ttl=0"
 heard = {"lane": [], "monitor": [], "node": [], "clock_10ms": [], "clock_all": []}
 # raw LCM on one lane's port and on the monitor, hearing whatever arrives there
 lane = lcm.LCM(lane_url(URL, lane_offset("BASE_STATE")))
@@ -73,9 +98,7 @@ time.sleep(0.2)
 for channel in ("BASE_STATE", "LOW_STATE", "QUADROTOR_STATE"):
     sender.publish(channel, b"payload")
 for utime in range(0, 30_000, 2_000):
-    tick = msgs.sim_clock_t()
-    tick.utime = utime
-    sender.publish("SIM_CLOCK", wire.encode(tick))
+    sender.publish("SIM_CLOCK", clock_tick(utime))
 end = time.monotonic() + 1.0
 while time.monotonic() < end:
     for lc in (lane, monitor):
@@ -88,12 +111,7 @@ print(json.dumps(heard))
 
 @pytest.mark.netns
 def test_lanes_carry_their_channel_and_the_monitor_everything() -> None:
-    import json
-
-    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", LANES_SCRIPT]), capture_output=True,
-                         text=True, timeout=60, cwd=REPO)
-    assert out.returncode == 0, out.stderr
-    heard = json.loads(out.stdout)
+    heard = run_in_netns(LANES_SCRIPT)
     assert heard["lane"] == ["BASE_STATE"]  # the kernel delivers the lane's port nothing else
     assert heard["node"] == ["BASE_STATE"]
     assert heard["monitor"] == ["BASE_STATE", "LOW_STATE", "QUADROTOR_STATE"] + ["SIM_CLOCK"] * 15
@@ -102,11 +120,6 @@ def test_lanes_carry_their_channel_and_the_monitor_everything() -> None:
 
 
 WAKE_SCRIPT = """
-import json, time
-from cabletow import msgs
-from cabletow.runtime import wire
-from cabletow.runtime.bus import Bus
-URL = "udpm://239.255.76.67:7667?ttl=0"
 node, sender = Bus(URL), Bus(URL)
 got = []
 node.subscribe("BASE_STATE", lambda c, d: got.append(c))
@@ -118,9 +131,7 @@ time.sleep(0.1)
 t0 = time.monotonic()
 first = node.handle_clock_timeout(300)   # no tick comes: waits it out, then takes the five
 waited_s = time.monotonic() - t0
-tick = msgs.sim_clock_t()
-tick.utime = 10_000
-sender.publish("SIM_CLOCK", wire.encode(tick))
+sender.publish("SIM_CLOCK", clock_tick(10_000))
 t0 = time.monotonic()
 second = node.handle_clock_timeout(5000)  # returns with the tick, long before 5 s
 print(json.dumps({"first": first, "waited_s": waited_s, "second": second,
@@ -130,12 +141,8 @@ print(json.dumps({"first": first, "waited_s": waited_s, "second": second,
 
 @pytest.mark.netns
 def test_between_steps_a_process_wakes_for_its_tick_and_takes_the_rest_with_it() -> None:
-    import json
-
-    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", WAKE_SCRIPT]), capture_output=True,
-                         text=True, timeout=60, cwd=REPO)
-    assert out.returncode == 0, out.stderr
-    r = json.loads(out.stdout)
+    result = run_in_netns(WAKE_SCRIPT)
+    r = result
     assert r["first"] == 5 and r["waited_s"] >= 0.29  # five messages came: none of them woke it
     assert r["second"] == 1 and r["tick_s"] < 2.0
     assert r["got"] == ["BASE_STATE"] * 5 + [10_000]
@@ -163,11 +170,6 @@ def test_the_clock_comes_before_the_channels_that_join_its_lane() -> None:
 
 
 ORDER_SCRIPT = """
-import json, time
-from cabletow import msgs
-from cabletow.runtime import wire
-from cabletow.runtime.bus import Bus
-URL = "udpm://239.255.76.67:7667?ttl=0"
 node, sender = Bus(URL), Bus(URL)
 got = []
 node.subscribe_clock(lambda c, d: got.append("tick"), 30_000).set_queue_capacity(1000)
@@ -177,43 +179,26 @@ time.sleep(0.2)
 for k in range(1, 101):
     sender.publish("OBSTACLES", b"x")
     sender.publish("BASE_STATE", b"y")
-    tick = msgs.sim_clock_t()
-    tick.utime = 30_000 * k
-    sender.publish("SIM_CLOCK", wire.encode(tick))
-end = time.monotonic() + 1.0
-while time.monotonic() < end:
-    node.handle_timeout(10)
+    sender.publish("SIM_CLOCK", clock_tick(30_000 * k))
+listen(node, 1.0)
 print(json.dumps(got))
 """
 
 
 @pytest.mark.netns
 def test_a_clock_ordered_channel_arrives_in_order_with_the_ticks() -> None:
-    import json
-
-    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", ORDER_SCRIPT]), capture_output=True,
-                         text=True, timeout=60, cwd=REPO)
-    assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout) == ["OBSTACLES", "tick"] * 100
+    result = run_in_netns(ORDER_SCRIPT)
+    assert result == ["OBSTACLES", "tick"] * 100
 
 
 REPEAT_SCRIPT = """
-import json, time
-from cabletow import msgs
-from cabletow.runtime import wire
-from cabletow.runtime.bus import Bus
-URL = "udpm://239.255.76.67:7667?ttl=0"
 mpc, plant = Bus(URL), Bus(URL)
 got = []
 mpc.subscribe_clock(lambda c, d: got.append(wire.decode(d, msgs.sim_clock_t).utime), 30_000).set_queue_capacity(100)
 time.sleep(0.2)
 for utime in (30_000, 32_000, 32_000, 32_000, 34_000):   # 32 ms: the plant waits, repeating it
-    tick = msgs.sim_clock_t()
-    tick.utime = utime
-    plant.publish("SIM_CLOCK", wire.encode(tick))
-end = time.monotonic() + 0.5
-while time.monotonic() < end:
-    mpc.handle_timeout(10)
+    plant.publish("SIM_CLOCK", clock_tick(utime))
+listen(mpc, 0.5)
 print(json.dumps(got))
 """
 
@@ -222,9 +207,5 @@ print(json.dumps(got))
 def test_a_repeated_tick_repeats_the_newest_tick_of_every_clock_lane() -> None:
     """A 33 Hz process must hear that the plant waits at a tick not on its lane: its lane's
     newest tick comes again, and the runner says its newest outputs again."""
-    import json
-
-    out = subprocess.run(netns.in_private_netns([sys.executable, "-c", REPEAT_SCRIPT]), capture_output=True,
-                         text=True, timeout=60, cwd=REPO)
-    assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout) == [30_000, 30_000, 30_000]
+    result = run_in_netns(REPEAT_SCRIPT)
+    assert result == [30_000, 30_000, 30_000]
