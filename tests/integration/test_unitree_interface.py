@@ -65,7 +65,10 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
     restarted = next(e for e in events if e.kind == "recovered" and e.detail.startswith("restarted"))
     last_cmd = max(msgs.low_cmd_t.decode(m.data).utime for m in iter_lcm_messages(s["log"], ["LOW_CMD"])
                    if msgs.low_cmd_t.decode(m.data).utime <= damp.utime)
-    assert kill.utime <= last_cmd + 2000 + 1 and damp.utime - last_cmd <= (timeout + 0.002) * 1e6 + 1
+    # The plant's tick after the WBC's last command needs only unitree_link's LowCmd, which carries
+    # the WBC's command of the tick before (a lag input): the kill can land while the WBC is still
+    # stepping the tick in between, so its last command is one or two ticks before the kill.
+    assert kill.utime <= last_cmd + 2 * 2000 + 1 and damp.utime - last_cmd <= (timeout + 0.002) * 1e6 + 1
     assert restarted.utime <= back.utime and s["unitree_link.damping_entries"] == 1
     # damping on the wire from then until the restarted WBC's commands come back
     for m in iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]):
