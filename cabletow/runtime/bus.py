@@ -20,6 +20,7 @@ one of those is that one ``lcm.LCM``.
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import select
@@ -51,6 +52,7 @@ _PLAIN = re.compile(r"[A-Za-z0-9_]+")
 _STATUS_PATTERN = re.compile(re.escape(channels.STATUS_PREFIX) + r"(\.\*|[A-Za-z0-9_]+)")
 
 
+@functools.cache
 def lane_offset(channel: str) -> int:
     """Port offset of ``channel``'s lane from the monitor's port (a clock-ordered channel: the
     lane of every SIM_CLOCK tick, one of the lanes it travels on)."""
@@ -86,10 +88,8 @@ def subscription_lane(pattern: str) -> int | None:
 class Bus:
     """The lanes and the monitor of one LCM URL, for one process."""
 
-    def __init__(self, url: str, mirror: bool = True):
+    def __init__(self, url: str):
         self.url = url
-        self.mirror = mirror
-        """Also publish each message on the monitor (what tools and the recorder hear)."""
         self.monitor = lcm.LCM(url)
         self.has_lanes = lane_url(url, 0) is not None and os.environ.get(LANES_ENV, "1") != "0"
         self._lanes: dict[int, lcm.LCM] = {}
@@ -99,10 +99,12 @@ class Bus:
         self._clock_offset = lane_offset(CLOCK)
         """The lane of this process's SIM_CLOCK ticks: its clock-ordered channels are heard there."""
         self._clock_fd: int | None = None
+        """The lane of this process's SIM_CLOCK subscription (``handle_clock_timeout`` waits on it)."""
         self._ordered_subscribed = False
         self._last_clock_utime: int | None = None
+        """The newest tick this process published (the plant's), to tell a repeat."""
         self._newest_on_lane: dict[int, bytes] = {}
-        """The lane of this process's SIM_CLOCK subscription (``handle_clock_timeout`` waits on it)."""
+        """Clock lane -> the newest tick published on it (what a repeat sends again there)."""
 
     def _lane(self, offset: int) -> lcm.LCM:
         inst = self._lanes.get(offset)
@@ -120,7 +122,9 @@ class Bus:
         return self.monitor if offset is None else self._lane(offset)
 
     def subscribe(self, pattern: str, handler: Callable[[str, bytes], None]):
-        inst = self._instance_for(pattern)
+        return self._subscribe_on(self._instance_for(pattern), pattern, handler)
+
+    def _subscribe_on(self, inst: lcm.LCM, pattern: str, handler: Callable[[str, bytes], None]):
         sub = inst.subscribe(pattern, handler)
         self._owner[sub] = inst
         self._listening[inst.fileno()] = inst
@@ -139,11 +143,8 @@ class Bus:
         if fitting:
             self._clock_offset = CLOCK_LANES[max(fitting)]
         inst = self._lane(self._clock_offset)
-        sub = inst.subscribe(CLOCK, handler)
-        self._owner[sub] = inst
-        self._listening[inst.fileno()] = inst
         self._clock_fd = inst.fileno()
-        return sub
+        return self._subscribe_on(inst, CLOCK, handler)
 
     def unsubscribe(self, sub) -> None:
         self._owner.pop(sub).unsubscribe(sub)
@@ -158,8 +159,7 @@ class Bus:
         elif channel in channels.CLOCK_ORDERED:
             for offset in CLOCK_LANES.values():
                 self._lane(offset).publish(channel, data)
-        if self.mirror:
-            self.monitor.publish(channel, data)
+        self.monitor.publish(channel, data)
 
     def _publish_clock_lanes(self, data: bytes) -> None:
         """A tick on each clock lane whose period divides it. A tick published again (the plant
@@ -191,19 +191,9 @@ class Bus:
 
     def drain(self) -> int:
         """Dispatch every message already waiting on any lane, without waiting; returns how many."""
-        if not self.has_lanes:
-            n = 0
-            while self.monitor.handle_timeout(0) > 0:
-                n += 1
-            return n
         n = 0
-        while self._listening:
-            ready, _, _ = select.select(list(self._listening), [], [], 0)
-            if not ready:
-                return n
-            for fd in ready:
-                self._listening[fd].handle()
-            n += len(ready)
+        while (k := self.handle_timeout(0)) > 0:
+            n += k
         return n
 
     def handle_clock_timeout(self, timeout_ms: int) -> int:
@@ -215,8 +205,3 @@ class Bus:
             return self.handle_timeout(timeout_ms)
         select.select([self._clock_fd], [], [], max(timeout_ms, 0) / 1000)
         return self.drain()
-
-    def handle(self) -> None:
-        """Dispatch one message, waiting as long as it takes."""
-        while self.handle_timeout(1000) == 0:
-            pass
