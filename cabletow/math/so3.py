@@ -1,13 +1,17 @@
-"""SO(3) helpers: hat/vee, Exp/Log, right Jacobian, quaternion <-> rotation matrix.
+"""Rotations, the one home of each conversion: hat/vee, Exp/Log, right Jacobian, quaternions,
+Z-Y-X Euler angles and rotation matrices.
 
 Conventions: rotation matrices map body vectors into the world frame (R @ v_body = v_world);
-quaternions are (w, x, y, z), unit, same rotation. ``Exp``/``Log`` are the exponential map
+quaternions are (w, x, y, z), unit, same rotation; Euler angles are Z-Y-X,
+theta = (roll, pitch, yaw) [rad] with R = Rz(yaw) Ry(pitch) Rx(roll) (the paper's theta in (1a)). ``Exp``/``Log`` are the exponential map
 and its inverse between so(3) ~ R^3 (rotation vectors [rad]) and SO(3) (Lu, Xu, Zhang 2022,
 on-manifold MPC; the paper's Exp/Log in (3d), (4c)). All functions are pure and accept
 float64 numpy arrays.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -83,18 +87,20 @@ def right_jacobian(w: np.ndarray) -> np.ndarray:
     )
 
 
+def unit_vector(v: np.ndarray) -> np.ndarray:
+    """``v / np.linalg.norm(v)`` of a 1-D float array, bit for bit (the same dot and sqrt)
+    without norm's per-call overhead (this runs at 500 Hz in several places)."""
+    return v / math.sqrt(float(v.dot(v)))
+
+
 def quat_to_rot(q_wxyz: np.ndarray) -> np.ndarray:
     """Rotation matrix of a quaternion (w, x, y, z); the quaternion is normalised first."""
-    q = np.asarray(q_wxyz, dtype=float)
-    q = q / np.linalg.norm(q)
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    w, x, y, z = unit_vector(np.asarray(q_wxyz, dtype=float).ravel()).tolist()
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
 
 
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
@@ -130,6 +136,89 @@ def yaw_rotation(yaw_rad: float) -> np.ndarray:
     """Rotation about world z by ``yaw_rad`` [rad]."""
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (w, x, y, z) quaternions (apply b first, then a)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Unit quaternion with w >= 0 (the same rotation); identity if |q| is ~0 or non-finite."""
+    q = np.asarray(q, dtype=float)
+    n = float(np.linalg.norm(q))
+    if not np.isfinite(n) or n < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    q = q / n
+    return -q if q[0] < 0.0 else q
+
+
+def euler_zyx_to_rot(theta: np.ndarray) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) of theta = (roll, pitch, yaw) [rad]."""
+    th = np.asarray(theta, dtype=float)
+    cr, cp, cy = np.cos(th).tolist()
+    sr, sp, sy = np.sin(th).tolist()
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def rot_to_euler_zyx(R: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [rad] of a rotation matrix, pitch in [-pi/2, pi/2]."""
+    pitch = -math.asin(max(-1.0, min(1.0, R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+def quat_to_euler_zyx(q_wxyz: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) [rad] of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=float) / np.linalg.norm(q_wxyz)
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def euler_zyx_to_quat(theta: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of Z-Y-X Euler angles theta = (roll, pitch, yaw) [rad]."""
+    cr, sr = np.cos(theta[0] / 2), np.sin(theta[0] / 2)
+    cp, sp = np.cos(theta[1] / 2), np.sin(theta[1] / 2)
+    cy, sy = np.cos(theta[2] / 2), np.sin(theta[2] / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def tilt_rad(quats: np.ndarray) -> np.ndarray:
+    """Angle between body z and world z [rad] of (N, 4) quaternions (w, x, y, z), normalised
+    here (NaN for a zero quaternion)."""
+    q = np.asarray(quats, dtype=float).reshape(-1, 4)
+    nrm = np.sum(q * q, axis=1)
+    r22 = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) / np.where(nrm > 0, nrm, np.nan)
+    return np.arccos(np.clip(r22, -1.0, 1.0))
+
+
+def roll_pitch_rad(quats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Z-Y-X roll and pitch [rad] of (N, 4) quaternions (w, x, y, z), normalised here."""
+    q = np.asarray(quats, dtype=float).reshape(-1, 4)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch
 
 
 def Exp_batch(w: np.ndarray) -> np.ndarray:

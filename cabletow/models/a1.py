@@ -78,6 +78,14 @@ def urdf_path() -> pathlib.Path:
 
 
 @functools.cache
+def pinocchio_model():
+    """The A1 as a pinocchio free-flyer model from the URDF, built once per process and shared
+    (callers make their own ``createData()``; nobody changes the model)."""
+    import pinocchio as pin  # here, so that the constants above load without pinocchio
+    return pin.buildModelFromUrdf(str(urdf_path()), pin.JointModelFreeFlyer())
+
+
+@functools.cache
 def joint_position_limits() -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) joint position limits, Unitree order [rad], from the URDF's ``<limit>``."""
     import xml.etree.ElementTree as ET

@@ -1,15 +1,6 @@
-"""High-gain disturbance observer of the quadrotor (paper III-C, (6a)/(7a)), plus the same
-structure on the velocity equation (2b).
-
-Per axis, for a measured signal y with model  dy/dt = f_nominal + tau,  d tau/dt = phi:
-
-    d/dt y_hat   = (a2/eps)   (y - y_hat) + f_nominal + tau_hat      (7a)
-    d/dt tau_hat = (a1/eps^2) (y - y_hat) + phi_hat                  (6a)
-
-i.e. d/dt [y_hat, tau_hat] = [[-a2/eps, 1], [-a1/eps^2, 0]] [y_hat, tau_hat]
-                              + [a2/eps, a1/eps^2]^T y + [f_nominal, phi_hat]^T.
-
-Two instances run side by side:
+"""High-gain disturbance observers of the quadrotor (paper III-C, (6a)/(7a)), plus the same
+structure on the velocity equation (2b): two instances of the one high-gain observer
+(:mod:`cabletow.observers.disturbance`) side by side:
 
 * position level, tau_1^q on (2a): y = p^q, f_nominal = delta v^q + v^qd = v^q (the measured
   velocity, as in (7a)), gains ``alpha_1``, ``alpha_2``. tau_1^q is the part of dp/dt that the
@@ -23,10 +14,9 @@ g = [0, 0, 9.81] and R "from the global to body frame" (a NED-like reading). Her
 ENU and R^q maps body (FLU) to world, so the physically identical equation is
 dv/dt = -g e3 + a R e3 + tau_2; tau_2 has the same physical meaning (world-frame acceleration).
 
-Discretisation: the linear system is discretised exactly (matrix exponential) over the
-measured interval dt = t_k - t_{k-1} (clamped to [min_dt_s, max_dt_s]) with a first-order hold
-on y, f_nominal and phi_hat between the two samples, so it is stable and consistent at any
-sample rate. The discrete matrices are cached per dt.
+Discretisation: exact over the measured interval (clamped to [min_dt_s, max_dt_s]), with a
+first-order hold on y, f_nominal and phi_hat between the two samples (``hold="foh"``); for
+(2b) the thrust a is held over the interval and the attitude interpolated.
 """
 
 from __future__ import annotations
@@ -36,9 +26,9 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.linalg import expm
 
 from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.observers.disturbance import HighGainObserver, HighGainParams
 from cabletow.types import QuadrotorState
 
 PhiHat = Callable[[float, QuadrotorState, float], np.ndarray]
@@ -98,75 +88,6 @@ class ObserverEstimate:
     observer is not initialised; the other fields then hold the last accepted estimate."""
 
 
-def _discretise(a1: float, a2: float, eps: float, dt: float) -> tuple[np.ndarray, ...]:
-    """Exact discretisation with first-order hold of w = [y, f, phi] over dt.
-
-    Returns (Ad (2,2), G0 (2,3), G1 (2,3)) with x_{k+1} = Ad x_k + G0 w_k + G1 w_{k+1}.
-    """
-    A = np.array([[-a2 / eps, 1.0], [-a1 / eps**2, 0.0]])
-    B = np.array([[a2 / eps, 1.0, 0.0], [a1 / eps**2, 0.0, 1.0]])
-    M = np.zeros((8, 8))
-    M[0:2, 0:2] = A
-    M[0:2, 2:5] = B
-    M[2:5, 5:8] = np.eye(3)  # w(s) = w_k + s * (w_{k+1} - w_k)/dt
-    Phi = expm(M * dt)
-    Ad = Phi[0:2, 0:2]
-    Gamma1 = Phi[0:2, 2:5]
-    Gamma2 = Phi[0:2, 5:8] / dt
-    return Ad, Gamma1 - Gamma2, Gamma2
-
-
-class _Channel:
-    """One 3-axis observer: per axis the pair (y_hat, tau_hat), advanced with the exact
-    discretisation of :func:`_discretise`. Plain float arithmetic: the update runs at 100+ Hz
-    and numpy's per-call overhead on 2x3 arrays dominated it (bench ``quadrotor_observer.step``)."""
-
-    __slots__ = ("a1", "a2", "eps", "y_hat", "tau_hat", "w_prev", "_cache")
-
-    def __init__(self, a1: float, a2: float, eps: float) -> None:
-        self.a1, self.a2, self.eps = float(a1), float(a2), float(eps)
-        self.y_hat = [0.0, 0.0, 0.0]
-        self.tau_hat = [0.0, 0.0, 0.0]
-        self.w_prev: tuple[list[float], list[float], list[float]] = ([0.0] * 3, [0.0] * 3, [0.0] * 3)
-        self._cache: dict[float, tuple[float, ...]] = {}
-
-    def reset(self, y: list[float], f: list[float], phi: list[float]) -> None:
-        self.y_hat = list(y)
-        self.tau_hat = [0.0, 0.0, 0.0]
-        self.w_prev = (list(y), list(f), list(phi))
-
-    def _coefficients(self, dt: float) -> tuple[float, ...]:
-        key = round(dt, 9)
-        c = self._cache.get(key)
-        if c is None:
-            Ad, G0, G1 = _discretise(self.a1, self.a2, self.eps, dt)
-            c = tuple(float(v) for v in (*Ad.ravel(), *G0.ravel(), *G1.ravel()))
-            if len(self._cache) > 64:  # irregular sample intervals: keep the cache small
-                self._cache.clear()
-            self._cache[key] = c
-        return c
-
-    def step(self, dt: float, y: list[float], f0: list[float], f: list[float], phi: list[float],
-             tau_max: float) -> None:
-        """Advance over dt; ``f0``/``f`` = nominal rate at the interval's start/end."""
-        (a00, a01, a10, a11, g000, g001, g002, g010, g011, g012,
-         g100, g101, g102, g110, g111, g112) = self._coefficients(dt)
-        y0, _, phi0 = self.w_prev
-        yh, th = self.y_hat, self.tau_hat
-        new_y = [0.0, 0.0, 0.0]
-        new_t = [0.0, 0.0, 0.0]
-        for i in range(3):
-            xi, ti = yh[i], th[i]
-            new_y[i] = (a00 * xi + a01 * ti + g000 * y0[i] + g001 * f0[i] + g002 * phi0[i]
-                        + g100 * y[i] + g101 * f[i] + g102 * phi[i])
-            v = (a10 * xi + a11 * ti + g010 * y0[i] + g011 * f0[i] + g012 * phi0[i]
-                 + g110 * y[i] + g111 * f[i] + g112 * phi[i])
-            new_t[i] = tau_max if v > tau_max else (-tau_max if v < -tau_max else v)
-        self.y_hat, self.tau_hat = new_y, new_t
-        self.w_prev = (list(y), list(f), list(phi))
-
-
-_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class QuadrotorObserver:
@@ -183,8 +104,9 @@ class QuadrotorObserver:
                  phi_hat_2: PhiHat | None = None) -> None:
         self.params = params or QuadrotorObserverParams()
         p = self.params
-        self._pos = _Channel(p.alpha_1, p.alpha_2, p.epsilon)
-        self._vel = _Channel(p.gamma_1, p.gamma_2, p.epsilon)
+        common = dict(epsilon=p.epsilon, dim=3, hold="foh", dt_min_s=p.min_dt_s, dt_max_s=p.max_dt_s)
+        self._pos = HighGainObserver(HighGainParams(k1=p.alpha_1, k2=p.alpha_2, tau_max=p.max_tau_1_m_s, **common))
+        self._vel = HighGainObserver(HighGainParams(k1=p.gamma_1, k2=p.gamma_2, tau_max=p.max_tau_2_m_s2, **common))
         self._phi_1 = phi_hat_1  # (6a) hat phi_1^q; None = 0 (Remark 2)
         self._phi_2 = phi_hat_2
         self._t_prev: float | None = None
@@ -243,21 +165,20 @@ class QuadrotorObserver:
         phi1 = self._phi(self._phi_1, t, state, a)
         phi2 = self._phi(self._phi_2, t, state, a)
         if self._t_prev is None:
-            self._pos.reset(p, v, phi1)
-            self._vel.reset(v, f_vel, phi2)
+            self._pos.reset()
+            self._vel.reset()
+            f_vel0 = f_vel
         else:
-            dt = t - self._t_prev
-            if dt < prm.min_dt_s:
+            if t - self._t_prev < prm.min_dt_s:
                 return self._reject()
-            dt = min(dt, prm.max_dt_s)
-            # (6a), (7a): f = delta v^q + v^qd = v^q (measured), first-order hold between samples
-            self._pos.step(dt, p, self._pos.w_prev[1], v, phi1, prm.max_tau_1_m_s)
             # same structure on (2b): the thrust a held over the interval, attitude interpolated
             zp = self._zb_prev
             f_vel0 = [a * zp[0], a * zp[1], a * zp[2] - g]
-            self._vel.step(dt, v, f_vel0, f_vel, phi2, prm.max_tau_2_m_s2)
+        # (6a), (7a): f = delta v^q + v^qd = v^q (measured), first-order hold between samples
+        tau_1, p_hat, _ = self._pos.advance(t, p, v, phi1)
+        tau_2, v_hat, _ = self._vel.advance(t, v, f_vel, phi2, f_start=f_vel0)
         self._t_prev = t
         self._zb_prev = zb
-        self._last = ObserverEstimate(t, np.array(self._pos.tau_hat), np.array(self._vel.tau_hat),
-                                      np.array(self._pos.y_hat), np.array(self._vel.y_hat), True)
+        self._last = ObserverEstimate(t, np.array(tau_1), np.array(tau_2), np.array(p_hat),
+                                      np.array(v_hat), True)
         return self._last

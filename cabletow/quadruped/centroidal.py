@@ -34,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from cabletow.math.so3 import euler_zyx_to_quat, euler_zyx_to_rot, hat, quat_to_euler_zyx
 from cabletow.models import a1
 from cabletow.models.physics import GRAVITY_M_S2
 from cabletow.types import BaseState
@@ -48,6 +49,8 @@ TH, P, W, V, Q = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 
 F, VJ = slice(0, 12), slice(12, 24)
 
 _EX, _EY, _EZ = np.eye(3)
+rot_zyx = euler_zyx_to_rot  # TODO(lead): remove once quadruped/mpc imports from cabletow.math.so3
+skew = hat
 
 
 @dataclass(frozen=True)
@@ -73,25 +76,6 @@ class Kinematics(NamedTuple):
     """(3, 12) Jacobian of com_b w.r.t. q [m/rad]."""
 
 
-def skew(a: np.ndarray) -> np.ndarray:
-    """[a]x such that skew(a) @ b = a x b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def rot_zyx(theta: np.ndarray) -> np.ndarray:
-    """R(theta) = Rz(yaw) Ry(pitch) Rx(roll), body -> world."""
-    cr, sr = np.cos(theta[0]), np.sin(theta[0])
-    cp, sp = np.cos(theta[1]), np.sin(theta[1])
-    cy, sy = np.cos(theta[2]), np.sin(theta[2])
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
 def rot_zyx_derivatives(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """dR/droll, dR/dpitch, dR/dyaw."""
     cr, sr = np.cos(theta[0]), np.sin(theta[0])
@@ -101,7 +85,7 @@ def rot_zyx_derivatives(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     r = rz @ ry @ rx
-    return r @ skew(_EX), rz @ ry @ skew(_EY) @ rx, skew(_EZ) @ r
+    return r @ hat(_EX), rz @ ry @ hat(_EY) @ rx, hat(_EZ) @ r
 
 
 def euler_rate_matrix(theta: np.ndarray) -> np.ndarray:
@@ -121,30 +105,6 @@ def _euler_rate_jacobian(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return np.column_stack([d_roll @ omega, d_pitch @ omega, np.zeros(3)])
 
 
-def quat_to_euler_zyx(quat_wxyz: np.ndarray) -> np.ndarray:
-    """(roll, pitch, yaw) [rad] of a unit quaternion (w, x, y, z), body -> world."""
-    w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def euler_zyx_to_quat(theta: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of Z-Y-X Euler angles (roll, pitch, yaw)."""
-    cr, sr = np.cos(theta[0] / 2), np.sin(theta[0] / 2)
-    cp, sp = np.cos(theta[1] / 2), np.sin(theta[1] / 2)
-    cy, sy = np.cos(theta[2] / 2), np.sin(theta[2] / 2)
-    return np.array(
-        [
-            cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-        ]
-    )
-
-
 class CentroidalModel:
     """The A1's centroidal dynamics with full kinematics (1), built from the URDF via pinocchio.
 
@@ -154,7 +114,7 @@ class CentroidalModel:
 
     def __init__(self, params: CentroidalParams = CentroidalParams()) -> None:
         self.params = params
-        self.model = pin.buildModelFromUrdf(str(a1.urdf_path()), pin.JointModelFreeFlyer())
+        self.model = a1.pinocchio_model()
         self.data = self.model.createData()
         self.foot_ids = [self.model.getFrameId(name) for name in a1.FOOT_FRAMES]
         self.mass_kg = float(pin.computeTotalMass(self.model))
@@ -208,7 +168,7 @@ class CentroidalModel:
         kin = self.kinematics(x[Q]) if kin is None else kin
         th, w, v = x[TH], x[W], x[V]
         forces = u[F].reshape(4, 3)
-        rot = rot_zyx(th)
+        rot = euler_zyx_to_rot(th)
         xdot = np.empty(NX)
         xdot[TH] = euler_rate_matrix(th) @ w  # (1a)
         xdot[P] = rot @ v  # (1b)
@@ -228,7 +188,7 @@ class CentroidalModel:
         kin = self.kinematics(x[Q]) if kin is None else kin
         th, w, v = x[TH], x[W], x[V]
         forces = u[F].reshape(4, 3)
-        rot = rot_zyx(th)
+        rot = euler_zyx_to_rot(th)
         d_rot = rot_zyx_derivatives(th)
         a = np.zeros((NX, NX))
         b = np.zeros((NX, NU))
@@ -237,14 +197,14 @@ class CentroidalModel:
         a[P, TH] = np.column_stack([dr @ v for dr in d_rot])
         a[P, V] = rot
         iw = self.inertia_body @ w
-        a[W, W] = self.inertia_inv @ (skew(iw) - skew(w) @ self.inertia_body)
+        a[W, W] = self.inertia_inv @ (hat(iw) - hat(w) @ self.inertia_body)
         # d(r_i x f_i)/dq = -[f_i]x dr_i/dq
         dm_dq = -np.einsum("iab,ibq->aq", _skew_batch(forces), kin.dr_dq)
         a[W, Q] = self.inertia_inv @ dm_dq
         a[V, TH] = np.column_stack([dr.T @ self.gravity_world for dr in d_rot])
         if self.params.include_transport_term:
-            a[V, W] = skew(v)
-            a[V, V] = -skew(w)
+            a[V, W] = hat(v)
+            a[V, V] = -hat(w)
         b[W, F] = self.inertia_inv @ np.hstack(list(_skew_batch(kin.r)))
         b[V, F] = np.tile(np.eye(3), (1, 4)) / self.mass_kg
         b[Q, VJ] = np.eye(12)
@@ -260,7 +220,7 @@ class CentroidalModel:
     def foot_positions_world(self, x: np.ndarray, kin: Kinematics | None = None) -> np.ndarray:
         """(4, 3) foot frame positions, world [m]: p + R r_i(q)."""
         kin = self.kinematics(x[Q]) if kin is None else kin
-        return x[P] + kin.r @ rot_zyx(x[TH]).T
+        return x[P] + kin.r @ euler_zyx_to_rot(x[TH]).T
 
     def foot_velocity_world(
         self, x: np.ndarray, u: np.ndarray, kin: Kinematics | None = None
@@ -268,7 +228,7 @@ class CentroidalModel:
         """(4, 3) foot velocities, world [m/s]: R (v + omega x r_i + dr_i/dq v^j)."""
         kin = self.kinematics(x[Q]) if kin is None else kin
         rel = x[V] + np.cross(x[W], kin.r) + kin.dr_dq @ u[VJ]
-        return rel @ rot_zyx(x[TH]).T
+        return rel @ euler_zyx_to_rot(x[TH]).T
 
     def foot_velocity_jacobians(
         self, x: np.ndarray, u: np.ndarray, kin: Kinematics | None = None
@@ -281,7 +241,7 @@ class CentroidalModel:
         """
         kin = self.kinematics(x[Q]) if kin is None else kin
         th, w, v = x[TH], x[W], x[V]
-        rot = rot_zyx(th)
+        rot = euler_zyx_to_rot(th)
         d_rot = rot_zyx_derivatives(th)
         rel = v + np.cross(w, kin.r) + kin.dr_dq @ u[VJ]  # (4, 3)
         gx = np.zeros((4, 3, NX))
@@ -290,7 +250,7 @@ class CentroidalModel:
             gx[:, :, j] = rel @ d_rot[j].T
         gx[:, :, W] = -np.einsum("ab,ibc->iac", rot, _skew_batch(kin.r))
         gx[:, :, V] = rot
-        gx[:, :, Q] = np.einsum("ab,bc,icq->iaq", rot, skew(w), kin.dr_dq)
+        gx[:, :, Q] = np.einsum("ab,bc,icq->iaq", rot, hat(w), kin.dr_dq)
         gu[:, :, VJ] = np.einsum("ab,ibq->iaq", rot, kin.dr_dq)
         return gx, gu
 
@@ -300,7 +260,7 @@ class CentroidalModel:
         q = np.asarray(base.q, dtype=float)
         kin = self.kinematics(q)
         theta = quat_to_euler_zyx(base.quat_wxyz)
-        rot = rot_zyx(theta)
+        rot = euler_zyx_to_rot(theta)
         w = np.asarray(base.omega_body, dtype=float)
         v_com_world = np.asarray(base.v_world, dtype=float) + rot @ (
             np.cross(w, kin.com_b) + kin.dcom_dq @ np.asarray(base.dq, dtype=float)
@@ -316,7 +276,7 @@ class CentroidalModel:
     def base_position_from_state(self, x: np.ndarray) -> np.ndarray:
         """Base link origin, world [m], of a state x (p minus the rotated CoM offset)."""
         kin = self.kinematics(x[Q])
-        return x[P] - rot_zyx(x[TH]) @ kin.com_b
+        return x[P] - euler_zyx_to_rot(x[TH]) @ kin.com_b
 
 
 def _skew_batch(a: np.ndarray) -> np.ndarray:
@@ -361,9 +321,9 @@ def _rot_batch(th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rzy = rz @ ry
     r = rzy @ rx
     d = np.empty((k, 3, 3, 3))
-    d[..., 0] = r @ skew(_EX)
-    d[..., 1] = rzy @ skew(_EY) @ rx
-    d[..., 2] = skew(_EZ) @ r
+    d[..., 0] = r @ hat(_EX)
+    d[..., 1] = rzy @ hat(_EY) @ rx
+    d[..., 2] = hat(_EZ) @ r
     return r, d
 
 
@@ -450,7 +410,7 @@ def base_from_state(
 ) -> BaseState:
     """Inverse of :meth:`CentroidalModel.state_from_base` (joint velocities ``dq`` [rad/s])."""
     kin = model.kinematics(x[Q])
-    rot = rot_zyx(x[TH])
+    rot = euler_zyx_to_rot(x[TH])
     w = x[W]
     v_base_world = rot @ x[V] - rot @ (np.cross(w, kin.com_b) + kin.dcom_dq @ dq)
     return BaseState(

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cabletow.math.so3 import yaw_rotation
 from cabletow.models import a1
 from cabletow.quadruped.gait import GaitScheduler
 
@@ -55,11 +56,6 @@ def swing_curve(
     pos[2] += apex_m * bump
     vel[2] += apex_m * dbump
     return pos, vel
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 class FootholdPlanner:
@@ -110,7 +106,7 @@ class FootholdPlanner:
         dt = t_td - t0
         yaw = yaw_now + yaw_rate_cmd * dt
         hip = com_now + v_cmd_world * dt
-        hip[:2] += (_rot_z(yaw)[:2, :2] @ self.nominal_xy[leg])
+        hip[:2] += (yaw_rotation(yaw)[:2, :2] @ self.nominal_xy[leg])
         corr = self.params.raibert_gain_s * (v_world - v_cmd_world)
         corr[2] = 0.0
         n = np.linalg.norm(corr)

@@ -9,38 +9,16 @@ Foot frames are the centres of the foot spheres (radius ``a1.FOOT_RADIUS_M``).
 
 from __future__ import annotations
 
-import functools
 import math
 import operator
 
 import numpy as np
 import pinocchio as pin
 
+from cabletow.math.so3 import quat_to_rot, unit_vector
 from cabletow.models import a1
 from cabletow.models.physics import GRAVITY_M_S2  # noqa: F401 (re-exported)
 from cabletow.types import BaseState
-
-
-@functools.cache
-def a1_model() -> pin.Model:
-    """The A1 free-flyer model from the shared URDF (built once per process)."""
-    return pin.buildModelFromUrdf(str(a1.urdf_path()), pin.JointModelFreeFlyer())
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    """``v / np.linalg.norm(v)`` of a 1-D float array, bit for bit (the same dot and sqrt)
-    without norm's per-call overhead."""
-    return v / math.sqrt(float(v.dot(v)))
-
-
-def quat_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
-    """Rotation matrix body->world of a (w, x, y, z) quaternion (normalised here)."""
-    w, x, y, z = _unit(np.asarray(quat_wxyz, dtype=float).ravel()).tolist()
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -54,21 +32,9 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def euler_zyx_to_rot(theta: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) for theta = (roll, pitch, yaw) [rad] (body->world)."""
-    th = np.asarray(theta, dtype=float)
-    cr, cp, cy = np.cos(th).tolist()
-    sr, sp, sy = np.sin(th).tolist()
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
 def configuration(base: BaseState) -> tuple[np.ndarray, np.ndarray]:
     """Pinocchio (q, v) of a :class:`BaseState` (see the module docstring)."""
-    quat = _unit(np.asarray(base.quat_wxyz, dtype=float))
+    quat = unit_vector(np.asarray(base.quat_wxyz, dtype=float))
     rot = quat_to_rot(quat)
     q = np.empty(19)
     q[0:3] = base.p_world
@@ -97,7 +63,7 @@ class A1Kinematics:
     """
 
     def __init__(self, model: pin.Model | None = None) -> None:
-        self.model = a1_model() if model is None else model
+        self.model = a1.pinocchio_model() if model is None else model
         self.data = self.model.createData()
         self._body_data = self.model.createData()
         self.foot_ids = [self.model.getFrameId(f) for f in a1.FOOT_FRAMES]

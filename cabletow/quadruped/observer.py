@@ -203,13 +203,13 @@ class QuadrupedObserver:
             omega, v_body, f1, f2, rot, check = self._nominal(base, f, (w / n, x / n, y / n, z / n))
             finite = math.isfinite(check)
         if finite:
-            tau_1, omega_hat, ok1 = self.obs_1._advance(base.t, omega, f1, phi_hat_1)  # (6b),(7b)
-            tau_2, v_hat, ok2 = self.obs_2._advance(base.t, v_body, f2, phi_hat_2)     # (6c),(7c)
+            tau_1, omega_hat, ok1 = self.obs_1.advance(base.t, omega, f1, _as_list(phi_hat_1))  # (6b),(7b)
+            tau_2, v_hat, ok2 = self.obs_2.advance(base.t, v_body, f2, _as_list(phi_hat_2))     # (6c),(7c)
             ok = ok1 and ok2
         else:
             rot = _EYE_ROWS
-            tau_1, omega_hat = self.obs_1._th, self.obs_1._yh
-            tau_2, v_hat = self.obs_2._th, self.obs_2._yh
+            tau_1, omega_hat = self.obs_1.estimate()
+            tau_2, v_hat = self.obs_2.estimate()
             ok = False
         b1, b2 = p.max_tau_1_rad_s2, p.max_tau_2_m_s2
         s0, s1, s2 = tau_1
@@ -228,6 +228,11 @@ class QuadrupedObserver:
                             force_world_n=out[6:9], omega_hat=out[9:12], v_hat=out[12:15],
                             ok=ok, enabled=p.enabled)
         return est
+
+
+def _as_list(phi_hat) -> list[float] | None:
+    """A Remark 2 prior (anything that broadcasts to (3,)) as the float list the observer takes."""
+    return None if phi_hat is None else np.broadcast_to(np.asarray(phi_hat, dtype=float), (3,)).tolist()
 
 
 _pin_order = operator.itemgetter(*a1.PIN_TO_UNITREE.tolist())   # a1.unitree_to_pin on a list

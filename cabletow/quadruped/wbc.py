@@ -35,8 +35,8 @@ import pinocchio as pin
 import scipy.sparse as sp
 
 from cabletow.models import a1
-from cabletow.quadruped.kinematics import (GRAVITY_M_S2, A1Kinematics, configuration,
-                                           euler_zyx_to_rot, leg_velocity_columns)
+from cabletow.math.so3 import euler_zyx_to_rot, rot_to_euler_zyx
+from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, configuration, leg_velocity_columns
 from cabletow.types import BaseState, LowCommand, QuadrupedPlan
 
 _INF = 1e30  # OSQP's infinity
@@ -469,7 +469,7 @@ def standing_plan(base: BaseState, kin: A1Kinematics | None = None, horizon: int
     kin.update(q, np.zeros(18))
     feet = kin.foot_positions_world()
     contact = np.ones(4, dtype=bool) if contact is None else np.asarray(contact, bool)
-    roll, pitch, yaw = _rot_to_euler_zyx(rot)
+    roll, pitch, yaw = rot_to_euler_zyx(rot)
     x = np.zeros(24)
     x[0:3] = [roll, pitch, yaw]
     x[3:6] = com
@@ -483,13 +483,6 @@ def standing_plan(base: BaseState, kin: A1Kinematics | None = None, horizon: int
                          u=np.tile(u, (horizon, 1)), contact=np.tile(contact, (horizon, 1)),
                          foot_pos_world=np.tile(feet, (horizon + 1, 1, 1)),
                          foot_vel_world=np.zeros((horizon + 1, 4, 3)))
-
-
-def _rot_to_euler_zyx(rot: np.ndarray) -> tuple[float, float, float]:
-    pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
-    roll = math.atan2(rot[2, 1], rot[2, 2])
-    yaw = math.atan2(rot[1, 0], rot[0, 0])
-    return roll, pitch, yaw
 
 
 def bench_wbc(n: int = 1000) -> dict:

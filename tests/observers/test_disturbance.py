@@ -122,3 +122,37 @@ def test_state_properties_are_copies_and_settable():
     np.testing.assert_array_equal(dut.tau_hat, [0.5, -0.5])
     with pytest.raises(ValueError):
         dut.y_hat = np.zeros(3)       # wrong dimension
+
+
+def test_first_order_hold_follows_a_nominal_rate_that_varies_between_samples():
+    """hold="foh": f_nominal sampled from a signal linear in time (a measured velocity) is
+    integrated exactly, so a constant tau is recovered; the held (zoh) reading of the same
+    samples is off by the ramp's half-interval lag."""
+    tau, slope, dt = 0.7, 3.0, 0.01
+    f = lambda t: slope * t
+    y = lambda t: 0.5 * slope * t * t + tau * t          # y' = f(t) + tau
+    errors = {}
+    for hold in ("foh", "zoh"):
+        dut = HighGainObserver(HighGainParams(epsilon=0.05, dim=1, hold=hold))
+        for k in range(400):
+            t = k * dt
+            tau_hat, _, ok = dut.update(t, np.array([y(t)]), np.array([f(t)]))
+            assert ok
+        errors[hold] = abs(tau_hat[0] - tau)
+    assert errors["foh"] < 1e-6
+    assert errors["zoh"] == pytest.approx(0.5 * slope * dt, rel=0.05)
+
+
+def test_tau_max_saturates_the_estimate_per_axis():
+    dut = HighGainObserver(HighGainParams(epsilon=0.05, dim=2, tau_max=0.5))
+    for k in range(300):
+        t = 0.01 * k
+        tau_hat, _, ok = dut.update(t, np.array([2.0 * t, -0.1 * t]), np.zeros(2))
+        assert ok
+    np.testing.assert_allclose(tau_hat, [0.5, -0.1], atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", [dict(hold="linear"), dict(tau_max=0.0)])
+def test_bad_parameters_are_refused(bad):
+    with pytest.raises(ValueError):
+        HighGainParams(**bad)

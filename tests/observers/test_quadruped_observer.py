@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from cabletow.models import a1
-from cabletow.quadruped.kinematics import a1_model
+from cabletow.models.a1 import pinocchio_model as a1_model
 from cabletow.quadruped.observer import QuadrupedObserver, QuadrupedObserverParams
 from cabletow.types import BaseState
 

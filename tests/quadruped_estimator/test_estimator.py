@@ -228,7 +228,7 @@ def test_update_equals_the_dense_28_row_filter():
     sequence: two diagonal feet in swing, rotating trunk, moving joints. A foot's velocity
     rows carry x touchdown_inflation for its first touchdown_settle_samples in contact. The
     stance feet creep at c (state 18..20, Gauss-Markov), which the velocity rows see as -c."""
-    from cabletow.quadruped.kinematics import quat_to_rot
+    from cabletow.math.so3 import quat_to_rot
 
     p = EstimatorParams(rolling_radius_m=0.0)   # the foot centre at rest, as written below
     dut = QuadrupedEstimator(p)
