@@ -249,17 +249,32 @@ def stand_trunk_height_m() -> float:
 
 # ------------------------------------------------------------------------------- builder
 def build_spec(params: WorldParams) -> mujoco.MjSpec:
-    """The whole world as an (uncompiled) MjSpec."""
+    """The whole world as an (uncompiled) MjSpec. The order of the steps fixes the ids of the
+    compiled model's bodies, geoms and actuators."""
     spec = _a1_spec()
+    _set_options(spec, params)
+    _add_a1(spec, params)
+    _add_static_world(spec.worldbody, params)
+    p0 = payload_start_position(params)
+    _add_payload(spec.worldbody, params.payload, p0)
+    _add_quadrotor(spec, params, p0)
+    _add_cables(spec, params.cable)
+    return spec
+
+
+def _set_options(spec: mujoco.MjSpec, params: WorldParams) -> None:
+    """Model name, timestep, gravity, integrator and friction cone."""
     spec.modelname = "cabletow_world"
     spec.compiler.discardvisual = False  # URDF visuals are already stripped; keep decor geoms
     spec.option.timestep = params.timestep_s
     spec.option.gravity = [0.0, 0.0, -GRAVITY_M_S2]
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    wb = spec.worldbody
 
-    # --- A1: freejoint, collision bits, foot spheres, motors, IMU, sites
+
+def _add_a1(spec: mujoco.MjSpec, params: WorldParams) -> None:
+    """The A1 (already in ``spec`` from its URDF): freejoint, collision bits, foot spheres,
+    motors, IMU, tow and lidar sites."""
     base = spec.body(ROOT_BODY)
     base.add_freejoint(name="root")
     foot_bodies = set(a1.FOOT_FRAMES)
@@ -292,7 +307,9 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
     spec.add_sensor(name=ACCEL_SENSOR, type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
                     objtype=mujoco.mjtObj.mjOBJ_SITE, objname=SITE_IMU)
 
-    # --- floor, terrain, walls, friction patches (static world, group 0)
+
+def _add_static_world(wb: mujoco.MjsBody, params: WorldParams) -> None:
+    """Floor, terrain, walls, friction patches (static world, group 0)."""
     wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                 friction=[params.floor_friction, 0.005, 0.0001], group=GROUP_STATIC,
                 rgba=[0.8, 0.8, 0.8, 1])
@@ -318,10 +335,11 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
                     rgba=[0.3, 0.5, 0.8, 1] if p.friction < params.floor_friction
                     else [0.4, 0.7, 0.3, 1])
 
-    # --- payload
-    pp = params.payload
+
+def _add_payload(wb: mujoco.MjsBody, pp: PayloadParams, p0: np.ndarray) -> None:
+    """The payload at ``p0`` (world [m]): box, front runner, the (invisible until added) extra
+    mass, the cables' attachment sites."""
     hx, hy, hz = (0.5 * s for s in pp.size_m)
-    p0 = payload_start_position(params)
     payload = wb.add_body(name=PAYLOAD_BODY, pos=list(p0))
     payload.add_freejoint(name="payload_root")
     mass, ipos, inertia = payload_inertial(pp)
@@ -342,12 +360,15 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
     payload.add_site(name=SITE_PAYLOAD_QUADRUPED, pos=[hx, 0, 0], size=[0.01, 0, 0])
     payload.add_site(name=SITE_PAYLOAD_QUADROTOR, pos=[0, 0, hz], size=[0.01, 0, 0])
 
-    # --- quadrotor (landed beside the payload)
+
+def _add_quadrotor(spec: mujoco.MjSpec, params: WorldParams, p0: np.ndarray) -> None:
+    """The quadrotor, landed beside the payload's start ``p0`` (world [m]): box, tow and lidar
+    sites, four rotor sites each with its thrust actuator."""
     qm = params.quadrotor
     bx, by, bz = (0.5 * s for s in qm.body_size_m)
     qpos0 = [p0[0] + params.quadrotor_start_offset_m[0], p0[1] + params.quadrotor_start_offset_m[1],
              bz]
-    quad = wb.add_body(name=QUADROTOR_BODY, pos=qpos0)
+    quad = spec.worldbody.add_body(name=QUADROTOR_BODY, pos=qpos0)
     quad.add_freejoint(name="quadrotor_root")
     quad.explicitinertial = True
     quad.mass, quad.ipos, quad.inertia = qm.mass_kg, [0, 0, 0], list(qm.inertia_kg_m2)
@@ -364,8 +385,10 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
             ctrllimited=True, ctrlrange=[0.0, qm.rotor_max_thrust_n],
         )
 
-    # --- cables
-    cp = params.cable
+
+def _add_cables(spec: mujoco.MjSpec, cp: CableParams) -> None:
+    """The two cables as spatial tendons between their end sites: rigid (a length limit) or
+    elastic (a spring with a dead band)."""
     if cp.model not in CABLE_MODELS:
         raise ValueError(f"cable model must be one of {', '.join(CABLE_MODELS)}, got {cp.model!r}")
     for name, a, b, L, k in (
@@ -383,7 +406,6 @@ def build_spec(params: WorldParams) -> mujoco.MjSpec:
             t.stiffness = [k, 0.0, 0.0]  # linear term only
         t.wrap_site(a)
         t.wrap_site(b)
-    return spec
 
 
 def rotor_positions_xy(qm: QuadrotorModel) -> np.ndarray:
