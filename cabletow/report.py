@@ -21,6 +21,10 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from cabletow import summary as S  # noqa: E402
+from cabletow.summary.load import CABLES  # noqa: E402
+from cabletow.summary.stack import last_per_pid  # noqa: E402
+from cabletow.summary.table import format_value  # noqa: E402
+from cabletow.summary.values import by_time  # noqa: E402
 from cabletow import verdict as V  # noqa: E402
 from cabletow.observers import figures as observer_figures  # noqa: E402
 
@@ -194,7 +198,7 @@ def plot_tracking(d: S.LogData, path: pathlib.Path) -> str:
     _need(bool(d.gt), "no GROUND_TRUTH messages")
     _need(bool(d.plans), "no QUADRUPED_PLAN messages (no reference to compare with)")
     t, com = d.gt["t"], d.gt["quadruped_com.p"]
-    pl = S._sorted(d.plans)
+    pl = by_time(d.plans)
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for k, (ax, lab) in enumerate(zip(axes[:2], "xy")):
         _phase_spans(ax, d, label=k == 0)
@@ -224,7 +228,7 @@ def plot_cables(d: S.LogData, path: pathlib.Path) -> str:
     _need(bool(d.gt), "no GROUND_TRUTH messages")
     t = d.gt["t"]
     fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    for ax, robot in zip(axes, S._CABLES):
+    for ax, robot in zip(axes, CABLES):
         tension = d.gt[f"cable.{robot}.tension"]
         taut = d.gt[f"cable.{robot}.taut"] > 0.5
         for k, (i0, i1) in enumerate(_runs(taut)):
@@ -260,7 +264,7 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
         ax.plot(t, ideal["quadruped"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
         estimate = np.zeros(0)
         if d.qp_obs:
-            o = S._sorted(d.qp_obs)
+            o = by_time(d.qp_obs)
             estimate = o["force"][:, k]
             ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
                     label="estimate m R tau_2")
@@ -274,7 +278,7 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
         ax.plot(t, ideal["quadrotor"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
         estimate = np.zeros(0)
         if d.qr_obs:
-            o = S._sorted(d.qr_obs)
+            o = by_time(d.qr_obs)
             estimate = o["tau_2"][:, k]
             ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
                     label="estimate tau_2^q")
@@ -309,7 +313,7 @@ def plot_timing(d: S.LogData, path: pathlib.Path) -> str:
         rows = [r for r in d.status[ch] if r["max"] > 0.0]
         name = next((r["process"] for r in d.status[ch] if r["process"]), ch[7:].lower())
         names.append(name)
-        misses.append(S._last_per_pid(d.status[ch], ("deadline_misses",)))
+        misses.append(last_per_pid(d.status[ch], ("deadline_misses",)))
         pids = list(dict.fromkeys(r["pid"] for r in d.status[ch]))
         color = None
         for k, pid in enumerate(pids):
@@ -366,7 +370,7 @@ def _save(fig: Any, path: pathlib.Path) -> None:
 
 # ------------------------------------------------------------------------------- the page
 def _html_value(v: Any) -> str:
-    return html.escape(S._fmt(v))
+    return html.escape(format_value(v))
 
 
 def _summary_html(summary: dict[str, Any]) -> str:

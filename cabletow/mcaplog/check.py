@@ -10,9 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from mcap.reader import make_reader
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+from cabletow.mcaplog.reader import MAGIC as MCAP_MAGIC, has_summary
 
 
 class LogFileError(ValueError):
@@ -37,11 +35,3 @@ def check_log(path: str | os.PathLike, *, allow_unfinished: bool = False) -> Non
     raise LogFileError(f"{p}: truncated or unfinished MCAP log (no summary section); "
                        f"run `cabletow log recover {p} FIXED.mcap` and use FIXED.mcap")
 
-
-def has_summary(path: str | os.PathLike) -> bool:
-    """True for a finished MCAP file (its footer points at a readable summary)."""
-    try:
-        with open(path, "rb") as f:
-            return make_reader(f).get_summary() is not None
-    except Exception:  # noqa: BLE001 - every way a footer can be broken means "unfinished"
-        return False

@@ -8,7 +8,7 @@ payload whose fingerprint no registered type has is still recorded, under the sc
 ``unknown`` with empty data: nothing is lost.
 
 The file is written as ``<path>.part`` and renamed to ``<path>`` by :meth:`McapLcmWriter.close`,
-so a crash leaves a ``.part`` that :func:`cabletow.mcaplog.tools.recover` makes readable.
+so a crash leaves a ``.part`` that :func:`cabletow.mcaplog.recover.recover` makes readable.
 Chunks are zstd-compressed; :meth:`McapLcmWriter.maybe_flush` ends the current chunk and
 fsyncs at least every ``flush_period_s`` of the caller's clock, so a crash loses at most that
 much. Metadata records (the run's parameters, scenario) are written right after the header.
