@@ -1,7 +1,7 @@
 """Reference implementation of the quadrotor MPC (10) in CasADi + IPOPT, for benchmarks only.
 
 The instance (linearisation (4), targets, bounds, half-space normals) is taken from
-:class:`~cabletow.quadrotor.mpc.LinearisedProblem`, but the cost (10a) and the constraints
+:class:`~cabletow.quadrotor.mpc_model.LinearisedProblem`, but the cost (10a) and the constraints
 (10b)-(10f) are written out again symbolically here, so agreement of the optimal costs also
 cross-checks the OSQP matrix assembly. ``bench_quadrotor_mpc`` runs both on the same closed-loop
 instances; ``bench_quadrotor_observer`` times one observer step. Timing happens only here (the
@@ -17,7 +17,8 @@ import numpy as np
 
 from cabletow.math.so3 import Exp
 from cabletow.models.quadrotor import GRAVITY_M_S2
-from cabletow.quadrotor.mpc import NU, NX, LinearisedProblem, QuadrotorMpc, QuadrotorMpcParams
+from cabletow.quadrotor.mpc import QuadrotorMpc, QuadrotorMpcParams
+from cabletow.quadrotor.mpc_model import NU, NX, LinearisedProblem
 from cabletow.quadrotor.observer import QuadrotorObserver
 from cabletow.quadrotor.reference import formation_reference
 from cabletow.math.so3 import rot_to_quat

@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.blas import dtrsm as _dtrsm
@@ -131,6 +132,57 @@ N_X = 21
 C = slice(18, 21)
 """Where c sits in the state."""
 _ONES_X2 = np.ones(N_X * N_X)   # sum of an (N_X, N_X) array as one dot (its finiteness check)
+
+
+_Rot = tuple[float, float, float, float, float, float, float, float, float]
+"""R body -> world, row-major, as floats."""
+
+
+class _Sample(NamedTuple):
+    """One LowState as the filter reads it: the unit quaternion, arrays and float lists."""
+
+    quat: tuple[float, float, float, float]
+    omega: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    omega_list: list[float]
+    accel: list[float]
+    q_list: list[float]
+    dq_list: list[float]
+    force: list[float]
+
+
+def _read_sample(ls: LowState) -> _Sample | None:
+    """``ls`` with its quaternion normalised; None if anything is not finite or the quaternion
+    is zero."""
+    qw, qx, qy, qz = np.asarray(ls.imu_quat_wxyz, dtype=float).tolist()
+    qn = qw * qw + qx * qx + qy * qy + qz * qz
+    omega = np.asarray(ls.imu_gyro, dtype=float)
+    q = np.asarray(ls.q, dtype=float)
+    dq = np.asarray(ls.dq, dtype=float)
+    om, ac = omega.tolist(), np.asarray(ls.imu_accel, dtype=float).tolist()
+    ql, dql = q.tolist(), dq.tolist()
+    force = np.asarray(ls.foot_force, dtype=float).tolist()
+    check = sum(om) + sum(ac) + sum(ql) + sum(dql) + sum(force)
+    if not (math.isfinite(ls.t) and math.isfinite(qn) and qn > 1e-12 and math.isfinite(check)):
+        return None
+    n = math.sqrt(qn)
+    return _Sample((qw / n, qx / n, qy / n, qz / n), omega, q, dq, om, ac, ql, dql, force)
+
+
+def _rotation(w: float, x: float, y: float, z: float) -> _Rot:
+    """R = quat_to_rot(quat), body -> world, of a unit quaternion, on floats."""
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
+def _rotate(rot: _Rot, b: list[float]) -> tuple[float, float, float]:
+    """R b on floats."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+    bx, by, bz = b
+    return (r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
+            r20 * bx + r21 * by + r22 * bz)
 
 
 class QuadrupedEstimator:
@@ -284,83 +336,96 @@ class QuadrupedEstimator:
     # ------------------------------------------------------------------ API
     def update_low_state(self, ls: LowState) -> BaseState:
         """Fuse one low-level sample; returns the base estimate at ``ls.t``."""
-        p = self.params
-        qw, qx, qy, qz = np.asarray(ls.imu_quat_wxyz, dtype=float).tolist()
-        qn = qw * qw + qx * qx + qy * qy + qz * qz
-        omega = np.asarray(ls.imu_gyro, dtype=float)
-        q = np.asarray(ls.q, dtype=float)
-        dq = np.asarray(ls.dq, dtype=float)
-        om, ac = omega.tolist(), np.asarray(ls.imu_accel, dtype=float).tolist()
-        ql, dql = q.tolist(), dq.tolist()
-        force = np.asarray(ls.foot_force, dtype=float).tolist()
-        check = sum(om) + sum(ac) + sum(ql) + sum(dql) + sum(force)
-        if not (math.isfinite(ls.t) and math.isfinite(qn) and qn > 1e-12 and math.isfinite(check)):
+        sample = _read_sample(ls)
+        if sample is None:
             return self._reject()
-        n = math.sqrt(qn)
-        w, x, y, z = qw / n, qx / n, qy / n, qz / n
-        # R = quat_to_rot(quat), body -> world
-        r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-        r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-        r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-        # foot positions r_i and omega x r_i + J_i dq_i, body axes
-        rho = p.rolling_radius_m
-        contact_offset = None if rho == 0.0 else [-rho * r20, -rho * r21, -rho * r22]  # R^T (0, 0, -rho)
-        # with the offset: the contact point's velocity (at rest in stance) and its velocity
-        # relative to the foot centre, rel_i = w_i x d: the centre rolls at -R rel_i (world)
-        r_body, v_body, *more = self.kin.feet_in_body_motion(ql, dql, om, contact_offset)
-        rel = more[0] if more else None
-        r_world = [(r00 * bx + r01 * by + r02 * bz, r10 * bx + r11 * by + r12 * bz,
-                    r20 * bx + r21 * by + r22 * bz) for bx, by, bz in r_body]
-        if self.t_prev is None:
-            self._initialise(np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))),
-                             np.array(r_body))
-            dt = 0.0
-        else:
-            dt_raw = ls.t - self.t_prev
-            if dt_raw <= 0.0:
-                return self._reject()
-            dt = min(max(dt_raw, p.dt_min_s), p.dt_max_s)
+        rot = _rotation(*sample.quat)
+        r_body, v_body, rel = self._feet_in_body(sample, rot)
+        r_world = [_rotate(rot, b) for b in r_body]
+        dt = self._interval(ls.t, rot, r_body)
+        if dt is None:
+            return self._reject()
         xs = self.x.tolist()
         P = self.P
-
-        # ---- predict: a_world = R a_imu + g
         if dt > 0.0:
-            a0, a1_, a2 = ac
-            a0, a1_, a2 = (r00 * a0 + r01 * a1_ + r02 * a2, r10 * a0 + r11 * a1_ + r12 * a2,
-                           r20 * a0 + r21 * a1_ + r22 * a2 - GRAVITY_M_S2)
-            p0, p1, p2, v0, v1, v2 = xs[0:6]
-            xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
-                       p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
-            # a stance foot's centre rolls along and creeps: x_foot += (c - R rel_i) dt
-            c0, c1, c2 = xs[18:21]
-            decay = math.exp(-dt / p.creep_time_constant_s)   # c decays to 0 (Gauss-Markov)
-            xs[18:21] = (c0 * decay, c1 * decay, c2 * decay)
-            for i, in_contact in enumerate(self._contact_key):
-                if in_contact:
-                    j = 6 + 3 * i
-                    bx, by, bz = rel[i] if rel is not None else (0.0, 0.0, 0.0)
-                    xs[j:j + 3] = (xs[j] + (c0 - (r00 * bx + r01 * by + r02 * bz)) * dt,
-                                   xs[j + 1] + (c1 - (r10 * bx + r11 * by + r12 * bz)) * dt,
-                                   xs[j + 2] + (c2 - (r20 * bx + r21 * by + r22 * bz)) * dt)
-            # F P F^T + Q dt with F: p += v dt, stance foot += c dt, c *= decay
-            f = self._f
-            self._f_dt[:] = dt
-            if self._f_key != (self._contact_key, dt):
-                self._f_key = (self._contact_key, dt)
-                for block, in_contact in zip(self._f_creep, self._contact_key):
-                    np.fill_diagonal(block, dt if in_contact else 0.0)
-                np.fill_diagonal(self._f[C, C], decay)
-            P = (f @ P) @ f.T                         # a new C-contiguous array
-            P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._noise_key)[0] * dt
-            self.P = P
-
-        # ---- contacts (kinematic foot height from the predicted base)
+            P = self._predict(xs, rot, sample.accel, rel, dt)
+        # contacts (kinematic foot height from the predicted base)
         x2 = xs[2]
-        self._detect_contact(force, [x2 + rw[2] for rw in r_world])
-        key = self._contact_key
-        _, r_var, (w0, w1, w2, w3) = self._noise_of(self._noise_key)
+        self._detect_contact(sample.force, [x2 + rw[2] for rw in r_world])
+        _, r_var, weights = self._noise_of(self._noise_key)
+        innov = self._innovation(xs, rot, r_world, v_body, weights)
+        xs = self._legs_update(P, xs, innov, r_var)
+        if dt > 0.0:
+            self._track_ground(xs, dt)
+        self.t_prev = float(ls.t)
+        self.last_ok = True
+        self._last = BaseState(t=float(ls.t), quat_wxyz=np.array(sample.quat),
+                               p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
+                               omega_body=sample.omega.copy(), q=sample.q.copy(), dq=sample.dq.copy(),
+                               contact=self.contact.copy())
+        return self._last
 
-        # ---- measurement update: innovation z - H x on floats
+    def _feet_in_body(self, sample: _Sample, rot: _Rot) -> tuple[list, list, list | None]:
+        """Foot positions r_i and omega x r_i + J_i dq_i, body axes; with a rolling radius the
+        velocities are the contact point's (at rest in stance) and ``rel`` its velocity relative
+        to the foot centre, w_i x d (the centre rolls at -R rel_i, world); else ``rel`` is None."""
+        rho = self.params.rolling_radius_m
+        r20, r21, r22 = rot[6:9]
+        contact_offset = None if rho == 0.0 else [-rho * r20, -rho * r21, -rho * r22]  # R^T (0, 0, -rho)
+        r_body, v_body, *more = self.kin.feet_in_body_motion(sample.q_list, sample.dq_list, sample.omega_list,
+                                                             contact_offset)
+        return r_body, v_body, (more[0] if more else None)
+
+    def _interval(self, t: float, rot: _Rot, r_body: list) -> float | None:
+        """The sample interval dt [s], clamped; 0 on the first sample (which initialises the
+        filter), None if ``t`` does not advance."""
+        if self.t_prev is None:
+            self._initialise(np.array((rot[0:3], rot[3:6], rot[6:9])), np.array(r_body))
+            return 0.0
+        dt_raw = t - self.t_prev
+        if dt_raw <= 0.0:
+            return None
+        return min(max(dt_raw, self.params.dt_min_s), self.params.dt_max_s)
+
+    def _predict(self, xs: list[float], rot: _Rot, accel: list[float], rel: list | None, dt: float) -> np.ndarray:
+        """The process model over dt (module docstring), ``xs`` in place: a_world = R a_imu + g
+        drives p, v; a stance foot's centre rolls along and creeps, x_foot += (c - R rel_i) dt;
+        c decays to 0 (Gauss-Markov). Sets and returns P = F P F^T + Q dt."""
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        a0, a1_, a2 = accel
+        a0, a1_, a2 = (r00 * a0 + r01 * a1_ + r02 * a2, r10 * a0 + r11 * a1_ + r12 * a2,
+                       r20 * a0 + r21 * a1_ + r22 * a2 - GRAVITY_M_S2)
+        p0, p1, p2, v0, v1, v2 = xs[0:6]
+        xs[0:6] = (p0 + (v0 * dt + 0.5 * a0 * dt * dt), p1 + (v1 * dt + 0.5 * a1_ * dt * dt),
+                   p2 + (v2 * dt + 0.5 * a2 * dt * dt), v0 + a0 * dt, v1 + a1_ * dt, v2 + a2 * dt)
+        c0, c1, c2 = xs[18:21]
+        decay = math.exp(-dt / self.params.creep_time_constant_s)
+        xs[18:21] = (c0 * decay, c1 * decay, c2 * decay)
+        for i, in_contact in enumerate(self._contact_key):
+            if in_contact:
+                j = 6 + 3 * i
+                bx, by, bz = rel[i] if rel is not None else (0.0, 0.0, 0.0)
+                xs[j:j + 3] = (xs[j] + (c0 - (r00 * bx + r01 * by + r02 * bz)) * dt,
+                               xs[j + 1] + (c1 - (r10 * bx + r11 * by + r12 * bz)) * dt,
+                               xs[j + 2] + (c2 - (r20 * bx + r21 * by + r22 * bz)) * dt)
+        # F P F^T + Q dt with F: p += v dt, stance foot += c dt, c *= decay
+        f = self._f
+        self._f_dt[:] = dt
+        if self._f_key != (self._contact_key, dt):
+            self._f_key = (self._contact_key, dt)
+            for block, in_contact in zip(self._f_creep, self._contact_key):
+                np.fill_diagonal(block, dt if in_contact else 0.0)
+            np.fill_diagonal(self._f[C, C], decay)
+        P = (f @ self.P) @ f.T                    # a new C-contiguous array
+        P.reshape(-1)[::self.N_X + 1] += self._noise_of(self._noise_key)[0] * dt
+        self.P = P
+        return P
+
+    def _innovation(self, xs: list[float], rot: _Rot, r_world: list, v_body: list,
+                    weights: tuple[float, ...]) -> list[float]:
+        """z - H x of the 19 measurements (module docstring), on floats."""
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        w0, w1, w2, w3 = weights
         px, py, pz = xs[0:3]
         innov = []
         for i, (zx, zy, zz) in enumerate(r_world):   # p_foot_i - p_base = R r_i
@@ -376,23 +441,18 @@ class QuadrupedEstimator:
                   -(r20 * ux + r21 * uy + r22 * uz) - (xs[5] - xs[20]))
         ground = self.ground_z_m + a1.FOOT_RADIUS_M   # p_foot_i,z = ground + foot radius
         innov += (ground - xs[8], ground - xs[11], ground - xs[14], ground - xs[17])
-        xs = self._legs_update(P, xs, innov, r_var)
+        return innov
 
-        # ---- ground height from the stance feet
+    def _track_ground(self, xs: list[float], dt: float) -> None:
+        """The ground height follows the mean height of the stance feet (first order,
+        ``ground_track_rate_hz``)."""
+        key = self._contact_key
         n_stance = sum(key)
-        if dt > 0.0 and n_stance:
+        if n_stance:
             stance_z = sum(xs[8 + 3 * i] for i in range(4) if key[i])   # foot z of the stance feet
             target = stance_z / n_stance - a1.FOOT_RADIUS_M
-            alpha = min(1.0, p.ground_track_rate_hz * dt)
+            alpha = min(1.0, self.params.ground_track_rate_hz * dt)
             self.ground_z_m += alpha * (target - self.ground_z_m)
-
-        self.t_prev = float(ls.t)
-        self.last_ok = True
-        self._last = BaseState(t=float(ls.t), quat_wxyz=np.array((w, x, y, z)),
-                               p_world=np.array(xs[0:3]), v_world=np.array(xs[3:6]),
-                               omega_body=omega.copy(), q=q.copy(), dq=dq.copy(),
-                               contact=self.contact.copy())
-        return self._last
 
     def _legs_update(self, P: np.ndarray, xs: list[float], innov: list[float],
                      r_var: np.ndarray) -> list[float]:
