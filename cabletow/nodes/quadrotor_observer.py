@@ -13,7 +13,7 @@ Output:
 
 On the ground (state ``landed`` or not armed) the observer is reset and publishes zeros: the
 ground reaction is not a cable force and must not wind the estimate up before take-off.
-``enabled=false`` holds the estimates at zero (the ablation, scenario key observer.enabled).
+``observer.enabled=false`` holds the estimates at zero (the ablation; ``--set observer.enabled``).
 
 Declared safe behaviours (``self.fallback``):
   ``hold_estimate``  state missing or stale (or a step failed): the last estimate is
@@ -25,13 +25,12 @@ Declared safe behaviours (``self.fallback``):
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from cabletow import channels, codec
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadrotor.observer import ObserverEstimate, QuadrotorObserver, QuadrotorObserverParams
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, from_utime, to_utime
 
@@ -39,44 +38,29 @@ STATE, COMMAND, OBSERVER = "QUADROTOR_STATE", "QUADROTOR_COMMAND", "QUADROTOR_OB
 assert all(c in channels.CHANNELS for c in (STATE, COMMAND, OBSERVER))
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrotorObserverNodeParams:
-    enabled: bool = True
-    """False: both estimates held at zero (scenario key observer.enabled) [-]."""
-    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
-    """High-gain time scale eps of (6a), (7a) [s] (scenario key observer.epsilon)."""
-    alpha_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
-    """(6a) gain [-]."""
-    alpha_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
-    """(7a) gain [-]."""
-    gamma_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
-    """Velocity-level analogue of alpha_1 (tau_2^q) [-]."""
-    gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
-    """Velocity-level analogue of alpha_2 (tau_2^q) [-]."""
-    period_s: float = 0.01
-    """Step period = px4_link's state period [s]."""
-    state_max_age_s: float = 0.05
-    """Older quadrotor state: hold the estimate [s]."""
-    command_period_s: float = 0.01
-    """The MPC's period (lockstep waits for its previous tick) [s]."""
-    command_max_age_s: float = 0.2
-    """No command newer than this: assume the hover thrust (px4_link's fallback) [s]."""
-    command_latency_s: float = 0.01
-    """Delay from a command's stamp to the autopilot applying it (px4_link's lag) [s]."""
-    hover_thrust_accel_m_s2: float = GRAVITY_M_S2
-    """Thrust acceleration assumed without a command (px4_link's hover setpoint) [m/s^2]."""
-    reset_on_ground: bool = True
-    """Reset the estimates while landed or disarmed [-]."""
-
-    def observer_params(self) -> QuadrotorObserverParams:
-        return QuadrotorObserverParams(enabled=self.enabled, epsilon=self.epsilon, alpha_1=self.alpha_1,
-                                       alpha_2=self.alpha_2, gamma_1=self.gamma_1, gamma_2=self.gamma_2)
+    observer: QuadrotorObserverParams = QuadrotorObserverParams()
+    """The observer (6a), (7a) and its analogue on (2b)."""
+    period_s: float = param(0.01, "s", (1e-3, 0.1))
+    """Step period = px4_link's state period."""
+    state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older quadrotor state: hold the estimate."""
+    command_period_s: float = param(0.01, "s", (1e-3, 0.1))
+    """The MPC's period (lockstep waits for its previous tick)."""
+    command_max_age_s: float = param(0.2, "s", (1e-3, 5.0))
+    """No command newer than this: assume the hover thrust (px4_link's fallback)."""
+    command_latency_s: float = param(0.01, "s", (0.0, 0.5))
+    """Delay from a command's stamp to the autopilot applying it (px4_link's lag)."""
+    hover_thrust_accel_m_s2: float = param(GRAVITY_M_S2, "m/s^2", (1.0, 30.0))
+    """Thrust acceleration assumed without a command (px4_link's hover setpoint)."""
+    reset_on_ground: bool = param(True, UNITLESS)
+    """Reset the estimates while landed or disarmed."""
 
 
 class QuadrotorObserverNode(Node):
     name = "quadrotor_observer"
     outputs = (OBSERVER, FAULT_EVENT)
-    tunable = ("epsilon", "alpha_1", "alpha_2", "gamma_1", "gamma_2")
 
     def __init__(self, params: QuadrotorObserverNodeParams = QuadrotorObserverNodeParams()):
         super().__init__()
@@ -86,7 +70,7 @@ class QuadrotorObserverNode(Node):
             Input(STATE, params.state_max_age_s, period_s=params.period_s),
             Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True, history=True),
         )
-        self.observer = QuadrotorObserver(params.observer_params())
+        self.observer = QuadrotorObserver(params.observer)
         self.events = FallbackEvents(self.name)
         self._cmd_utimes: list[int] = []
         self._cmd_thrust: list[float] = []
@@ -97,7 +81,7 @@ class QuadrotorObserverNode(Node):
     def on_params_changed(self) -> None:
         """New gains/epsilon: restart the observer from the next sample (the old states were
         shaped by the old gains)."""
-        self.observer = QuadrotorObserver(self.params.observer_params())
+        self.observer = QuadrotorObserver(self.params.observer)
 
     # ------------------------------------------------------------------ commands
     def _remember_commands(self, inbox: Inbox) -> None:
@@ -163,7 +147,7 @@ class QuadrotorObserverNode(Node):
         return self._outputs(t, held, detail)
 
     def _outputs(self, t: float, est: ObserverEstimate, detail: str = "") -> Outputs:
-        m = codec.quadrotor_observer_to_msg(est, self.params.enabled)
+        m = codec.quadrotor_observer_to_msg(est, self.params.observer.enabled)
         m.utime = to_utime(t)  # the tick's time (the held estimate keeps its values, not its age)
         out: Outputs = {OBSERVER: m}
         events = self.events.update(t, self.fallback, detail)

@@ -4,72 +4,58 @@ Steps with every BASE_STATE (500 Hz) using the feet's contact forces, world axes
 the body frame here: by default the estimator's, from the joint torques (BASE_STATE
 foot_force); with ``force_source=commanded`` the ones the WBC commanded for the previous tick
 (QUADRUPED_GRF), which miss the touchdown forces and the joints' PD action (a bias of
-several newtons on the payload estimate). ``enabled=false`` holds the
+several newtons on the payload estimate). ``observer.enabled=false`` holds the
 estimates at zero (the ablation). Safe behaviour: with a stale state or force input the last
 estimate is held and flagged ``valid=false`` (fallback ``hold_estimate``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from cabletow import codec, msgs
 from cabletow.math.so3 import quat_to_rot
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.observer import QuadrupedObserver, QuadrupedObserverEstimate, QuadrupedObserverParams
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
 
 BASE_STATE, GRF, OBSERVER = "BASE_STATE", "QUADRUPED_GRF", "QUADRUPED_OBSERVER"
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedObserverNodeParams:
-    enabled: bool = True
-    """False: estimates held at zero (scenario key observer.enabled) [-]."""
-    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
-    """High-gain time scale epsilon of (6), (7) [s] (scenario key observer.epsilon)."""
-    beta_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
-    beta_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
-    gamma_1: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
-    gamma_2: float = field(default=2.0, metadata={"bounds": (1e-3, 100.0)})
-    force_source: str = "estimated"
+    observer: QuadrupedObserverParams = QuadrupedObserverParams()
+    """The observer (6b), (6c), (7b), (7c)."""
+    force_source: str = param("estimated", UNITLESS, choices=("estimated", "commanded"))
     """Contact forces of (1c), (1d): the estimator's from the joint torques ("estimated") or
-    the WBC's commanded ones ("commanded") [-]."""
-    period_s: float = 0.002
-    """Step period = BASE_STATE period [s]."""
-    state_max_age_s: float = 0.05
-    """Older base state or forces are stale: hold the estimate [s] (younger late samples are
+    the WBC's commanded ones ("commanded")."""
+    period_s: float = param(0.002, "s", (1e-4, 0.1))
+    """Step period = BASE_STATE period."""
+    state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older base state or forces are stale: hold the estimate (younger late samples are
     observed at their own stamps)."""
-
-    def observer_params(self) -> QuadrupedObserverParams:
-        return QuadrupedObserverParams(beta_1=self.beta_1, beta_2=self.beta_2, gamma_1=self.gamma_1,
-                                       gamma_2=self.gamma_2, epsilon=self.epsilon, enabled=self.enabled)
 
 
 class QuadrupedObserverNode(Node):
     name = "quadruped_observer"
     outputs = (OBSERVER, FAULT_EVENT)
-    tunable = ("epsilon", "beta_1", "beta_2", "gamma_1", "gamma_2")
 
     def __init__(self, params: QuadrupedObserverNodeParams = QuadrupedObserverNodeParams()):
         super().__init__()
         self.params = params
         self.period_s = params.period_s
-        if params.force_source not in ("estimated", "commanded"):
-            raise ValueError(f"force_source must be 'estimated' or 'commanded', not {params.force_source!r}")
         self.commanded_forces = params.force_source == "commanded"
         self.inputs = (Input(BASE_STATE, params.state_max_age_s, period_s=params.period_s),)
         if self.commanded_forces:
             self.inputs += (Input(GRF, params.state_max_age_s, period_s=params.period_s, lag=True),)
-        self.observer = QuadrupedObserver(params.observer_params())
+        self.observer = QuadrupedObserver(params.observer)
         self.last: QuadrupedObserverEstimate | None = None
         self.events = FallbackEvents(self.name)
 
     def on_params_changed(self) -> None:
         # Keep the observer states; only gains and epsilon change.
-        fresh = QuadrupedObserver(self.params.observer_params(), self.observer.kin)
+        fresh = QuadrupedObserver(self.params.observer, self.observer.kin)
         for old, new in ((self.observer.obs_1, fresh.obs_1), (self.observer.obs_2, fresh.obs_2)):
             new.__dict__.update({k: v for k, v in old.__dict__.items() if k not in ("params", "_cache")})
         self.observer = fresh
@@ -113,7 +99,7 @@ class QuadrupedObserverNode(Node):
             m.tau_1, m.tau_2 = [float(x) for x in est.tau_1], [float(x) for x in est.tau_2]
             m.force_world = [float(x) for x in est.force_world_n]
             m.omega_hat, m.v_hat = [float(x) for x in est.omega_hat], [float(x) for x in est.v_hat]
-        m.enabled, m.valid = bool(self.params.enabled), bool(valid)
+        m.enabled, m.valid = bool(self.params.observer.enabled), bool(valid)
         out: Outputs = {OBSERVER: m}
         events = self.events.update(t, self.fallback, detail)
         if events:

@@ -43,14 +43,15 @@ from scipy.linalg import expm
 
 @dataclass(frozen=True)
 class HighGainParams:
-    """Parameters of :class:`HighGainObserver` (one per observer (6x)/(7x))."""
+    """Parameters of :class:`HighGainObserver` (one per observer (6x)/(7x)), built from a
+    robot's observer parameters (which declare the gains' defaults and bounds)."""
 
-    k1: float = 1.0
+    k1: float
     """Gain on the disturbance channel (alpha_1 / beta_1 / gamma_1) [-], > 0."""
-    k2: float = 2.0
+    k2: float
     """Gain on the output channel (alpha_2 / beta_2 / gamma_2) [-], > 0. With k1 = 1, k2 = 2
     the error dynamics have a double pole at s = -1/eps (critically damped)."""
-    epsilon: float = 0.05
+    epsilon: float
     """High-gain time scale eps [s], > 0: error poles at ~ -1/eps; the steady error bound of
     Proposition 1 ((8)) scales with eps."""
     dim: int = 3

@@ -14,7 +14,7 @@ g = [0, 0, 9.81] and R "from the global to body frame" (a NED-like reading). Her
 ENU and R^q maps body (FLU) to world, so the physically identical equation is
 dv/dt = -g e3 + a R e3 + tau_2; tau_2 has the same physical meaning (world-frame acceleration).
 
-Discretisation: exact over the measured interval (clamped to [min_dt_s, max_dt_s]), with a
+Discretisation: exact over the measured interval (clamped to [dt_min_s, dt_max_s]), with a
 first-order hold on y, f_nominal and phi_hat between the two samples (``hold="foh"``); for
 (2b) the thrust a is held over the interval and the attitude interpolated.
 """
@@ -29,45 +29,43 @@ import numpy as np
 
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.observers.disturbance import HighGainObserver, HighGainParams
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.types import QuadrotorState
 
 PhiHat = Callable[[float, QuadrotorState, float], np.ndarray]
 """Known/learned model of d tau/dt (Remark 2): (t [s], state, thrust accel [m/s^2]) -> (3,)."""
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrotorObserverParams:
-    enabled: bool = True
-    """False: both estimates held at zero (``observer.enabled=false``)."""
-    epsilon: float = 0.1
-    """High-gain parameter eps in (0, 1) [s] (sets the observer time scale); smaller = faster,
-    smaller steady error bound (8a), more noise. Bounds: 1e-3 .. 1."""
-    alpha_1: float = 1.0
-    """(6a) gain on the position innovation [-] (> 0). alpha_1 = 1, alpha_2 = 2 gives a double
-    pole at -1/eps."""
-    alpha_2: float = 2.0
-    """(7a) gain on the position innovation [-] (> 0)."""
-    gamma_1: float = 1.0
-    """Velocity-level analogue of alpha_1 for tau_2^q [-] (> 0)."""
-    gamma_2: float = 2.0
-    """Velocity-level analogue of alpha_2 for tau_2^q [-] (> 0)."""
-    min_dt_s: float = 1e-4
-    """Sample intervals shorter than this are rejected as duplicates [s]."""
-    max_dt_s: float = 0.05
-    """Sample intervals are clamped to this [s] (a gap is not integrated blindly)."""
-    max_tau_1_m_s: float = 5.0
-    """Saturation of |tau_1^q| per axis [m/s]."""
-    max_tau_2_m_s2: float = 30.0
-    """Saturation of |tau_2^q| per axis [m/s^2]."""
+    """Gains of (6a), (7a) and of the same structure on (2b)."""
+
+    enabled: bool = param(True, UNITLESS)
+    """False: both estimates held at zero (the ablation; ``--set observer.enabled``)."""
+    epsilon: float = param(0.05, "s", (1e-3, 1.0), tunable=True)
+    """High-gain time scale eps of (6a), (7a): smaller is faster, with a smaller steady error
+    bound (8a) and more noise (``--set observer.epsilon``)."""
+    alpha_1: float = param(1.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(6a) gain on the position innovation. With alpha_2 = 2 alpha_1 = 2: a double pole at
+    -1/eps."""
+    alpha_2: float = param(2.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(7a) gain on the position innovation."""
+    gamma_1: float = param(1.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """Velocity-level analogue of alpha_1, for tau_2^q."""
+    gamma_2: float = param(2.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """Velocity-level analogue of alpha_2, for tau_2^q."""
+    dt_min_s: float = param(1e-4, "s", (1e-6, 0.01))
+    """Sample intervals shorter than this are rejected as duplicates."""
+    dt_max_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Sample intervals are clamped to this (a gap is not integrated blindly)."""
+    max_tau_1_m_s: float = param(5.0, "m/s", (0.01, 100.0))
+    """Saturation of |tau_1^q| per axis."""
+    max_tau_2_m_s2: float = param(30.0, "m/s^2", (0.1, 1000.0))
+    """Saturation of |tau_2^q| per axis."""
 
     def __post_init__(self) -> None:
-        if not (1e-3 <= self.epsilon <= 1.0):
-            raise ValueError(f"epsilon must be in [1e-3, 1], got {self.epsilon}")
-        for name in ("alpha_1", "alpha_2", "gamma_1", "gamma_2", "min_dt_s", "max_dt_s"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0")
-        if self.max_dt_s < self.min_dt_s:
-            raise ValueError("max_dt_s must be >= min_dt_s")
+        if self.dt_max_s < self.dt_min_s:
+            raise ValueError("dt_max_s must be >= dt_min_s")
 
 
 @dataclass(frozen=True)
@@ -104,7 +102,7 @@ class QuadrotorObserver:
                  phi_hat_2: PhiHat | None = None) -> None:
         self.params = params or QuadrotorObserverParams()
         p = self.params
-        common = dict(epsilon=p.epsilon, dim=3, hold="foh", dt_min_s=p.min_dt_s, dt_max_s=p.max_dt_s)
+        common = dict(epsilon=p.epsilon, dim=3, hold="foh", dt_min_s=p.dt_min_s, dt_max_s=p.dt_max_s)
         self._pos = HighGainObserver(HighGainParams(k1=p.alpha_1, k2=p.alpha_2, tau_max=p.max_tau_1_m_s, **common))
         self._vel = HighGainObserver(HighGainParams(k1=p.gamma_1, k2=p.gamma_2, tau_max=p.max_tau_2_m_s2, **common))
         self._phi_1 = phi_hat_1  # (6a) hat phi_1^q; None = 0 (Remark 2)
@@ -169,7 +167,7 @@ class QuadrotorObserver:
             self._vel.reset()
             f_vel0 = f_vel
         else:
-            if t - self._t_prev < prm.min_dt_s:
+            if t - self._t_prev < prm.dt_min_s:
                 return self._reject()
             # same structure on (2b): the thrust a held over the interval, attitude interpolated
             zp = self._zb_prev

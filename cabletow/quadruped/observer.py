@@ -24,36 +24,42 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from cabletow.observers.disturbance import HighGainObserver, HighGainParams
 from cabletow.models import a1
+from cabletow.observers.disturbance import HighGainObserver, HighGainParams
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
 from cabletow.types import BaseState
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedObserverParams:
     """Gains of (6b), (6c), (7b), (7c)."""
 
-    beta_1: float = 1.0
-    """(6b) gain on omega - omega_hat [-], > 0."""
-    beta_2: float = 2.0
-    """(7b) gain on omega - omega_hat [-], > 0."""
-    gamma_1: float = 1.0
-    """(6c) gain on v - v_hat [-], > 0."""
-    gamma_2: float = 2.0
-    """(7c) gain on v - v_hat [-], > 0."""
-    epsilon: float = 0.05
-    """High-gain time scale [s], > 0 (CLI: observer.epsilon)."""
-    enabled: bool = True
-    """False: both estimates held at zero (CLI: observer.enabled)."""
-    dt_min_s: float = 1e-4
-    """Lower clamp of the sample interval [s]."""
-    dt_max_s: float = 0.05
-    """Upper clamp of the sample interval [s]."""
-    max_tau_1_rad_s2: float = 200.0
-    """Sanity bound on |tau_1| components [rad/s^2]; beyond it the estimate is flagged."""
-    max_tau_2_m_s2: float = 50.0
-    """Sanity bound on |tau_2| components [m/s^2]; beyond it the estimate is flagged."""
+    enabled: bool = param(True, UNITLESS)
+    """False: both estimates held at zero (the ablation; ``--set observer.enabled``)."""
+    epsilon: float = param(0.05, "s", (1e-3, 1.0), tunable=True)
+    """High-gain time scale eps of (6b)-(7c): error poles at about -1/eps; the steady error
+    bound (8) scales with it (``--set observer.epsilon``)."""
+    beta_1: float = param(1.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(6b) gain on omega - omega_hat. With beta_2 = 2 beta_1 = 2: a double pole at -1/eps."""
+    beta_2: float = param(2.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(7b) gain on omega - omega_hat."""
+    gamma_1: float = param(1.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(6c) gain on v - v_hat."""
+    gamma_2: float = param(2.0, UNITLESS, (1e-3, 100.0), tunable=True)
+    """(7c) gain on v - v_hat."""
+    dt_min_s: float = param(1e-4, "s", (1e-6, 0.01))
+    """Lower clamp of the sample interval."""
+    dt_max_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Upper clamp of the sample interval (a longer gap is integrated as this long)."""
+    max_tau_1_rad_s2: float = param(200.0, "rad/s^2", (1.0, 1e4))
+    """Sanity bound on |tau_1| components; beyond it the estimate is flagged."""
+    max_tau_2_m_s2: float = param(50.0, "m/s^2", (1.0, 1e3))
+    """Sanity bound on |tau_2| components; beyond it the estimate is flagged."""
+
+    def __post_init__(self) -> None:
+        if self.dt_max_s < self.dt_min_s:
+            raise ValueError("dt_max_s must be >= dt_min_s")
 
 
 @dataclass(frozen=True)

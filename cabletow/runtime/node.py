@@ -11,9 +11,10 @@ inputs read back from an MCAP log (:mod:`cabletow.replay`).
 from __future__ import annotations
 
 import abc
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+from cabletow import params
 
 US = 1_000_000
 
@@ -95,10 +96,8 @@ class Node(abc.ABC):
     passthrough: tuple[str, ...] = ()
     """Output channels carrying messages relayed from elsewhere (the robot link): published with
     their own ``seq``, so their consumers still see the producer's gaps."""
-    tunable: tuple[str, ...] = ()
-    """Dotted names of ``params`` fields that may be changed live (PARAM_REQUEST)."""
-
     params: Any = None
+    """The node's parameter group (:mod:`cabletow.params`)."""
 
     def __init__(self) -> None:
         self.fallback = ""
@@ -118,72 +117,28 @@ class Node(abc.ABC):
         return {}
 
     # -- live tuning -----------------------------------------------------------------------------
+    @property
+    def tunable(self) -> tuple[str, ...]:
+        """Dotted paths of the parameters declared tunable (PARAM_REQUEST may change them)."""
+        return params.tunable(self.params) if self.params is not None else ()
+
     def get_param(self, name: str) -> float:
         if name not in self.tunable:
             raise KeyError(f"{name!r} is not tunable on {self.name}; tunable: {', '.join(self.tunable)}")
-        obj = self.params
-        for part in name.split("."):
-            obj = getattr(obj, part)
-        return float(obj)
+        return float(params.get(self.params, name))
 
     def set_param(self, name: str, value: float) -> None:
-        """Replace one tunable field of the frozen params (validated by ``__post_init__``)."""
+        """Replace one tunable parameter (checked against its declaration)."""
         self.get_param(name)
-        self.params = replace_dotted(self.params, name, value)
+        self.params = params.replace(self.params, name, value)
         self.on_params_changed()
 
     def param_bounds(self, name: str) -> tuple[float, float]:
-        field = _field_of(self.params, name)
-        lo, hi = field.metadata.get("bounds", (float("-inf"), float("inf")))
+        lo, hi = params.field_of(self.params, name).metadata.get("bounds", (float("-inf"), float("inf")))
         return float(lo), float(hi)
 
     def on_params_changed(self) -> None:
         """Rebuild whatever depends on ``params`` (default: nothing)."""
-
-
-def param_paths(params: Any, prefix: str = "") -> list[str]:
-    """Every leaf parameter of a (nested) params dataclass as a dotted path, in field order."""
-    out = []
-    for f in dataclasses.fields(params):
-        value = getattr(params, f.name)
-        if dataclasses.is_dataclass(value):
-            out += param_paths(value, f"{prefix}{f.name}.")
-        else:
-            out.append(f"{prefix}{f.name}")
-    return out
-
-
-def check_bounds(params: Any, dotted: str) -> None:
-    """ValueError if parameter ``dotted`` of ``params`` lies outside its declared ``bounds``."""
-    field = _field_of(params, dotted)
-    obj = params
-    for part in dotted.split("."):
-        obj = getattr(obj, part)
-    lo, hi = field.metadata.get("bounds", (float("-inf"), float("inf")))
-    if isinstance(obj, (int, float)) and not isinstance(obj, bool) and not lo <= obj <= hi:
-        raise ValueError(f"{dotted} = {obj:g} is out of range: it must lie in [{lo:g}, {hi:g}]")
-
-
-def _field_of(obj: Any, dotted: str) -> dataclasses.Field:
-    *head, last = dotted.split(".")
-    for part in head:
-        obj = getattr(obj, part)
-    return {f.name: f for f in dataclasses.fields(obj)}[last]
-
-
-def replace_dotted(obj: Any, dotted: str, value: Any) -> Any:
-    """``dataclasses.replace`` through nested frozen dataclasses: ``replace_dotted(p, "a.b", 1)``."""
-    head, _, rest = dotted.partition(".")
-    if not dataclasses.is_dataclass(obj) or head not in {f.name for f in dataclasses.fields(obj)}:
-        raise KeyError(f"no parameter {dotted!r} in {type(obj).__name__}")
-    if rest:
-        return dataclasses.replace(obj, **{head: replace_dotted(getattr(obj, head), rest, value)})
-    current = getattr(obj, head)
-    if isinstance(current, bool):
-        value = bool(value)
-    elif isinstance(current, (int, float)):
-        value = type(current)(value)
-    return dataclasses.replace(obj, **{head: value})
 
 
 def to_utime(t: float) -> int:
@@ -193,3 +148,14 @@ def to_utime(t: float) -> int:
 
 def from_utime(utime: int) -> float:
     return utime / US
+
+
+# TODO(lead): remove once runtime/process.py and launcher/settings.py use cabletow.params.
+param_paths = params.paths
+replace_dotted = params.replace
+
+
+def check_bounds(group: Any, dotted: str) -> None:
+    problem = params.violation(params.field_of(group, dotted), params.get(group, dotted))
+    if problem:
+        raise ValueError(f"{dotted} = {params.get(group, dotted)!r} is {problem}")

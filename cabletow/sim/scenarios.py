@@ -2,7 +2,8 @@
 
 A :class:`Scenario` holds everything a run varies: the world (terrain, obstacle, friction
 patches), the payload, the cables, the payload goal, the formation offset p^d of (10a), the
-disturbances (pushes, wind, added mass), the observers' switch and epsilon, the seed.
+disturbances (pushes, wind, added mass), the seed. The observers are the robots' (``--set
+observer.epsilon`` reaches both through the launcher's alias table).
 :func:`plant_params` turns one into the sim plant's :class:`~cabletow.sim.plant.PlantParams`.
 
 Formation offset sign (paper (10a), term ||p - p^q - p^d||): ``formation.offset`` is
@@ -20,9 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
+from cabletow import params
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.sim import plant as P
 from cabletow.sim import world as W
 
@@ -30,157 +32,157 @@ TRANSPORT_DISTANCE_M = 4.0
 """How far every scenario tows the payload along +x [m]."""
 
 
-@dataclass(frozen=True)
+_WORLD = W.WorldParams()
+"""The MuJoCo world's defaults: the scenario's world, payload and cable keys start from them."""
+
+
+@parameters
 class WorldSpec:
-    terrain: str = "flat"
-    """"flat" or "blocks" (parameters under ``terrain``)."""
-    friction_patches: tuple[W.FrictionPatch, ...] = ()
-    """Floor regions with their own friction (not overridable from the command line)."""
-    floor_friction: float = field(default=1.0, metadata={"bounds": (0.01, 3.0)})
-    """Floor sliding friction [-]."""
+    terrain: str = param(_WORLD.terrain, UNITLESS, choices=("flat", "blocks"))
+    """The floor: "flat", or "blocks" (parameters under ``terrain``)."""
+    friction_patches: tuple[W.FrictionPatch, ...] = param((), UNITLESS)
+    """Floor regions with their own friction (set by the scenario; not a command-line key)."""
+    floor_friction: float = param(_WORLD.floor_friction, UNITLESS, (0.01, 3.0))
+    """Floor sliding friction."""
 
 
-@dataclass(frozen=True)
+@parameters
 class PayloadSpec:
-    mass: float = field(default=1.5, metadata={"bounds": (0.05, 20.0)})
-    """Payload mass [kg]."""
-    friction: float = field(default=0.5, metadata={"bounds": (0.0, 3.0)})
-    """Payload-floor sliding friction [-]."""
-    added_mass: float = field(default=0.0, metadata={"bounds": (0.0, 20.0)})
-    """Mass added on top of the payload mid-run [kg] (0 = none)."""
-    added_at: float = field(default=math.inf, metadata={"bounds": (0.0, math.inf)})
-    """Time the mass is added [s]."""
+    mass: float = param(_WORLD.payload.mass_kg, "kg", (0.05, 20.0))
+    """Payload mass (unknown to both robots)."""
+    friction: float = param(_WORLD.payload.friction, UNITLESS, (0.0, 3.0))
+    """Payload-floor sliding friction."""
+    added_mass: float = param(0.0, "kg", (0.0, 20.0))
+    """Mass added on top of the payload mid-run (0: none)."""
+    added_at: float = param(math.inf, "s", (0.0, math.inf))
+    """Time the mass is added."""
 
 
-@dataclass(frozen=True)
+@parameters
 class CableLength:
-    length: float = field(metadata={"bounds": (0.3, 10.0)})
-    """Cable length L (taut at L) [m]."""
-    stiffness: float = field(default=2400.0, metadata={"bounds": (50.0, 1e6)})
-    """With ``cable.model=elastic``: stiffness beyond L [N/m]. Default: a 1 mm nylon
-    monofilament (E ≈ 3 GPa, A = 0.79 mm², EA ≈ 2.4 kN) 1 m long, EA / L; it stretches 6 mm
-    under 15 N."""
-    damping: float = field(default=10.0, metadata={"bounds": (0.0, 1e4)})
-    """With ``cable.model=elastic``: damping while taut [N·s/m] (about 0.1 of critical for the
-    1.5 kg payload on the default quadruped cable)."""
+    length: float = param(_WORLD.cable.quadruped_length_m, "m", (0.3, 10.0))
+    """Cable length L (taut at L)."""
+    stiffness: float = param(_WORLD.cable.quadruped_stiffness_n_m, "N/m", (50.0, 1e6))
+    """With ``cable.model=elastic``: stiffness beyond L. Default: a 1 mm nylon monofilament
+    (E ≈ 3 GPa, A = 0.79 mm², EA ≈ 2.4 kN) 1 m long, EA / L; it stretches 6 mm under 15 N."""
+    damping: float = param(_WORLD.cable.quadruped_damping_n_s_m, "N s/m", (0.0, 1e4))
+    """With ``cable.model=elastic``: damping while taut (about 0.1 of critical for the 1.5 kg
+    payload on the default quadruped cable)."""
 
 
-@dataclass(frozen=True)
+@parameters
 class CableSpec:
-    quadruped: CableLength = field(default_factory=lambda: CableLength(1.0))
-    quadrotor: CableLength = field(default_factory=lambda: CableLength(1.5, stiffness=1600.0))
-    """The quadrotor's: the same line 1.5 m long (EA / L = 1.6 kN/m)."""
-    model: str = "rigid"
+    quadruped: CableLength = CableLength()
+    """The quadruped's cable."""
+    quadrotor: CableLength = CableLength(_WORLD.cable.quadrotor_length_m,
+                                         stiffness=_WORLD.cable.quadrotor_stiffness_n_m,
+                                         damping=_WORLD.cable.quadrotor_damping_n_s_m)
+    """The quadrotor's: the same line, 1.5 m long (EA / L = 1.6 kN/m)."""
+    model: str = param(_WORLD.cable.model, UNITLESS, choices=W.CABLE_MODELS)
     """"rigid" (each cable a stiff length limit) or "elastic" (a tension-only spring-damper with
     a dead band up to its length)."""
 
-    def __post_init__(self) -> None:
-        if self.model not in W.CABLE_MODELS:
-            raise ValueError(f"cable.model must be one of {', '.join(W.CABLE_MODELS)}, got {self.model!r}")
 
-
-@dataclass(frozen=True)
+@parameters
 class Goal:
-    x: float = 0.0
-    """Payload goal x, world [m]."""
-    y: float = 0.0
-    """Payload goal y, world [m]."""
+    x: float = param(0.0, "m", (-100.0, 100.0))
+    """Payload goal x, world (the scenario sets it 4 m ahead of the payload's start)."""
+    y: float = param(0.0, "m", (-100.0, 100.0))
+    """Payload goal y, world."""
 
 
-@dataclass(frozen=True)
+@parameters
 class Formation:
-    offset: tuple[float, float, float] = (1.5, 0.0, -1.45)
-    """p^d = p - p^q (quadruped CoM minus quadrotor position), world [m] ((10a))."""
+    offset: tuple[float, float, float] = param((1.5, 0.0, -1.45), "m", (-10.0, 10.0))
+    """p^d = p - p^q of (10a): the quadruped's CoM minus the quadrotor's position, world."""
 
 
-@dataclass(frozen=True)
+@parameters
 class ObstacleSpec:
-    enabled: bool = False
+    enabled: bool = param(False, UNITLESS)
     """Whether the wall exists."""
-    x: float = 1.5
-    """Wall footprint centre x, world [m]."""
-    y: float = 0.35
-    """Wall footprint centre y, world [m]."""
-    size: tuple[float, float, float] = (0.2, 1.0, 2.0)
-    """Wall full extents x, y, z [m]."""
+    x: float = param(1.5, "m", (-100.0, 100.0))
+    """Wall footprint centre x, world."""
+    y: float = param(0.35, "m", (-100.0, 100.0))
+    """Wall footprint centre y, world."""
+    size: tuple[float, float, float] = param((0.2, 1.0, 2.0), "m", (0.01, 20.0))
+    """Wall full extents x, y, z."""
 
 
-@dataclass(frozen=True)
+@parameters
 class PushSpec:
-    force: float = field(default=0.0, metadata={"bounds": (0.0, 500.0)})
-    """Push magnitude on the quadruped trunk [N] (0 = no pushes)."""
-    direction: tuple[float, float, float] = (0.0, 1.0, 0.0)
-    """Push direction, world [-] (normalised)."""
-    duration_s: float = field(default=0.3, metadata={"bounds": (0.0, 10.0)})
-    """Length of each push [s]."""
-    times: tuple[float, ...] = field(default=(), metadata={"variable_length": True})
-    """Onsets of the pushes [s]."""
+    force: float = param(0.0, "N", (0.0, 500.0))
+    """Push magnitude on the quadruped trunk (0: no pushes)."""
+    direction: tuple[float, float, float] = param((0.0, 1.0, 0.0), UNITLESS, (-100.0, 100.0))
+    """Push direction, world (normalised)."""
+    duration_s: float = param(0.3, "s", (0.0, 10.0))
+    """Length of each push."""
+    times: tuple[float, ...] = param((), "s", (0.0, 3600.0), variable_length=True)
+    """Onsets of the pushes."""
 
 
-@dataclass(frozen=True)
+@parameters
 class WindSpec:
-    speed: float = field(default=0.0, metadata={"bounds": (0.0, 15.0)})
-    """Mean wind speed [m/s]."""
-    direction_deg: float = 90.0
-    """Direction the wind blows towards, from +x [deg]."""
-    gust_std: float = field(default=0.0, metadata={"bounds": (0.0, 5.0)})
-    """Gust velocity std per horizontal axis [m/s]."""
-    gust_time_constant_s: float = field(default=2.0, metadata={"bounds": (0.01, 60.0)})
-    """Gust correlation time [s]."""
+    speed: float = param(0.0, "m/s", (0.0, 15.0))
+    """Mean wind speed."""
+    direction_deg: float = param(90.0, "deg", (-360.0, 360.0))
+    """Direction the wind blows towards, from +x."""
+    gust_std: float = param(0.0, "m/s", (0.0, 5.0))
+    """Gust velocity standard deviation per horizontal axis."""
+    gust_time_constant_s: float = param(2.0, "s", (0.01, 60.0))
+    """Gust correlation time."""
 
 
-@dataclass(frozen=True)
+@parameters
 class TerrainSpec:
-    block_height: float = field(default=0.04, metadata={"bounds": (0.0, 0.15)})
-    """Maximum block height of the "blocks" terrain [m]."""
-    block_size: float = field(default=0.3, metadata={"bounds": (0.05, 2.0)})
-    """Block edge [m]."""
-    fill_fraction: float = field(default=0.5, metadata={"bounds": (0.0, 1.0)})
-    """Fraction of grid cells holding a block [-]."""
-    seed: int = 0
+    block_height: float = param(_WORLD.blocks.block_height_m, "m", (0.0, 0.15))
+    """Maximum block height of the "blocks" terrain."""
+    block_size: float = param(_WORLD.blocks.block_size_m, "m", (0.05, 2.0))
+    """Block edge."""
+    fill_fraction: float = param(_WORLD.blocks.fill_fraction, UNITLESS, (0.0, 1.0))
+    """Fraction of grid cells holding a block."""
+    seed: int = param(_WORLD.blocks.seed, UNITLESS, (0, 2**31 - 1))
     """Seed of the block layout."""
-
-
-@dataclass(frozen=True)
-class ObserverSpec:
-    enabled: bool = True
-    """Both robots' disturbance observers (6), (7); False = estimates held at zero."""
-    epsilon: float = field(default=0.05, metadata={"bounds": (1e-3, 1.0)})
-    """High-gain parameter epsilon of (6), (7) [s]."""
 
 
 INTERFACES = ("lcm", "unitree_udp")
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedSpec:
-    interface: str = "lcm"
+    interface: str = param("lcm", UNITLESS, choices=INTERFACES)
     """How the plant's A1 meets the stack: "lcm" (LOW_STATE / LOW_CMD on the bus, the fast path)
     or "unitree_udp" (the A1's own LowState / LowCmd datagrams, through unitree_link)."""
 
-    def __post_init__(self) -> None:
-        if self.interface not in INTERFACES:
-            raise ValueError(f"quadruped.interface must be one of {', '.join(INTERFACES)}, got {self.interface!r}")
 
-
-@dataclass(frozen=True)
+@parameters
 class Scenario:
-    name: str = "indoor"
-    duration_s: float = field(default=40.0, metadata={"bounds": (0.0, 3600.0)})
-    """Mission length [s]."""
-    seed: int = 0
+    name: str = param("indoor", UNITLESS)
+    """The scenario's name (one of :data:`SCENARIO_NAMES`)."""
+    duration_s: float = param(40.0, "s", (0.0, 3600.0))
+    """Mission length."""
+    seed: int = param(0, UNITLESS, (0, 2**31 - 1))
     """Seed of all sensor noise and gusts."""
-    world: WorldSpec = field(default_factory=WorldSpec)
-    payload: PayloadSpec = field(default_factory=PayloadSpec)
-    cable: CableSpec = field(default_factory=CableSpec)
-    goal: Goal = field(default_factory=Goal)
-    formation: Formation = field(default_factory=Formation)
-    obstacle: ObstacleSpec = field(default_factory=ObstacleSpec)
-    push: PushSpec = field(default_factory=PushSpec)
-    wind: WindSpec = field(default_factory=WindSpec)
-    terrain: TerrainSpec = field(default_factory=TerrainSpec)
-    observer: ObserverSpec = field(default_factory=ObserverSpec)
-    quadruped: QuadrupedSpec = field(default_factory=QuadrupedSpec)
+    world: WorldSpec = WorldSpec()
+    """The floor."""
+    payload: PayloadSpec = PayloadSpec()
+    """The payload."""
+    cable: CableSpec = CableSpec()
+    """The two cables."""
+    goal: Goal = Goal()
+    """Where the payload goes."""
+    formation: Formation = Formation()
+    """The formation of (10a)."""
+    obstacle: ObstacleSpec = ObstacleSpec()
+    """The wall."""
+    push: PushSpec = PushSpec()
+    """Pushes on the quadruped."""
+    wind: WindSpec = WindSpec()
+    """Wind on the quadrotor."""
+    terrain: TerrainSpec = TerrainSpec()
+    """The "blocks" terrain."""
+    quadruped: QuadrupedSpec = QuadrupedSpec()
+    """The A1's interface."""
 
 
 SCENARIO_NAMES: tuple[str, ...] = ("indoor", "outdoor", "obstacle", "push", "terrain", "payload")
@@ -225,75 +227,30 @@ def scenario(name: str = "indoor") -> Scenario:
 
 
 # ------------------------------------------------------------------------------- overrides
-def _leaves(obj: Any, prefix: str = "") -> dict[str, tuple[Any, dataclasses.Field]]:
-    """Overridable leaves: dotted key -> (current value, field)."""
-    out: dict[str, tuple[Any, dataclasses.Field]] = {}
-    for f in dataclasses.fields(obj):
-        v = getattr(obj, f.name)
-        key = f"{prefix}{f.name}"
-        if dataclasses.is_dataclass(v):
-            out.update(_leaves(v, key + "."))
-        elif isinstance(v, (bool, int, float, str)) or (
-                isinstance(v, tuple) and all(isinstance(e, (int, float)) for e in v)
-                and (len(v) > 0 or f.metadata.get("variable_length"))):
-            out[key] = (v, f)
-    return out
+def _settable(f: dataclasses.Field, value: Any) -> bool:
+    """A leaf a command line can set: a number, flag, name or tuple of numbers."""
+    if isinstance(value, tuple):
+        return all(isinstance(e, (int, float)) for e in value) and (len(value) > 0 or f.metadata.get("variable_length"))
+    return isinstance(value, (bool, int, float, str))
 
 
 def override_keys(s: Scenario | None = None) -> list[str]:
     """All keys :func:`apply_overrides` accepts, sorted."""
-    return sorted(_leaves(s or Scenario()))
-
-
-def _parse(key: str, text: str, current: Any, f: dataclasses.Field) -> Any:
-    text = str(text).strip()
-    try:
-        if isinstance(current, bool):
-            t = text.lower()
-            if t in ("true", "1", "yes", "on"):
-                return True
-            if t in ("false", "0", "no", "off"):
-                return False
-            raise ValueError("expected true/false")
-        if isinstance(current, int):
-            return int(text)
-        if isinstance(current, float):
-            return float(text)
-        if isinstance(current, str):
-            return text
-        parts = [p for p in text.replace("(", "").replace(")", "").split(",") if p.strip()]
-        vals = tuple(float(p) for p in parts)
-        if not f.metadata.get("variable_length") and len(vals) != len(current):
-            raise ValueError(f"expected {len(current)} comma-separated numbers")
-        return vals
-    except ValueError as e:
-        raise ValueError(f"bad value {text!r} for {key} (current {current!r}): {e}") from None
-
-
-def _replace_path(obj: Any, path: list[str], value: Any) -> Any:
-    if len(path) == 1:
-        return dataclasses.replace(obj, **{path[0]: value})
-    child = getattr(obj, path[0])
-    return dataclasses.replace(obj, **{path[0]: _replace_path(child, path[1:], value)})
+    return sorted(path for path, f, value in params.leaves(s or Scenario()) if _settable(f, value))
 
 
 def apply_overrides(s: Scenario, overrides: dict[str, str]) -> Scenario:
-    """A copy of ``s`` with dotted keys set from strings, each parsed by its field's type
-    (float, int, bool "true/false", str, tuple of floats "x,y,z"). Unknown key or bad value ->
-    ValueError naming the valid keys; a number outside its field's ``bounds`` -> ValueError with
-    the range."""
-    for key, text in overrides.items():
-        leaves = _leaves(s)
-        if key not in leaves:
-            raise ValueError(f"unknown scenario key {key!r}; valid keys: "
-                             + ", ".join(sorted(leaves)))
-        current, f = leaves[key]
-        value = _parse(key, text, current, f)
-        lo, hi = f.metadata.get("bounds", (-math.inf, math.inf))
-        if isinstance(value, float) and not lo <= value <= hi:
-            raise ValueError(f"{key} = {text} is out of range: it must lie in [{lo:g}, {hi:g}]")
-        s = _replace_path(s, key.split("."), value)
-    return s
+    """A copy of ``s`` with dotted keys set from text, each read by its parameter's kind
+    (:func:`cabletow.params.parse_value`); ValueError naming the key for an unknown key, a bad
+    value or one its declaration refuses."""
+    keys = override_keys(s)
+    for key in overrides:
+        if key not in keys:
+            raise ValueError(f"unknown scenario key {key!r}; valid keys: " + ", ".join(keys))
+    try:
+        return params.apply_sets(s, overrides)
+    except params.ParamError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def to_dict(s: Scenario) -> dict[str, Any]:

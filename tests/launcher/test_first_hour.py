@@ -51,7 +51,7 @@ def test_a_bad_set_is_refused_before_anything_starts(tmp_path: pathlib.Path, pai
 def test_valid_keys_are_the_products_by_their_full_path() -> None:
     keys = valid_keys()
     assert "quadruped_mpc.mpc.horizon_n" in keys and "payload.mass" in keys and "link.delay_ms" in keys
-    assert "quadrotor_observer.epsilon" in keys and not any(k.startswith("toy_") for k in keys)
+    assert "quadrotor_observer.observer.epsilon" in keys and not any(k.startswith("toy_") for k in keys)
 
 
 def test_a_plant_that_rejects_the_scenario_says_which_value() -> None:

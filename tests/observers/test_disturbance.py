@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from cabletow.observers.disturbance import HighGainObserver, HighGainParams, discretise
+from cabletow.observers.disturbance import HighGainObserver, discretise
+from cabletow.observers.disturbance import HighGainParams as _Params
+
+
+def HighGainParams(k1=1.0, k2=2.0, epsilon=0.05, **kw):
+    """The observer's parameters with the robots' default gains (the class declares none)."""
+    return _Params(k1=k1, k2=k2, epsilon=epsilon, **kw)
 
 
 def _run(params, tau_fn, f_fn, t_end=3.0, dt=0.002, sub=20):

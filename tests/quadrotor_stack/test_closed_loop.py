@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow.nodes.px4_link import Px4LinkNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNodeParams
+from cabletow.quadrotor.observer import QuadrotorObserverParams
 from cabletow.sim import scenarios as S
 
 from .stack import (QuadrotorRun, StackConfig, SyntheticQuadruped, initial_truth, offset_override, rms,
@@ -131,7 +132,7 @@ def test_observer_disabled_leaves_the_quadrotor_short_of_a_target_beyond_the_cab
     target, p_d = taut_hover_target(0.05)
     com = initial_truth().quadruped_com_world_m
     run = QuadrotorRun(StackConfig(overrides={"formation.offset": offset_override(p_d)},
-                                   observer=QuadrotorObserverNodeParams(enabled=False),
+                                   observer=QuadrotorObserverNodeParams(observer=QuadrotorObserverParams(enabled=False)),
                                    extra_nodes=(SyntheticQuadruped(com),)))
     try:
         run.run(12.0)

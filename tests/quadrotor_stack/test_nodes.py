@@ -13,8 +13,9 @@ from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.nodes.px4_link import Px4LinkNode
 from cabletow.nodes.quadrotor_mpc import QuadrotorMpcNode, QuadrotorMpcNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNode, QuadrotorObserverNodeParams
+from cabletow.quadrotor.observer import QuadrotorObserverParams
 from cabletow.quadrotor.mpc import QuadrotorMpcParams
-from cabletow.quadrotor.px4_link import MODE_OFFBOARD, encode_custom_mode, mavlink_codec, parse_frames
+from cabletow.quadrotor.px4_protocol import MODE_OFFBOARD, encode_custom_mode, mavlink_codec, parse_frames
 from cabletow.runtime import wire
 from cabletow.runtime.node import Inbox, to_utime
 from cabletow.runtime.process import apply_sets
@@ -70,11 +71,11 @@ def test_registry_builds_and_steps_on_nothing(name):
 
 
 def test_observer_params_take_the_launcher_keys():
-    p = apply_sets(QuadrotorObserverNodeParams(), {"enabled": "false", "epsilon": "0.02"})
-    assert p.enabled is False and p.epsilon == 0.02
+    p = apply_sets(QuadrotorObserverNodeParams(), {"observer.enabled": "false", "observer.epsilon": "0.02"})
+    assert p.observer.enabled is False and p.observer.epsilon == 0.02
     dut = QuadrotorObserverNode(p)
-    assert dut.param_bounds("epsilon") == (1e-3, 1.0)
-    dut.set_param("epsilon", 0.1)
+    assert dut.param_bounds("observer.epsilon") == (1e-3, 1.0)
+    dut.set_param("observer.epsilon", 0.1)
     assert dut.observer.params.epsilon == 0.1
 
 
@@ -127,7 +128,7 @@ def test_observer_is_reset_on_the_ground_and_disabled_holds_zero():
                               QUADROTOR_COMMAND=command_msg(0.0, a=0.0)))
     m = out["QUADROTOR_OBSERVER"]
     assert m.valid and list(m.tau_2) == [0.0, 0.0, 0.0] and dut.fallback == ""
-    off = QuadrotorObserverNode(QuadrotorObserverNodeParams(enabled=False))
+    off = QuadrotorObserverNode(QuadrotorObserverNodeParams(observer=QuadrotorObserverParams(enabled=False)))
     for k in range(50):
         out = off.step(0.01 * k, inbox(QUADROTOR_STATE=state_msg(0.01 * k, v=(0, 0, -0.1 * k)),
                                        QUADROTOR_COMMAND=command_msg(0.01 * k - 0.01)))
@@ -292,16 +293,25 @@ def autopilot(t, armed=True, mode=MODE_OFFBOARD, in_air=True, heartbeat=True):
     return [_stamp(m) for m in out]
 
 
-def sent(dut) -> list:
-    """What the node handed the shell to send, parsed back (it packs its own frames)."""
-    parser = mavlink_codec(1, 1)
-    return [m for frame in dut.take_outbound() for m in parse_frames(parser, frame)[0]]
+def sent(out) -> list:
+    """The frames of a step's PX4_MAVLINK_TX, parsed back (the node packs its own frames)."""
+    tx = out.get("PX4_MAVLINK_TX")
+    return [] if tx is None else parse_frames(mavlink_codec(1, 1), bytes(tx.data))[0]
 
 
-def link_step(dut, t, command=None, mav=()):
-    dut.feed(list(mav))
-    out = dut.step(t, inbox(QUADROTOR_COMMAND=command))
-    return out, sent(dut)
+def received(mav, garbage: bytes = b"") -> list:
+    """PX4_MAVLINK_RX as the shell hands it over: the frames of ``mav`` (and ``garbage``)."""
+    if not mav and not garbage:
+        return []
+    m = msgs.mavlink_frames_t()
+    m.data = b"".join(x.get_msgbuf() for x in mav) + garbage
+    m.n_bytes, m.n_frames = len(m.data), len(mav)
+    return [m]
+
+
+def link_step(dut, t, command=None, mav=(), garbage=b""):
+    out = dut.step(t, Inbox({"QUADROTOR_COMMAND": command}, {}, {"PX4_MAVLINK_RX": received(mav, garbage)}))
+    return out, sent(out)
 
 
 def test_px4_link_sends_nothing_before_a_heartbeat_then_streams_stamped_setpoints():
@@ -382,7 +392,7 @@ def test_px4_link_safe_output_sends_a_hover_setpoint():
     dut = Px4LinkNode()
     link_step(dut, 0.0, command_msg(0.0), autopilot(0.0))
     out = dut.safe_output(0.01, "boom")
-    tx = sent(dut)
+    tx = sent(out)
     sp = [m for m in tx if m.get_type() == "SET_ATTITUDE_TARGET"]
     assert sp and sp[0].time_boot_ms == 10 and dut.fallback == "hover_setpoint"
     assert out["FAULT_EVENT"][0].kind == "fallback"

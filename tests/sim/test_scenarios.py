@@ -12,7 +12,7 @@ from cabletow.sim import scenarios as S
 REQUIRED = ["payload.mass", "payload.friction", "payload.added_mass", "payload.added_at", "goal.x",
             "goal.y", "cable.quadruped.length", "cable.quadrotor.length", "formation.offset",
             "obstacle.x", "obstacle.y", "push.force", "wind.speed", "terrain.block_height",
-            "observer.enabled", "observer.epsilon"]
+            "cable.model", "quadruped.interface"]
 
 
 @pytest.mark.parametrize("name", S.SCENARIO_NAMES)
@@ -48,11 +48,11 @@ def test_required_keys_exist():
 
 def test_overrides_parse_by_type():
     s = S.apply_overrides(S.scenario("indoor"), {
-        "payload.mass": "3.5", "formation.offset": "0,0,1.2", "observer.enabled": "false",
+        "payload.mass": "3.5", "formation.offset": "0,0,1.2", "obstacle.enabled": "false",
         "seed": "4", "cable.quadrotor.length": "2", "push.times": "1, 2.5, 4"})
     assert s.payload.mass == 3.5 and isinstance(s.payload.mass, float)
     assert s.formation.offset == (0.0, 0.0, 1.2)
-    assert s.observer.enabled is False
+    assert s.obstacle.enabled is False
     assert s.seed == 4 and isinstance(s.seed, int)
     assert s.cable.quadrotor.length == 2.0
     assert s.push.times == (1.0, 2.5, 4.0)
@@ -67,8 +67,12 @@ def test_overrides_reject_unknown_and_bad_values():
         S.apply_overrides(s, {"payload.weight": "3"})
     with pytest.raises(ValueError, match="formation.offset"):
         S.apply_overrides(s, {"formation.offset": "1,2"})
-    with pytest.raises(ValueError, match="observer.enabled"):
-        S.apply_overrides(s, {"observer.enabled": "maybe"})
+    with pytest.raises(ValueError, match="obstacle.enabled"):
+        S.apply_overrides(s, {"obstacle.enabled": "maybe"})
+    with pytest.raises(ValueError, match=r"payload.mass = 40 is out of range: it must lie in \[0.05, 20\]"):
+        S.apply_overrides(s, {"payload.mass": "40"})
+    with pytest.raises(ValueError, match="cable.model = taut is not one of rigid, elastic"):
+        S.apply_overrides(s, {"cable.model": "taut"})
     with pytest.raises(ValueError):
         S.apply_overrides(s, {"payload.mass": "heavy"})
 
