@@ -11,13 +11,12 @@ missing) is undone in one tick instead of leaving the robot half-damped for ``bl
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from cabletow import codec
 from cabletow.quadruped.kinematics import GRAVITY_M_S2
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.params import param, parameters
 from cabletow.quadruped.wbc import (SafeParams, WbcParams, WholeBodyController, damping_command, gravity_torques,
                                     stand_command)
 from cabletow.runtime.node import Inbox, Input, Node, Outputs
@@ -26,21 +25,23 @@ from cabletow.types import LowCommand
 BASE_STATE, PLAN, LOW_CMD, GRF = "BASE_STATE", "QUADRUPED_PLAN", "LOW_CMD", "QUADRUPED_GRF"
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedWbcNodeParams:
-    period_s: float = 0.002
-    """Step period [s] (500 Hz)."""
-    state_max_age_s: float = 0.05
-    """Older base state: damping [s]. A younger one that is late (a slow or delayed link) is
+    period_s: float = param(0.002, "s", (1e-4, 0.1))
+    """Step period (500 Hz)."""
+    state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older base state: damping. A younger one that is late (a slow or delayed link) is
     carried forward to the step time at its velocities (latency compensation)."""
-    mpc_period_s: float = 0.03
-    """The MPC's period: in lockstep the WBC waits for the plan of each MPC tick [s]."""
-    plan_max_age_s: float = 0.09
-    """Older plan (3 MPC periods): hold a stand [s]."""
-    blend_s: float = field(default=0.2, metadata={"bounds": (0.0, 2.0)})
-    """Blend from a fallback's command back to the nominal one over this time [s]."""
-    wbc: WbcParams = field(default_factory=WbcParams)
-    safe: SafeParams = field(default_factory=SafeParams)
+    mpc_period_s: float = param(0.03, "s", (1e-3, 1.0))
+    """The MPC's period: in lockstep the WBC waits for the plan of each MPC tick."""
+    plan_max_age_s: float = param(0.09, "s", (1e-3, 10.0))
+    """Older plan (3 MPC periods): hold a stand."""
+    blend_s: float = param(0.2, "s", (0.0, 2.0), tunable=True)
+    """Blend from a fallback's command back to the nominal one over this time."""
+    wbc: WbcParams = WbcParams()
+    """The whole-body QP: gains, weights, limits."""
+    safe: SafeParams = SafeParams()
+    """The safe behaviours (stand, damping)."""
 
 
 def blend(a: LowCommand, b: LowCommand, alpha: float) -> LowCommand:
@@ -53,7 +54,6 @@ def blend(a: LowCommand, b: LowCommand, alpha: float) -> LowCommand:
 class QuadrupedWbcNode(Node):
     name = "quadruped_wbc"
     outputs = (LOW_CMD, GRF, FAULT_EVENT)
-    tunable = ("blend_s",)
 
     def __init__(self, params: QuadrupedWbcNodeParams = QuadrupedWbcNodeParams()):
         super().__init__()

@@ -26,11 +26,11 @@ from __future__ import annotations
 
 import collections
 import hashlib
-from dataclasses import dataclass, field
 
 from cabletow import channels, msgs
 from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.events import FAULT_EVENT
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.robot_link import datagram as D
 from cabletow.robot_link.exchange import Exchange, other, received_by, sent_by
 from cabletow.runtime import wire
@@ -45,39 +45,35 @@ NEW_SESSION_SEQ_JUMP = 10_000
 """A peer seq this far above the last one: the peer's link restarted (loss counting restarts)."""
 
 
-@dataclass(frozen=True)
+@parameters
 class RobotLinkParams:
-    side: str = "quadruped"
-    """The robot this link runs on: quadruped or quadrotor."""
-    period_s: float = field(default=0.01, metadata={"bounds": (0.001, 0.1)})
-    """Step period: forwarding latency is at most one step [s]."""
-    max_skew_s: float = field(default=0.5, metadata={"bounds": (0.01, 10.0)})
+    side: str = param("quadruped", UNITLESS, choices=D.SIDES)
+    """The robot this link runs on."""
+    period_s: float = param(0.01, "s", (0.001, 0.1))
+    """Step period: forwarding latency is at most one step."""
+    max_skew_s: float = param(0.5, "s", (0.01, 10.0))
     """Largest |peer stamp - own clock| accepted (the two computers' clock offset plus the link's
-    delay) [s]."""
-    replay_window: int = field(default=1024, metadata={"bounds": (64, 65536)})
-    """Sequence numbers remembered per peer (a late datagram older than this is refused) [-]."""
-    heartbeat_period_s: float = field(default=0.25, metadata={"bounds": (0.05, 10.0)})
-    """A heartbeat when nothing else went to the peer for this long [s]."""
-    hello_period_s: float = field(default=0.1, metadata={"bounds": (0.01, 10.0)})
-    """Heartbeat period while the peer is not heard (at start and while it is silent) [s]."""
-    peer_timeout_s: float = field(default=1.0, metadata={"bounds": (0.05, 60.0)})
-    """Peer silent this long: a FAULT_EVENT [s]."""
-    extra_channels: str = ""
+    delay)."""
+    replay_window: int = param(1024, UNITLESS, (64, 65536))
+    """Sequence numbers remembered per peer (a late datagram older than this is refused)."""
+    heartbeat_period_s: float = param(0.25, "s", (0.05, 10.0))
+    """A heartbeat when nothing else went to the peer for this long."""
+    hello_period_s: float = param(0.1, "s", (0.01, 10.0))
+    """Heartbeat period while the peer is not heard (at start and while it is silent)."""
+    peer_timeout_s: float = param(1.0, "s", (0.05, 60.0))
+    """Peer silent this long: a FAULT_EVENT."""
+    extra_channels: str = param("", UNITLESS)
     """Channels exchanged besides the table, comma-separated, both ways (test fixtures)."""
 
-    def __post_init__(self) -> None:
-        if self.side not in D.SIDES:
-            raise ValueError(f"side must be one of {', '.join(D.SIDES)}, got {self.side!r}")
 
-
-@dataclass(frozen=True)
+@parameters
 class QuadrupedLinkParams(RobotLinkParams):
-    side: str = "quadruped"
+    side: str = param("quadruped", UNITLESS, choices=D.SIDES)
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrotorLinkParams(RobotLinkParams):
-    side: str = "quadrotor"
+    side: str = param("quadrotor", UNITLESS, choices=D.SIDES)
 
 
 def _digest(data: bytes) -> bytes:

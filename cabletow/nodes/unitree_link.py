@@ -20,12 +20,12 @@
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass, field
 
 from cabletow import codec, msgs
 from cabletow.codec import pack_datagrams, split_datagrams
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
 from cabletow.nodes.quadruped_wbc import QuadrupedWbcNodeParams
+from cabletow.params import param, parameters
 from cabletow.runtime import plausibility
 from cabletow.runtime.node import Inbox, Input, Node, Outputs
 from cabletow.types import LowState
@@ -37,16 +37,17 @@ LOW_CMD, LOW_STATE = "LOW_CMD", "LOW_STATE"
 RX, TX = "UNITREE_UDP_RX", "UNITREE_UDP_TX"
 
 
-@dataclass(frozen=True)
+@parameters
 class UnitreeLinkNodeParams:
-    period_s: float = 0.002
-    """Step period = the A1's low-level control rate [s] (500 Hz)."""
-    wbc_period_s: float = QuadrupedWbcNodeParams.period_s
-    """The WBC's period: lockstep waits for the LOW_CMD of its previous tick [s]."""
-    foot_force_n_per_count: float = field(default=1.0, metadata={"bounds": (1e-3, 100.0)})
-    """Foot sensor scale [N per count]: the SDK reports raw counts; calibrate on the robot by
-    standing it on a scale (the sim plant's emulator sends newtons, 1 count = 1 N)."""
-    safety: MotorSafetyParams = field(default_factory=MotorSafetyParams)
+    period_s: float = param(0.002, "s", (1e-4, 0.1))
+    """Step period = the A1's low-level control rate (500 Hz)."""
+    wbc_period_s: float = param(QuadrupedWbcNodeParams.period_s, "s", (1e-4, 0.1))
+    """The WBC's period: lockstep waits for the LOW_CMD of its previous tick."""
+    foot_force_n_per_count: float = param(1.0, "N", (1e-3, 100.0))
+    """Foot sensor scale, newtons per count: the SDK reports raw counts; calibrate on the robot
+    by standing it on a scale (the sim plant's emulator sends newtons, 1 count = 1 N)."""
+    safety: MotorSafetyParams = MotorSafetyParams()
+    """Limits, damping and ramp at the motors."""
 
 
 class UnitreeLinkNode(Node):

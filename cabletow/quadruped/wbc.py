@@ -36,6 +36,7 @@ import scipy.sparse as sp
 
 from cabletow.models import a1
 from cabletow.math.so3 import euler_zyx_to_rot, rot_to_euler_zyx
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, configuration, leg_velocity_columns
 from cabletow.types import BaseState, LowCommand, QuadrupedPlan
 
@@ -46,56 +47,61 @@ N_X = N_QDD + N_LAM
 N_ROWS = 6 + 12 + 16 + 12 + 12
 
 
-@dataclass(frozen=True)
+@parameters
 class WbcParams:
     """Gains, weights and limits of :class:`WholeBodyController`."""
 
-    control_dt_s: float = 0.002
-    """Horizon of the joint target integration q + dq dt [s] (the WBC period)."""
-    kp_base_lin_1_s2: tuple[float, float, float] = (60.0, 60.0, 100.0)
-    """CoM position gain [1/s^2] (x, y, z world)."""
-    kd_base_lin_1_s: tuple[float, float, float] = (12.0, 12.0, 16.0)
-    """CoM velocity gain [1/s]."""
-    kp_base_ang_1_s2: tuple[float, float, float] = (150.0, 150.0, 80.0)
-    """Orientation gain [1/s^2] (roll, pitch, yaw body)."""
-    kd_base_ang_1_s: tuple[float, float, float] = (20.0, 20.0, 14.0)
-    """Angular velocity gain [1/s]."""
-    kp_swing_1_s2: float = 600.0
-    """Swing-foot position gain [1/s^2]."""
-    kd_swing_1_s: float = 40.0
-    """Swing-foot velocity gain [1/s]."""
-    w_base_lin: float = 10.0
-    """Weight of the base linear acceleration task [1/(m/s^2)^2]."""
-    w_base_ang: float = 10.0
-    """Weight of the base angular acceleration task [1/(rad/s^2)^2]."""
-    w_swing: float = 10.0
-    """Weight of the swing-foot acceleration task [1/(m/s^2)^2]."""
-    w_force: float = 0.01
-    """Weight of the MPC-force tracking task [1/N^2]."""
-    w_qdd_reg: float = 1e-4
-    """Regularisation of joint accelerations [1/(rad/s^2)^2]."""
-    w_lam_reg: float = 1e-6
-    """Regularisation of contact forces [1/N^2] (keeps P positive definite)."""
-    friction_mu: float = 0.6
-    """Friction coefficient of the pyramid [-] (paper mu_c, (9e))."""
-    fz_min_n: float = 2.0
-    """Minimum normal force of a stance foot [N] ((9f))."""
-    fz_max_n: float = 250.0
-    """Maximum normal force of a stance foot [N] ((9f))."""
-    torque_limit_nm: float = a1.MOTOR_TORQUE_LIMIT_NM
-    """|tau| bound [N m]."""
-    kp_stance_nm_rad: float = 5.0
-    """Joint position gain, stance legs [N m/rad]."""
-    kd_stance_nm_s_rad: float = 1.0
-    """Joint velocity gain, stance legs [N m s/rad]."""
-    kp_swing_nm_rad: float = 20.0
-    """Joint position gain, swing legs [N m/rad] (stiffer)."""
-    kd_swing_nm_s_rad: float = 1.5
-    """Joint velocity gain, swing legs [N m s/rad]."""
-    osqp_eps_abs: float = 1e-5
-    osqp_eps_rel: float = 1e-5
-    osqp_max_iter: int = 400
-    osqp_rho: float = 0.1
+    control_dt_s: float = param(0.002, "s", (1e-4, 0.1))
+    """Horizon of the joint target integration q + dq dt (the WBC period)."""
+    kp_base_lin_1_s2: tuple[float, float, float] = param((60.0, 60.0, 100.0), "1/s^2", (0.0, 1e4))
+    """CoM position gain (x, y, z world)."""
+    kd_base_lin_1_s: tuple[float, float, float] = param((12.0, 12.0, 16.0), "1/s", (0.0, 1e3))
+    """CoM velocity gain (x, y, z world)."""
+    kp_base_ang_1_s2: tuple[float, float, float] = param((150.0, 150.0, 80.0), "1/s^2", (0.0, 1e4))
+    """Orientation gain (roll, pitch, yaw body)."""
+    kd_base_ang_1_s: tuple[float, float, float] = param((20.0, 20.0, 14.0), "1/s", (0.0, 1e3))
+    """Angular velocity gain (roll, pitch, yaw body)."""
+    kp_swing_1_s2: float = param(600.0, "1/s^2", (0.0, 1e4))
+    """Swing-foot position gain."""
+    kd_swing_1_s: float = param(40.0, "1/s", (0.0, 1e3))
+    """Swing-foot velocity gain."""
+    w_base_lin: float = param(10.0, "s^4/m^2", (0.0, 1e4))
+    """Weight of the base linear acceleration task."""
+    w_base_ang: float = param(10.0, "s^4/rad^2", (0.0, 1e4))
+    """Weight of the base angular acceleration task."""
+    w_swing: float = param(10.0, "s^4/m^2", (0.0, 1e4))
+    """Weight of the swing-foot acceleration task."""
+    w_force: float = param(0.01, "1/N^2", (0.0, 1e4))
+    """Weight of the MPC-force tracking task."""
+    w_qdd_reg: float = param(1e-4, "s^4/rad^2", (0.0, 1e4))
+    """Regularisation of joint accelerations."""
+    w_lam_reg: float = param(1e-6, "1/N^2", (0.0, 1e4))
+    """Regularisation of contact forces (keeps P positive definite)."""
+    friction_mu: float = param(0.6, UNITLESS, (0.01, 2.0))
+    """Friction coefficient of the pyramid (paper mu_c, (9e))."""
+    fz_min_n: float = param(2.0, "N", (0.0, 2000.0))
+    """Minimum normal force of a stance foot ((9f))."""
+    fz_max_n: float = param(250.0, "N", (0.0, 2000.0))
+    """Maximum normal force of a stance foot ((9f)); below ``fz_min_n`` every QP is refused
+    (``invalid_qp``: the gravity-compensation fallback)."""
+    torque_limit_nm: float = param(a1.MOTOR_TORQUE_LIMIT_NM, "N m", (0.0, a1.MOTOR_TORQUE_LIMIT_NM))
+    """|tau| bound."""
+    kp_stance_nm_rad: float = param(5.0, "N m/rad", (0.0, 1000.0))
+    """Joint position gain, stance legs."""
+    kd_stance_nm_s_rad: float = param(1.0, "N m s/rad", (0.0, 100.0))
+    """Joint velocity gain, stance legs."""
+    kp_swing_nm_rad: float = param(20.0, "N m/rad", (0.0, 1000.0))
+    """Joint position gain, swing legs (stiffer)."""
+    kd_swing_nm_s_rad: float = param(1.5, "N m s/rad", (0.0, 100.0))
+    """Joint velocity gain, swing legs."""
+    osqp_eps_abs: float = param(1e-5, UNITLESS, (1e-10, 1.0))
+    """OSQP absolute tolerance."""
+    osqp_eps_rel: float = param(1e-5, UNITLESS, (1e-10, 1.0))
+    """OSQP relative tolerance."""
+    osqp_max_iter: int = param(400, UNITLESS, (1, 100_000))
+    """OSQP iteration limit per tick; not converged is a failed QP (the fallback)."""
+    osqp_rho: float = param(0.1, UNITLESS, (1e-6, 1e6))
+    """OSQP ADMM step size rho."""
 
 
 @dataclass(frozen=True)
@@ -165,18 +171,18 @@ def _so3_log(rot: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------- safe behaviours
-@dataclass(frozen=True)
+@parameters
 class SafeParams:
     """Gains of the safe behaviours."""
 
-    stand_kp_nm_rad: float = 60.0
-    """Stand posture position gain [N m/rad]."""
-    stand_kd_nm_s_rad: float = 3.0
-    """Stand posture velocity gain [N m s/rad]."""
-    damping_kd_nm_s_rad: float = 4.0
-    """Damping-mode velocity gain [N m s/rad]."""
-    torque_limit_nm: float = a1.MOTOR_TORQUE_LIMIT_NM
-    """|tau_ff| bound [N m]."""
+    stand_kp_nm_rad: float = param(60.0, "N m/rad", (0.0, 1000.0))
+    """Stand posture position gain."""
+    stand_kd_nm_s_rad: float = param(3.0, "N m s/rad", (0.0, 100.0))
+    """Stand posture velocity gain."""
+    damping_kd_nm_s_rad: float = param(4.0, "N m s/rad", (0.0, 100.0))
+    """Damping-mode velocity gain."""
+    torque_limit_nm: float = param(a1.MOTOR_TORQUE_LIMIT_NM, "N m", (0.0, a1.MOTOR_TORQUE_LIMIT_NM))
+    """|tau_ff| bound."""
 
 
 def gravity_torques(kin: A1Kinematics, base: BaseState, contact: np.ndarray) -> np.ndarray:

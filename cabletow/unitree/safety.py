@@ -20,11 +20,11 @@ command to send, and remembers only its mode and the ramp's start.
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from cabletow.models import a1
+from cabletow.params import param, parameters
 from cabletow.types import LowCommand
 
 TIME_EPS_S = 1e-9
@@ -33,23 +33,24 @@ START, DAMPING, RAMP, NORMAL = "start", "damping", "ramp", "normal"
 """Modes: no command yet (damping), damping after commands stopped, ramping in, commanded."""
 
 
-@dataclass(frozen=True)
+@parameters
 class MotorSafetyParams:
-    command_timeout_s: float = field(default=0.02, metadata={"bounds": (0.004, 0.5)})
-    """A newest LOW_CMD older than this means the WBC is gone: damping [s] (10 WBC periods)."""
-    damping_kd_nm_s_rad: float = field(default=5.0, metadata={"bounds": (0.5, 20.0)})
-    """Velocity gain of damping [N·m·s/rad] (the sim plant's own protection uses 5)."""
-    ramp_s: float = field(default=0.5, metadata={"bounds": (0.0, 10.0)})
-    """Ramp of the position targets when commands (re)start [s]."""
-    torque_limit_nm: float = field(default=a1.MOTOR_TORQUE_LIMIT_NM, metadata={"bounds": (0.0, a1.MOTOR_TORQUE_LIMIT_NM)})
-    """|feed-forward torque| bound [N·m] (the A1 motor's peak)."""
-    velocity_limit_rad_s: float = field(default=a1.MOTOR_VELOCITY_LIMIT_RAD_S,
-                                        metadata={"bounds": (0.0, a1.MOTOR_VELOCITY_LIMIT_RAD_S)})
-    """|velocity target| bound [rad/s]."""
-    kp_max_nm_rad: float = field(default=150.0, metadata={"bounds": (0.0, 1000.0)})
-    """Position gain bound [N·m/rad]."""
-    kd_max_nm_s_rad: float = field(default=10.0, metadata={"bounds": (0.0, 100.0)})
-    """Velocity gain bound [N·m·s/rad]."""
+    """Limits, damping and ramp applied to every command at the A1's motors."""
+
+    command_timeout_s: float = param(0.02, "s", (0.004, 0.5))
+    """A newest LOW_CMD older than this means the WBC is gone: damping (10 WBC periods)."""
+    damping_kd_nm_s_rad: float = param(5.0, "N m s/rad", (0.5, 20.0))
+    """Velocity gain of damping (the sim plant's own protection uses 5)."""
+    ramp_s: float = param(0.5, "s", (0.0, 10.0))
+    """Ramp of the position targets when commands (re)start."""
+    torque_limit_nm: float = param(a1.MOTOR_TORQUE_LIMIT_NM, "N m", (0.0, a1.MOTOR_TORQUE_LIMIT_NM))
+    """|feed-forward torque| bound (the A1 motor's peak)."""
+    velocity_limit_rad_s: float = param(a1.MOTOR_VELOCITY_LIMIT_RAD_S, "rad/s", (0.0, a1.MOTOR_VELOCITY_LIMIT_RAD_S))
+    """|velocity target| bound."""
+    kp_max_nm_rad: float = param(150.0, "N m/rad", (0.0, 1000.0))
+    """Position gain bound."""
+    kd_max_nm_s_rad: float = param(10.0, "N m s/rad", (0.0, 100.0))
+    """Velocity gain bound."""
 
 
 def damping(t: float, params: MotorSafetyParams) -> LowCommand:
