@@ -19,11 +19,11 @@ their own fallbacks).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from cabletow import codec, frames, msgs
+from cabletow.params import param, parameters
 from cabletow.quadruped.contact_forces import MomentumContactObserver, MomentumObserverParams
 from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
 from cabletow.quadruped.kinematics import configuration
@@ -41,39 +41,42 @@ def _state_msg(base: BaseState) -> msgs.base_state_t:
     return codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedEstimatorNodeParams:
-    period_s: float = 0.002
-    """Step period = LOW_STATE period [s]."""
-    low_state_max_age_s: float = 0.05
+    period_s: float = param(0.002, "s", (1e-4, 0.1))
+    """Step period = LOW_STATE period."""
+    low_state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
     """Older LOW_STATE is stale: publish nothing; until then lost samples are bridged by
-    extrapolating the last estimate, and late ones (a delayed link) are still fused [s]."""
-    odom_max_age_s: float = 0.5
-    """Odometry older than this is not fused [s]."""
-    cloud_max_age_s: float = 0.5
-    """Point clouds older than this are not mapped [s]."""
-    other_robot_radius_m: float = 0.6
-    """Cloud points this close to the quadrotor are the quadrotor, not an obstacle [m]."""
-    other_robot_max_age_s: float = 0.5
-    """An older quadrotor trajectory is not used to mask the cloud [s]."""
-    other_robot_period_s: float = 0.01
-    """The quadrotor MPC's period [s]. Its trajectory is used one period late: in lockstep the
+    extrapolating the last estimate, and late ones (a delayed link) are still fused."""
+    odom_max_age_s: float = param(0.5, "s", (1e-3, 10.0))
+    """Odometry older than this is not fused."""
+    cloud_max_age_s: float = param(0.5, "s", (1e-3, 10.0))
+    """Point clouds older than this are not mapped."""
+    other_robot_radius_m: float = param(0.6, "m", (0.0, 5.0))
+    """Cloud points this close to the quadrotor are the quadrotor, not an obstacle."""
+    other_robot_max_age_s: float = param(0.5, "s", (1e-3, 10.0))
+    """An older quadrotor trajectory is not used to mask the cloud."""
+    other_robot_period_s: float = param(0.01, "s", (1e-4, 1.0))
+    """The quadrotor MPC's period. Its trajectory is used one period late: in lockstep the
     quadrotor's tick at this very step may still be solving, and a mask that depends on whether
     it finished in time would make two runs differ."""
-    prior_max_age_s: float = 0.2
+    prior_max_age_s: float = param(0.2, "s", (1e-3, 10.0))
     """A restarted estimator starts from the quadruped's own predicted CoM trajectory if it is
-    at most this old [s] (else from ``estimator.initial_xy_m`` at rest)."""
-    own_trajectory_period_s: float = 0.03
-    """The quadruped MPC's period [s]: in lockstep a restarted estimator waits for the MPC's
-    last trajectory (which the MPC repeats with the tick) before its first step, instead of
-    starting from rest wherever the restart's timing leaves it. It costs the running stack
-    nothing: the WBC already waits for that MPC step before the plant moves on."""
-    prior_xy_std_m: float = 0.05
-    """Std of that start position [m]: the CoM is a few cm from the trunk origin, and the
+    at most this old (else from ``estimator.initial_xy_m`` at rest)."""
+    own_trajectory_period_s: float = param(0.03, "s", (1e-4, 1.0))
+    """The quadruped MPC's period: in lockstep a restarted estimator waits for the MPC's last
+    trajectory (which the MPC repeats with the tick) before its first step, instead of starting
+    from rest wherever the restart's timing leaves it (free for the running stack: the WBC
+    already waits for that MPC step before the plant moves on)."""
+    prior_xy_std_m: float = param(0.05, "m", (1e-6, 10.0))
+    """Std of that start position: the CoM is a few cm from the trunk origin, and the
     prediction is not the state."""
-    estimator: EstimatorParams = field(default_factory=EstimatorParams)
-    contact_forces: MomentumObserverParams = field(default_factory=MomentumObserverParams)
-    obstacle_map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
+    estimator: EstimatorParams = EstimatorParams()
+    """The base state estimator (IMU + leg kinematics + lidar odometry)."""
+    contact_forces: MomentumObserverParams = MomentumObserverParams()
+    """The feet's ground reaction forces from the joint torques (generalized-momentum observer)."""
+    obstacle_map: ObstacleMapParams = ObstacleMapParams()
+    """The obstacle map p_o of (9d), (10d) from the point cloud."""
 
 
 class QuadrupedEstimatorNode(Node):

@@ -35,24 +35,30 @@ world axes [N], Unitree leg order.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from cabletow.models import a1
+from cabletow.params import param, parameters
 from cabletow.quadruped.kinematics import A1Kinematics, leg_velocity_columns
 
 
-@dataclass(frozen=True)
+@parameters
 class MomentumObserverParams:
-    gain_1_s: float = 800.0
-    """Residual bandwidth K [1/s]: the forces are tau_ext through 1/(1 + s/K) (at the A1's
-    2 ms samples, a = 0.20: each sample's force is 80 % new)."""
-    dt_min_s: float = 1e-4
-    """Lower clamp of the sample interval [s]."""
-    dt_max_s: float = 0.02
-    """Upper clamp of the sample interval [s]; a longer gap restarts the residual."""
+    """Parameters of :class:`MomentumContactObserver`."""
+
+    gain_1_s: float = param(800.0, "1/s", (0.1, 1e5))
+    """Residual bandwidth K: the forces are tau_ext through 1/(1 + s/K) (at the A1's 2 ms
+    samples, a = 0.20: each sample's force is 80 % new)."""
+    dt_min_s: float = param(1e-4, "s", (1e-6, 0.01))
+    """Lower clamp of the sample interval."""
+    dt_max_s: float = param(0.02, "s", (1e-3, 1.0))
+    """Upper clamp of the sample interval; a longer gap restarts the residual."""
+
+    def __post_init__(self) -> None:
+        if self.dt_max_s < self.dt_min_s:
+            raise ValueError("dt_max_s must be >= dt_min_s")
 
 
 class MomentumContactObserver:

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -53,74 +52,82 @@ from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
 from cabletow.models import a1
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
 from cabletow.types import BaseState, LowState
 
 
-@dataclass(frozen=True)
+@parameters
 class EstimatorParams:
     """Noise model and contact logic of :class:`QuadrupedEstimator`."""
 
-    dt_min_s: float = 1e-4
-    """Lower clamp of the sample interval [s]."""
-    dt_max_s: float = 0.02
-    """Upper clamp of the sample interval [s]."""
-    pos_process_std_m_sqrt_s: float = 0.02
-    """Base position random walk [m/sqrt(s)]."""
-    accel_noise_std_m_s2: float = 0.5
-    """Accelerometer noise driving v [m/s^2] (per sqrt(Hz)-ish; enters as std^2 * dt)."""
-    foot_stance_std_m_sqrt_s: float = 0.01
-    """Stance-foot position random walk [m/sqrt(s)] (slip)."""
-    foot_swing_std_m_sqrt_s: float = 10.0
-    """Swing-foot position random walk [m/sqrt(s)] (effectively free)."""
-    kin_pos_std_m: float = 0.005
-    """Leg-kinematics foot position measurement noise [m]."""
-    kin_vel_std_m_s: float = 0.05
-    """Stance-foot-at-rest velocity measurement noise [m/s]."""
-    foot_height_std_m: float = 0.02
-    """Stance-foot height = ground measurement noise [m]."""
-    swing_inflation: float = 1e4
-    """Variance multiplier of the velocity/height measurements of a foot off contact [-]."""
-    odom_pos_std_m: float = 0.02
-    """Lidar-odometry position noise [m]."""
-    odom_gate_m: float = 2.0
-    """Odometry residuals larger than this are rejected as outliers [m] (after the first)."""
-    ground_height_m: float = 0.0
-    """Initial ground height, world z [m]."""
-    ground_track_rate_hz: float = 2.0
-    """Bandwidth of the ground-height estimate from stance feet [1/s]."""
-    initial_xy_m: tuple[float, float] = (0.0, 0.0)
-    """Base x, y at start-up [m] (odometry corrects it)."""
-    initial_xy_std_m: float = 1.0
-    """Std of the start-up x, y [m]."""
-    contact_on_force_n: float = 20.0
-    """Foot force above which a touchdown is considered [N]."""
-    contact_off_force_n: float = 10.0
-    """Foot force below which a lift-off is considered [N] (< on: hysteresis)."""
-    contact_on_samples: int = 2
-    """Consecutive samples needed to declare contact [-]."""
-    contact_off_samples: int = 2
-    """Consecutive samples needed to declare lift-off [-]."""
-    contact_height_tol_m: float = 0.08
-    """A touching-down foot must be this close to the ground estimate [m]."""
-    rolling_radius_m: float = 0.0077
-    """Effective rolling radius of a stance foot [m]: the point this far below the foot
-    centre (world z), moving with the calf, is the one at rest. 0: the foot centre is at rest;
-    the foot sphere's radius (0.02 m): pure rolling. A foot rolls forward as the leg sweeps
-    back, and assuming its centre at rest underestimated v by 9 mm/s in the sim (which the
-    MPC's velocity loop turned into a 3 cm lead of the CoM over its reference); pure rolling
-    overestimates it by 14 mm/s (the soft contact creeps). Calibrated against the sim's
-    ground truth (quadruped-alone tow at 0.3 m/s); on the robot, against motion capture."""
-    touchdown_settle_samples: int = 10
-    """Samples after a touchdown during which the foot's velocity is barely trusted [-]."""
-    touchdown_inflation: float = 100.0
-    """Variance multiplier of a settling foot's velocity measurement [-]."""
-    creep_std_m_s: float = 0.02
-    """Steady-state std of the stance feet's creep velocity c [m/s] (a first-order Gauss-Markov
+    dt_min_s: float = param(1e-4, "s", (1e-6, 0.01))
+    """Lower clamp of the sample interval."""
+    dt_max_s: float = param(0.02, "s", (1e-3, 1.0))
+    """Upper clamp of the sample interval."""
+    pos_process_std_m_sqrt_s: float = param(0.02, "m/s^0.5", (0.0, 10.0))
+    """Base position random walk (per sqrt(s))."""
+    accel_noise_std_m_s2: float = param(0.5, "m/s^1.5", (0.0, 100.0))
+    """Accelerometer noise density driving v (m/s^2 per sqrt(Hz)): it enters Q as std^2 dt."""
+    foot_stance_std_m_sqrt_s: float = param(0.01, "m/s^0.5", (0.0, 10.0))
+    """Stance-foot position random walk (slip), per sqrt(s)."""
+    foot_swing_std_m_sqrt_s: float = param(10.0, "m/s^0.5", (0.0, 1000.0))
+    """Swing-foot position random walk, per sqrt(s) (effectively free)."""
+    kin_pos_std_m: float = param(0.005, "m", (1e-6, 1.0))
+    """Leg-kinematics foot position measurement noise."""
+    kin_vel_std_m_s: float = param(0.05, "m/s", (1e-6, 10.0))
+    """Stance-foot-at-rest velocity measurement noise."""
+    foot_height_std_m: float = param(0.02, "m", (1e-6, 1.0))
+    """Stance-foot height = ground measurement noise."""
+    swing_inflation: float = param(1e4, UNITLESS, (1.0, 1e9))
+    """Variance multiplier of the velocity/height measurements of a foot off contact."""
+    odom_pos_std_m: float = param(0.02, "m", (1e-6, 10.0))
+    """Lidar-odometry position noise."""
+    odom_gate_m: float = param(2.0, "m", (0.0, 1000.0))
+    """Odometry residuals larger than this are rejected as outliers (after the first)."""
+    ground_height_m: float = param(0.0, "m", (-100.0, 100.0))
+    """Initial ground height, world z."""
+    ground_track_gain_1_s: float = param(2.0, "1/s", (0.0, 1000.0))
+    """Bandwidth of the ground-height estimate from the stance feet (first order: each sample
+    moves it by min(1, gain dt) of the way)."""
+    initial_xy_m: tuple[float, float] = param((0.0, 0.0), "m", (-1e4, 1e4))
+    """Base x, y at start-up, world (odometry corrects it)."""
+    initial_xy_std_m: float = param(1.0, "m", (1e-6, 1000.0))
+    """Std of the start-up x, y."""
+    contact_on_force_n: float = param(20.0, "N", (0.0, 1000.0))
+    """Foot force above which a touchdown is considered."""
+    contact_off_force_n: float = param(10.0, "N", (0.0, 1000.0))
+    """Foot force below which a lift-off is considered (at most the touchdown force: hysteresis)."""
+    contact_on_samples: int = param(2, UNITLESS, (1, 1000))
+    """Consecutive samples needed to declare contact."""
+    contact_off_samples: int = param(2, UNITLESS, (1, 1000))
+    """Consecutive samples needed to declare lift-off."""
+    contact_height_tol_m: float = param(0.08, "m", (0.0, 1.0))
+    """A touching-down foot must be this close to the ground estimate."""
+    # Calibration of rolling_radius_m (sim, quadruped-alone tow at 0.3 m/s, against ground
+    # truth; on the robot, against motion capture): the foot centre at rest (0) underestimated
+    # v by 9 mm/s (a 3 cm lead of the CoM over the MPC's reference), pure rolling (0.02 m)
+    # overestimated it by 14 mm/s (the soft contact creeps).
+    rolling_radius_m: float = param(0.0077, "m", (0.0, 0.05))
+    """Effective rolling radius of a stance foot: the point this far below the foot centre
+    (world z), moving with the calf, is the one at rest (0: the foot centre; the foot sphere's
+    radius, 0.02 m: pure rolling)."""
+    touchdown_settle_samples: int = param(10, UNITLESS, (0, 10000))
+    """Samples after a touchdown during which the foot's velocity is barely trusted."""
+    touchdown_inflation: float = param(100.0, UNITLESS, (1.0, 1e9))
+    """Variance multiplier of a settling foot's velocity measurement."""
+    creep_std_m_s: float = param(0.02, "m/s", (0.0, 1.0))
+    """Steady-state std of the stance feet's creep velocity c (a first-order Gauss-Markov
     process, mean 0; also its std at start-up, where c = 0)."""
-    creep_time_constant_s: float = 10.0
-    """Correlation time of c [s]: long against a stride, so the odometry and not the gait's
-    ripple sets c; finite, so a one-off correction (a slip) does not leave the feet creeping."""
+    creep_time_constant_s: float = param(10.0, "s", (0.01, 1e4))
+    """Correlation time of c: long against a stride, so the odometry and not the gait's ripple
+    sets c; finite, so a one-off correction (a slip) does not leave the feet creeping."""
+
+    def __post_init__(self) -> None:
+        if self.dt_max_s < self.dt_min_s:
+            raise ValueError("dt_max_s must be >= dt_min_s")
+        if self.contact_off_force_n > self.contact_on_force_n:
+            raise ValueError("contact_off_force_n must be <= contact_on_force_n (hysteresis)")
 
 
 N_Z = 19
@@ -445,13 +452,13 @@ class QuadrupedEstimator:
 
     def _track_ground(self, xs: list[float], dt: float) -> None:
         """The ground height follows the mean height of the stance feet (first order,
-        ``ground_track_rate_hz``)."""
+        ``ground_track_gain_1_s``)."""
         key = self._contact_key
         n_stance = sum(key)
         if n_stance:
             stance_z = sum(xs[8 + 3 * i] for i in range(4) if key[i])   # foot z of the stance feet
             target = stance_z / n_stance - a1.FOOT_RADIUS_M
-            alpha = min(1.0, self.params.ground_track_rate_hz * dt)
+            alpha = min(1.0, self.params.ground_track_gain_1_s * dt)
             self.ground_z_m += alpha * (target - self.ground_z_m)
 
     def _legs_update(self, P: np.ndarray, xs: list[float], innov: list[float],

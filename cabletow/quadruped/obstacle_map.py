@@ -21,33 +21,34 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.types import Obstacle
 
 
-@dataclass(frozen=True)
+@parameters
 class ObstacleMapParams:
     """Parameters of :class:`ObstacleMap`."""
 
-    ground_z_m: float = 0.0
-    """Ground height, world z [m]."""
-    ground_clearance_m: float = 0.06
-    """Points lower than ground_z + this are ground [m]."""
-    max_height_m: float = 2.0
-    """Points higher than this (world z) are ignored (ceilings) [m]."""
-    max_range_m: float = 6.0
-    """Points farther than this from the sensor (x-y) are ignored [m]."""
-    cell_size_m: float = 0.1
-    """Grid cell size for clustering [m]."""
-    min_points: int = 3
-    """Tiles with fewer points are dropped as noise [-]."""
-    max_radius_m: float = 0.3
-    """Half of the longest tile: longer clusters are cut [m]."""
-    margin_m: float = 0.05
-    """Added to each circle's radius [m]."""
-    merge_dist_m: float = 0.2
-    """A new detection replaces remembered obstacles closer than this [m]."""
-    memory_s: float = 1.0
-    """Obstacles not re-detected for this long are forgotten [s]."""
+    ground_z_m: float = param(0.0, "m", (-100.0, 100.0))
+    """Ground height, world z."""
+    ground_clearance_m: float = param(0.06, "m", (0.0, 2.0))
+    """Points lower than ground_z + this are ground."""
+    max_height_m: float = param(2.0, "m", (-100.0, 100.0))
+    """Points higher than this (world z) are ignored (ceilings)."""
+    max_range_m: float = param(6.0, "m", (0.1, 200.0))
+    """Points farther than this from the sensor (x-y) are ignored."""
+    cell_size_m: float = param(0.1, "m", (0.01, 10.0))
+    """Grid cell size for clustering."""
+    min_points: int = param(3, UNITLESS, (1, 100000))
+    """Tiles with fewer points are dropped as noise."""
+    max_radius_m: float = param(0.3, "m", (0.01, 10.0))
+    """Half of the longest tile: longer clusters are cut."""
+    margin_m: float = param(0.05, "m", (0.0, 2.0))
+    """Added to each circle's radius."""
+    merge_dist_m: float = param(0.2, "m", (0.0, 10.0))
+    """A new detection replaces remembered obstacles closer than this."""
+    memory_s: float = param(1.0, "s", (0.0, 600.0))
+    """Obstacles not re-detected for this long are forgotten."""
 
 
 @dataclass

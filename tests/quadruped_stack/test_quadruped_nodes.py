@@ -85,7 +85,7 @@ def test_observer_holds_and_flags_on_stale_input():
 
 
 def test_observer_disabled_publishes_zero():
-    node = build("quadruped_observer", {"enabled": False})
+    node = build("quadruped_observer", {"observer": {"enabled": False}})
     grf = codec.contact_forces_to_msg(0.0, np.tile([5.0, 0.0, 40.0], (4, 1)), np.ones(4, bool))
     for k in range(50):
         out = node.step(0.002 * k, Inbox({"BASE_STATE": base_msg(0.002 * k), "QUADRUPED_GRF": grf}, {}))
