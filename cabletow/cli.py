@@ -42,7 +42,7 @@ def run(ctx: click.Context, process: str) -> None:
     if process in ("-h", "--help"):
         from cabletow import nodes
         click.echo(ctx.get_help())
-        click.echo(f"\nProcesses: sim_plant, recorder, {', '.join(n for n in nodes.REGISTRY if not n.startswith('toy'))}")
+        click.echo(f"\nProcesses: sim_plant, recorder, {', '.join(nodes.product_nodes())}")
         return
     try:
         mod = importlib.import_module(f"processes.{process}")
@@ -50,8 +50,7 @@ def run(ctx: click.Context, process: str) -> None:
         from cabletow import nodes
         if process not in nodes.REGISTRY:
             raise click.UsageError(f"unknown process {process!r}") from None
-        from cabletow.runtime.process import main as node_main
-        sys.exit(node_main(process, list(ctx.args)))
+        sys.exit(nodes.run(process, list(ctx.args)))
     sys.exit(mod.main(list(ctx.args)))
 
 

@@ -72,7 +72,6 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
     result = NodeReplay(name)
     inputs = set(driver.inputs)
     outputs = set(node.outputs)
-    boundary = set(getattr(node, "boundary_inputs", ()))
     # (kind, utime, channel, data) in log order; kind "in" = an input, "out" = a recorded output.
     events: list[tuple[str, int, str, bytes]] = []
     for channel, data in log:
@@ -103,9 +102,6 @@ def replay_node(name: str, log: list[tuple[str, bytes]], params_json: str | None
                     break
                 continue
             driver.on_message(channel, data)
-        for channel, data in recorded[utime]:
-            if channel in boundary:  # what the node got outside LCM this step (px4_link's MAVLink)
-                node.replay_feed(channel, wire.decode(data, channels.type_of(channel), check_finite=False))
         produced = driver.step(utime)
         result.steps += 1
         for (ch_a, data_a), (ch_b, data_b) in zip(produced, recorded[utime]):

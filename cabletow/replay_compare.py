@@ -130,7 +130,7 @@ def _distance(a: Any, b: Any) -> float:
 def _frame_differences(a: bytes, b: bytes, tol: Tolerance) -> list[FieldDifference]:
     """MAVLink frames compared message by message: type and integers exact, floats within
     ``tol`` (the frame's own CRC and the header follow the payload and are not compared)."""
-    from cabletow.quadrotor.px4_link import mavlink_codec, parse_frames
+    from cabletow.quadrotor.px4_protocol import mavlink_codec, parse_frames
 
     fa, _ = parse_frames(mavlink_codec(0, 0), a)
     fb, _ = parse_frames(mavlink_codec(0, 0), b)

@@ -9,8 +9,16 @@ from __future__ import annotations
 
 import functools
 import os
+import pathlib
 
 import pytest
+
+# The suite's own nodes (the toy pipeline): registered here, and in every process the tests
+# start (the launcher's children included), which import the modules $CABLETOW_EXTRA_NODES names.
+_REPO = str(pathlib.Path(__file__).resolve().parents[1])
+os.environ["CABLETOW_EXTRA_NODES"] = "tests.runtime.toy_nodes"
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, (_REPO, os.environ.get("PYTHONPATH"))))
+import tests.runtime.toy_nodes  # noqa: E402,F401  (registers toy_source, toy_filter here)
 
 
 @functools.cache

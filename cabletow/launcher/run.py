@@ -359,7 +359,7 @@ class Launcher:
             self.say(f"no log was written ({self.log_path})")
             result.exit_code = exit_code if exit_code != EXIT_OK else EXIT_FAILED
             return result
-        for name in set(cfg.processes) - set(nodes.CONTROL_PROCESSES):  # extra channels (toy nodes)
+        for name in set(cfg.processes) - set(nodes.CONTROL_PROCESSES):  # extra channels (a test fixture's)
             try:
                 importlib.import_module(nodes.REGISTRY[name].module)
             except Exception:  # noqa: BLE001 - only for decoding; the summary copes

@@ -114,9 +114,7 @@ SIDES: dict[str, str] = {
     **{p: "quadruped" for p in nodes.QUADRUPED_PROCESSES},
     **{p: "quadrotor" for p in nodes.QUADROTOR_PROCESSES},
     **{p: "quadruped" for p in nodes.INTERFACE_PROCESSES.values()},
-    # the toy pipeline of the runtime tests, one node per robot so --split has traffic to carry
-    "toy_source": "quadruped",
-    "toy_filter": "quadrotor",
+    **{p: e.side for p, e in nodes.REGISTRY.items() if e.fixture and e.side},  # a test suite's own nodes
 }
 """Which robot computer a process runs on (``--split``); ``--processes NAME@SIDE`` overrides."""
 ROBOTS = ("quadruped", "quadrotor")

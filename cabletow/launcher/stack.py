@@ -100,7 +100,7 @@ def control_argv(cfg: RunConfig, name: str, extra: list[str] | None = None) -> l
     if importlib.util.find_spec(f"processes.{name}") is not None:
         argv = [python(), "-m", f"processes.{name}"]
     else:
-        argv = [python(), "-m", "cabletow.runtime.process", name]
+        argv = [python(), "-m", "cabletow.nodes", name]
     argv += ["--lcm-url", cfg.lcm_url, "--clock", "sim"]
     if not cfg.lockstep:
         argv.append("--no-lockstep")

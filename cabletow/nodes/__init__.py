@@ -1,16 +1,26 @@
 """The registry of every node: name -> factory building it from a params dict.
 
 ``cabletow run``, replay (which rebuilds nodes from the parameters stored in a log) and the
-registry smoke test all go through :data:`REGISTRY`.
+registry smoke test all go through :data:`REGISTRY`; this is the one place a node is found by
+its name (the runtime below is handed the node or its factory).
+
+Test fixtures are not in the product: a test suite registers its own nodes by naming their
+modules in ``$CABLETOW_EXTRA_NODES`` (imported when this package loads, in every process the
+tests start) with ``fixture=True`` entries, which no listing offers to users.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
+import os
 from typing import Any, Callable
 
 from cabletow.runtime.node import Node
+
+EXTRA_NODES_ENV = "CABLETOW_EXTRA_NODES"
+"""Comma-separated modules that register more nodes (test fixtures) when this package loads."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -20,6 +30,8 @@ class NodeEntry:
     params_class: str
     fixture: bool = False
     """A test fixture (the toy pipeline of the runtime tests): runnable, never listed to users."""
+    side: str = ""
+    """A fixture's robot computer under ``--split`` (the product's sides are the tuples below)."""
 
     def build(self, params: dict[str, Any] | None = None) -> Node:
         mod = importlib.import_module(self.module)
@@ -59,8 +71,6 @@ def params_to_dict(params: Any) -> dict[str, Any]:
 
 
 REGISTRY: dict[str, NodeEntry] = {
-    "toy_source": NodeEntry("cabletow.nodes.toy", "ToySource", "SourceParams", fixture=True),
-    "toy_filter": NodeEntry("cabletow.nodes.toy", "ToyFilter", "FilterParams", fixture=True),
     # The seven control processes of the two robots (DESIGN.md, issues 4 and 5).
     "quadruped_estimator": NodeEntry("cabletow.nodes.quadruped_estimator", "QuadrupedEstimatorNode",
                                      "QuadrupedEstimatorNodeParams"),
@@ -107,3 +117,26 @@ def register(name: str, entry: NodeEntry) -> None:
 
 
 Factory = Callable[[dict[str, Any] | None], Node]
+
+
+def factory(name: str) -> Factory:
+    """The function building node ``name`` from a params dict (KeyError if unknown)."""
+    if name not in REGISTRY:
+        raise KeyError(f"unknown node {name!r}; known: {', '.join(sorted(product_nodes()))}")
+    return functools.partial(build, name)
+
+
+def build_node(name: str, params_json: str | None, sets: dict[str, str]) -> Node:
+    """Node ``name`` from ``--params-json`` and ``--set`` overrides (:class:`ParamError` if rejected)."""
+    from cabletow.runtime import process  # the LCM runner, only where a process is made
+    return process.build_node(factory(name), params_json, sets)
+
+
+def run(name: str, argv: list[str] | None = None) -> int:
+    """Run node ``name`` over LCM as this OS process (``cabletow run NAME``; ``python -m cabletow.nodes NAME``)."""
+    from cabletow.runtime import process
+    return process.main(factory(name), name, argv)
+
+
+for _module in filter(None, (m.strip() for m in os.environ.get(EXTRA_NODES_ENV, "").split(","))):
+    importlib.import_module(_module)

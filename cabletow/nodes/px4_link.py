@@ -1,20 +1,25 @@
 """px4_link: the quadrotor's offboard link to PX4, the pure part (the socket lives in
-``processes/px4_link.py``).
+:mod:`cabletow.quadrotor.mavlink_udp`).
 
-Wraps :class:`cabletow.quadrotor.px4_link.Px4LinkLogic`. The shell hands the node the MAVLink
-messages it read before the step (:meth:`Px4LinkNode.feed`) and sends what the step produced
-afterwards (:meth:`Px4LinkNode.take_outbound`); the node itself touches no socket or clock.
+Wraps :class:`cabletow.quadrotor.px4_link.Px4LinkLogic`. Its MAVLink traffic is an ordinary
+input and output: the shell hands it the frames the socket read (``PX4_MAVLINK_RX``, in the
+inbox like any message) and sends the frames it produced (``PX4_MAVLINK_TX``); both channels
+are published, so the log holds them and a replay re-runs px4_link's conversions (NED/FRD <->
+ENU/FLU, thrust <-> throttle, mode logic) like every other node's. The node touches no socket
+or clock.
 
 Inputs:
   QUADROTOR_COMMAND (quadrotor_mpc, ``lag``): a^q [m/s^2], omega^q FLU [rad/s] and the mission's
   request (1 arm + offboard, 2 land, 3 disarm; a level, asserted while it is sent). px4_link
   steps before the MPC in a tick (the MPC needs this tick's state), so it forwards the MPC's
   previous-tick command: a fixed one-tick (10 ms) transport delay.
-  MAVLink from the autopilot (via the shell): HEARTBEAT, ATTITUDE_QUATERNION,
-  LOCAL_POSITION_NED, HIGHRES_IMU, EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT.
+  PX4_MAVLINK_RX (the shell, ``history``): the raw frames the socket read before the step, from
+  the autopilot: HEARTBEAT, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU,
+  EXTENDED_SYS_STATE, COMMAND_ACK, STATUSTEXT. Frames that do not parse (bad CRC, truncated,
+  garbage) are counted (``bad_frames``) and dropped.
 Outputs:
   QUADROTOR_STATE (world ENU / body FLU, stamped with the autopilot's sample time) whenever
-  new telemetry arrived; MAVLink to the autopilot: HEARTBEAT, SET_MESSAGE_INTERVAL requests,
+  new telemetry arrived; PX4_MAVLINK_TX, the frames to the autopilot: HEARTBEAT, SET_MESSAGE_INTERVAL requests,
   COMMAND_LONG arm / set-mode (retried until the HEARTBEAT shows them; COMMAND_ACK results
   recorded, denials counted) and SET_ATTITUDE_TARGET (type_mask 128, thrust + FRD rates) at
   every step, stamped ``time_boot_ms`` = the step's time in ms (what the lockstep sim plant
@@ -22,10 +27,6 @@ Outputs:
   ``link.offboard_prestream_s`` of stream.
   FAULT_EVENT on every fallback transition, and ``detected`` when the autopilot denies a
   command (COMMAND_ACK) or a request is given up after its retries.
-  PX4_MAVLINK_RX / PX4_MAVLINK_TX: the raw MAVLink frames received before / sent after the
-  step. They put the MAVLink side into the log: the replay feeds the recorded RX frames back
-  (``boundary_inputs``) and compares the state and the TX frames, so px4_link's conversions
-  (NED/FRD <-> ENU/FLU, thrust <-> throttle, mode logic) are regression-tested like every node.
   The node packs its own frames (its ids, its sequence numbers): what it logs is what is sent.
 
 Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.stale_command_s``
@@ -45,7 +46,8 @@ from dataclasses import dataclass, field, replace
 
 from cabletow import channels, codec, msgs
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
-from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams, mavlink_codec, parse_frames
+from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams
+from cabletow.quadrotor.px4_protocol import mavlink_codec, parse_frames
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
 
 STATE, COMMAND = "QUADROTOR_STATE", "QUADROTOR_COMMAND"
@@ -95,23 +97,24 @@ class Px4LinkNodeParams:
 
 class Px4LinkNode(Node):
     name = "px4_link"
-    outputs = (STATE, FAULT_EVENT, MAVLINK_RX, MAVLINK_TX)
-    boundary_inputs = (MAVLINK_RX,)
-    """Outputs that record an input from outside LCM: replay hands them back (replay_feed)."""
+    outputs = (STATE, FAULT_EVENT, MAVLINK_TX)
     tunable = ("calibrate", "calibration_duration_s")
 
     def __init__(self, params: Px4LinkNodeParams = Px4LinkNodeParams()):
         super().__init__()
         self.params = params
         self.period_s = params.period_s
-        self.inputs = (Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True),)
+        self.inputs = (Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True),
+                       Input(MAVLINK_RX, params.link.link_timeout_s, history=True))
         self.logic = Px4LinkLogic(params.link)
         self.events = FallbackEvents(self.name)
-        self._inbound: list = []
-        self._outbound: list[bytes] = []
         link = params.link
         self._codec = mavlink_codec(link.system_id, link.component_id)
-        """Packs what this node sends; parses recorded frames in a replay."""
+        """Packs what this node sends and parses what it receives."""
+        self.bad_frames = 0
+        """Received frames that did not parse (bad CRC, truncated, garbage) [-]."""
+        self.shell_counts: dict[str, int] = {}
+        """The shell's own figures (telemetry time-outs, send errors), for STATUS."""
         self.last_output: LinkOutput | None = None
         self.calibrated_s = 0.0
         self._calibration_active = False
@@ -123,25 +126,18 @@ class Px4LinkNode(Node):
         if params.calibrate:
             self._start_calibration()
 
-    # ------------------------------------------------------------------ shell interface
-    def feed(self, messages: list) -> None:
-        """MAVLink messages received by the shell since the last step (any order)."""
-        self._inbound.extend(messages)
-
-    def take_outbound(self) -> list[bytes]:
-        """The MAVLink frames the last step produced, packed, for the shell to send (then cleared)."""
-        out, self._outbound = self._outbound, []
+    # ------------------------------------------------------------------ MAVLink
+    def _received(self, inbox: Inbox) -> list:
+        """The messages of every PX4_MAVLINK_RX since the last step, in arrival order."""
+        out: list = []
+        for batch in inbox.all(MAVLINK_RX):
+            good, bad = parse_frames(self._codec, bytes(batch.data))
+            out += good
+            self.bad_frames += bad
         return out
 
-    def replay_feed(self, channel: str, msg: msgs.mavlink_frames_t) -> None:
-        """Replay: the frames a recorded step received, in place of the shell's socket."""
-        if channel == MAVLINK_RX:
-            self.feed(parse_frames(self._codec, bytes(msg.data))[0])
-
-    def _send(self, messages: list) -> list[bytes]:
-        frames = [m.pack(self._codec) for m in messages]
-        self._outbound.extend(frames)
-        return frames
+    def _pack(self, messages: list) -> list[bytes]:
+        return [m.pack(self._codec) for m in messages]
 
     # ------------------------------------------------------------------ calibration
     def _start_calibration(self) -> None:
@@ -180,7 +176,7 @@ class Px4LinkNode(Node):
             self.logic.request("disarm")
 
     def step(self, t: float, inbox: Inbox) -> Outputs:
-        inbound, self._inbound = self._inbound, []
+        inbound = self._received(inbox)
         cmd_msg = inbox.get(COMMAND)
         command = None
         if cmd_msg is not None:
@@ -195,7 +191,7 @@ class Px4LinkNode(Node):
             for m in out.messages:
                 if m.get_type() == "SET_ATTITUDE_TARGET":
                     m.time_boot_ms = ms
-        sent = self._send(out.messages)
+        sent = self._pack(out.messages)
         st = out.status
         self._advance_calibration(t, st)
         self._t_prev = t
@@ -217,8 +213,6 @@ class Px4LinkNode(Node):
         self.fallback = fallback
 
         result: Outputs = {}
-        if inbound:
-            result[MAVLINK_RX] = frames_msg([m.get_msgbuf() for m in inbound])
         if sent:
             result[MAVLINK_TX] = frames_msg(sent)
         detected = self._detections(t, st)
@@ -244,7 +238,7 @@ class Px4LinkNode(Node):
 
     def safe_output(self, t: float, reason: str) -> Outputs:
         """A step failed: send the hover (or idle) setpoint the logic would use without a
-        command, and publish nothing on LCM."""
+        command, and publish no state."""
         self.fallback = "hover_setpoint"
         try:
             out = self.logic.step(t, [], None)
@@ -254,9 +248,11 @@ class Px4LinkNode(Node):
         for m in out.messages:
             if m.get_type() == "SET_ATTITUDE_TARGET":
                 m.time_boot_ms = ms
-        self._send(out.messages)
+        result: Outputs = {MAVLINK_TX: frames_msg(self._pack(out.messages))} if out.messages else {}
         events = self.events.update(t, self.fallback, reason)
-        return {FAULT_EVENT: events} if events else {}
+        if events:
+            result[FAULT_EVENT] = events
+        return result
 
     def status_values(self) -> dict[str, float]:
         out = self.last_output
@@ -272,6 +268,7 @@ class Px4LinkNode(Node):
             "calibrating": float(st["calibrating"]), "calibrated_s": self.calibrated_s,
             "last_throttle": float(st["last_throttle"]),
             "px4_main_mode": float(self.logic.mode[0]), "px4_sub_mode": float(self.logic.mode[1]),
-            "autopilot_time_s": float(self.logic.autopilot_time_s),
+            "autopilot_time_s": float(self.logic.autopilot_time_s), "bad_frames": float(self.bad_frames),
         })
+        values.update({k: float(n) for k, n in self.shell_counts.items()})
         return values

@@ -1,40 +1,22 @@
-"""px4_link: the offboard MAVLink client that runs on the quadrotor's companion computer.
+"""px4_link's logic: the offboard MAVLink client of the quadrotor's companion computer, pure.
 
-Two parts, as every node in cabletow:
-
-* :class:`Px4LinkLogic` — pure. ``step(t, inbound, command)`` turns the MAVLink messages
-  received since the last step, the latest MPC command and the time ``t`` [s] into the MAVLink
-  messages to send, the quadrotor state (world ENU / body FLU) and a status dict. It reads no
-  clock or socket, so it replays from a log message for message.
-* :class:`MavlinkConnection` — the thin UDP shell (pymavlink codec on a plain non-blocking
-  socket). It listens on PX4's onboard-client port (14540) and sends to the address the
-  autopilot's packets came from, like MAVSDK/MAVROS do with PX4 SITL.
-
-Typical shell loop (the LCM process wraps exactly this)::
-
-    conn = MavlinkConnection()                    # bind 127.0.0.1:14540
-    link = Px4LinkLogic(Px4LinkParams())
-    link.request("arm"); link.request("offboard")
-    while True:
-        conn.wait(0.005)
-        out = link.step(t, conn.receive(), latest_command)
-        conn.send(out.messages)
-        if out.state is not None: publish(out.state)
+:class:`Px4LinkLogic` ``step(t, inbound, command)`` turns the MAVLink messages received since
+the last step, the latest MPC command and the time ``t`` [s] into the MAVLink messages to send,
+the quadrotor state (world ENU / body FLU) and a status dict. It reads no clock or socket, so
+it replays from a log message for message. The node around it is
+:class:`cabletow.nodes.px4_link.Px4LinkNode`; the UDP shell :mod:`cabletow.quadrotor.mavlink_udp`;
+the PX4 conventions it shares with the sim plant's emulator (modes, thrust curve, message
+builders, frame codec) :mod:`cabletow.quadrotor.px4_protocol`.
 
 Clock: ``t`` must be on the clock of ``QuadrotorCommand.t``. With
 ``use_autopilot_time`` (default, simulation/lockstep) the published state is stamped with the
 autopilot's sample time (``time_boot_ms``), commands carry that stamp back, and the shell should
 pass ``t = max(host/sim clock, link.autopilot_time_s)`` on the same time base.
-
-This module also holds the PX4 conventions shared with the emulator (custom-mode encoding and
-the thrust-curve family), so both ends agree by construction.
 """
 
 from __future__ import annotations
 
 import math
-import select
-import socket
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,86 +25,20 @@ from pymavlink.dialects.v20 import common as mavlink
 from cabletow import frames
 from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
 from cabletow.models.quadrotor import GRAVITY_M_S2
+from cabletow.quadrotor import px4_protocol as proto
+from cabletow.quadrotor.px4_protocol import (
+    MODE_LAND,
+    MODE_LOITER,
+    MODE_OFFBOARD,
+    PX4_MAIN_MODE_AUTO,
+    PX4_MAIN_MODE_OFFBOARD,
+    decode_custom_mode,
+    mode_name,
+    normalized_thrust,
+    normalized_thrust_inverse,
+    thrust_model_factor_for_hover,
+)
 from cabletow.types import QuadrotorCommand, QuadrotorState
-
-# --------------------------------------------------------------------------- PX4 conventions
-PX4_MAIN_MODE_MANUAL = 1
-PX4_MAIN_MODE_ALTCTL = 2
-PX4_MAIN_MODE_POSCTL = 3
-PX4_MAIN_MODE_AUTO = 4
-PX4_MAIN_MODE_ACRO = 5
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_MAIN_MODE_STABILIZED = 7
-PX4_AUTO_SUB_MODE_LOITER = 3
-PX4_AUTO_SUB_MODE_LAND = 6
-
-MODE_POSCTL = (PX4_MAIN_MODE_POSCTL, 0)
-MODE_OFFBOARD = (PX4_MAIN_MODE_OFFBOARD, 0)
-MODE_LOITER = (PX4_MAIN_MODE_AUTO, PX4_AUTO_SUB_MODE_LOITER)
-MODE_LAND = (PX4_MAIN_MODE_AUTO, PX4_AUTO_SUB_MODE_LAND)
-
-ATTITUDE_TARGET_TYPEMASK_RATES_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
-"""type_mask 128: ignore the attitude quaternion; use body rates and collective thrust."""
-
-FORCE_DISARM_MAGIC = 21196.0
-"""param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces (dis)arming in PX4."""
-
-
-def encode_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
-    """PX4 ``custom_mode`` of HEARTBEAT: bytes [reserved, reserved, main_mode, sub_mode]."""
-    return ((int(main_mode) & 0xFF) << 16) | ((int(sub_mode) & 0xFF) << 24)
-
-
-def decode_custom_mode(custom_mode: int) -> tuple[int, int]:
-    """(main_mode, sub_mode) of a PX4 ``custom_mode``."""
-    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
-
-
-_MODE_NAMES = {
-    (1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (5, 0): "ACRO", (6, 0): "OFFBOARD",
-    (7, 0): "STABILIZED", (4, 1): "AUTO.READY", (4, 2): "AUTO.TAKEOFF", (4, 3): "AUTO.LOITER",
-    (4, 4): "AUTO.MISSION", (4, 5): "AUTO.RTL", (4, 6): "AUTO.LAND",
-}
-
-
-def mode_name(main_mode: int, sub_mode: int) -> str:
-    """Human-readable PX4 mode name, e.g. ``"AUTO.LAND"``."""
-    if main_mode != PX4_MAIN_MODE_AUTO:
-        sub_mode = 0
-    return _MODE_NAMES.get((main_mode, sub_mode), f"UNKNOWN({main_mode},{sub_mode})")
-
-
-def normalized_thrust(throttle: float, thrust_model_factor: float) -> float:
-    """Thrust curve family (PX4 THR_MDL_FAC): thrust / max_thrust = k u^2 + (1 - k) u.
-
-    ``throttle`` u in [0, 1] (clipped), ``thrust_model_factor`` k in [0, 1]. Returns [0, 1].
-    """
-    u = min(max(float(throttle), 0.0), 1.0)
-    k = float(thrust_model_factor)
-    return k * u * u + (1.0 - k) * u
-
-
-def normalized_thrust_inverse(thrust_ratio: float, thrust_model_factor: float) -> float:
-    """Throttle u in [0, 1] producing thrust / max_thrust = ``thrust_ratio`` (clipped to [0, 1])."""
-    s = min(max(float(thrust_ratio), 0.0), 1.0)
-    k = float(thrust_model_factor)
-    if k < 1e-9:
-        return s
-    b = 1.0 - k
-    return (-b + math.sqrt(b * b + 4.0 * k * s)) / (2.0 * k)
-
-
-def thrust_model_factor_for_hover(hover_throttle: float, hover_thrust_ratio: float) -> float:
-    """The k of :func:`normalized_thrust` with k h^2 + (1 - k) h = r (hover at throttle h).
-
-    ``hover_thrust_ratio`` r = weight / max_thrust. Valid (k in [0, 1]) for r <= h <= sqrt(r).
-    """
-    h, r = float(hover_throttle), float(hover_thrust_ratio)
-    k = (h - r) / (h - h * h)
-    if not 0.0 <= k <= 1.0:
-        raise ValueError(f"hover throttle {h} impossible for weight/max-thrust ratio {r}")
-    return k
-
 
 _DEFAULT_HOVER_THROTTLE = 0.5
 _DEFAULT_THRUST_MODEL_FACTOR = thrust_model_factor_for_hover(
@@ -363,7 +279,7 @@ class Px4LinkLogic:
             self._own_heartbeat(t, out)
             if self._link_ok and not self._streams_requested:
                 self._streams_requested = True
-                out += [self._interval_request(mid, hz) for mid, hz in self.params.stream_requests_hz]
+                out += [proto.set_message_interval(self._target, mid, hz) for mid, hz in self.params.stream_requests_hz]
             self._pursue_requests(t, out)
             # the setpoint goes last: a lockstep autopilot (the sim's emulator) takes it as the
             # end of this step's frames, so a command sent with it is read at the same tick
@@ -517,18 +433,14 @@ class Px4LinkLogic:
             self._streams_requested = False  # ask again when the autopilot is back (it may have rebooted)
         self._link_ok = ok
 
-    def _interval_request(self, message_id: int, rate_hz: float):
-        interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
-        return mavlink.MAVLink_command_long_message(
-            self._target_system, self._target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-            float(message_id), float(interval_us), 0, 0, 0, 0, 0)
+    @property
+    def _target(self) -> proto.Target:
+        return self._target_system, self._target_component
 
     def _own_heartbeat(self, t: float, out: list) -> None:
         if t - self._last_own_heartbeat_s >= self.params.heartbeat_period_s:
             self._last_own_heartbeat_s = t
-            out.append(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink.MAV_STATE_ACTIVE, 3))
+            out.append(proto.onboard_heartbeat())
 
     def _request_done(self, r: _Request) -> bool:
         if r.kind == "arm":
@@ -566,14 +478,8 @@ class Px4LinkLogic:
 
     def _command_for(self, r: _Request):
         if r.kind in ("arm", "disarm"):
-            return mavlink.MAVLink_command_long_message(
-                self._target_system, self._target_component, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                min(r.attempts - 1, 255), 1.0 if r.kind == "arm" else 0.0, 0, 0, 0, 0, 0, 0)
-        main, sub = r.mode
-        return mavlink.MAVLink_command_long_message(
-            self._target_system, self._target_component, mavlink.MAV_CMD_DO_SET_MODE,
-            min(r.attempts - 1, 255), float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED),
-            float(main), float(sub), 0, 0, 0, 0)
+            return proto.arm_disarm(self._target, r.kind == "arm", r.attempts - 1)
+        return proto.set_mode(self._target, r.mode, r.attempts - 1)
 
     # ----------------------------------------------------------------- setpoints
     def _valid_command(self, c: QuadrotorCommand | None) -> bool:
@@ -623,10 +529,7 @@ class Px4LinkLogic:
             self._stream_start_s = t
         self._last_setpoint_s = t
         self._last_sent_throttle = float(throttle)
-        out.append(mavlink.MAVLink_set_attitude_target_message(
-            int(round(max(stamp_s, 0.0) * 1000.0)) & 0xFFFFFFFF, self._target_system,
-            self._target_component, ATTITUDE_TARGET_TYPEMASK_RATES_THRUST, [1.0, 0.0, 0.0, 0.0],
-            float(rates_frd[0]), float(rates_frd[1]), float(rates_frd[2]), float(throttle)))
+        out.append(proto.rates_thrust_setpoint(round(max(stamp_s, 0.0) * 1000.0), self._target, rates_frd, throttle))
 
     # ----------------------------------------------------------------- state
     def _state(self, t: float) -> QuadrotorState | None:
@@ -638,145 +541,3 @@ class Px4LinkLogic:
             p_world=tel.p_enu.copy(), v_world=tel.v_enu.copy(), quat_wxyz=tel.quat_enu_flu.copy(),
             omega_body=tel.omega_flu.copy(), armed=self._armed,
             offboard=self._main_mode == PX4_MAIN_MODE_OFFBOARD, landed=self._landed)
-
-
-# --------------------------------------------------------------------------- I/O shell
-def mavlink_codec(system_id: int, component_id: int) -> mavlink.MAVLink:
-    """A pymavlink encoder/parser with our ids, tolerant of garbage (robust parsing)."""
-    codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-    codec.robust_parsing = True
-    return codec
-
-
-def parse_frames(parser: mavlink.MAVLink, data: bytes) -> tuple[list, int]:
-    """(messages, number of bad frames) in ``data`` (one datagram, or frames back to back)."""
-    try:
-        decoded = parser.parse_buffer(data) or []
-    except Exception:  # noqa: BLE001 - pymavlink raises various errors on garbage
-        return [], 1
-    good = [m for m in decoded if m.get_type() != "BAD_DATA"]
-    return good, len(decoded) - len(good)
-
-
-def describe_frames(data: bytes) -> list[str]:
-    """One line per MAVLink message in ``data``: type and fields without the header (for diffs)."""
-    msgs, _ = parse_frames(mavlink_codec(0, 0), data)
-    return [f"{m.get_type()}{ {k: v for k, v in m.to_dict().items() if k != 'mavpackettype'} }" for m in msgs]
-
-
-class MavlinkConnection:
-    """Non-blocking MAVLink-over-UDP endpoint (pymavlink codec on a plain socket).
-
-    Binds ``bind_host:bind_port``; sends to ``remote`` if given, else to the address of the
-    last datagram received (``follow_sender``, PX4 onboard-client style). Undecodable bytes are
-    counted in ``decode_errors``; send failures in ``send_errors``; nothing raises per packet.
-    """
-
-    def __init__(self, bind_host: str = "127.0.0.1", bind_port: int = 14540, *,
-                 remote: tuple[str, int] | None = None, follow_sender: bool = True,
-                 system_id: int = 1, component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((bind_host, bind_port))
-        self.sock.setblocking(False)
-        self.remote = remote
-        self.follow_sender = follow_sender and remote is None
-        self._encoder = mavlink_codec(system_id, component_id)
-        self._decoder = mavlink_codec(system_id, component_id)
-        self.rx_packets = 0
-        self.tx_packets = 0
-        self.decode_errors = 0
-        self.send_errors = 0
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
-
-    def wait(self, timeout_s: float) -> bool:
-        """Block (select, no busy loop) until a datagram is readable or ``timeout_s`` passes."""
-        try:
-            readable, _, _ = select.select([self.sock], [], [], max(0.0, timeout_s))
-        except (OSError, ValueError):
-            return False
-        return bool(readable)
-
-    def receive(self, max_packets: int = 10_000) -> list:
-        """All datagrams pending now, decoded into pymavlink messages (BAD_DATA filtered out)."""
-        msgs: list = []
-        for _ in range(max_packets):
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # e.g. ICMP port unreachable surfaced on a UDP socket
-                continue
-            self.rx_packets += 1
-            if self.follow_sender:
-                self.remote = addr
-            good, bad = parse_frames(self._decoder, data)
-            msgs += good
-            self.decode_errors += bad
-        return msgs
-
-    def send(self, msgs: list) -> int:
-        """Send ``msgs`` to the remote: packed frames (bytes) as they are, pymavlink messages
-        packed with this endpoint's ids; returns how many went out."""
-        if self.remote is None:
-            return 0
-        n = 0
-        for m in msgs:
-            try:
-                self.sock.sendto(m if isinstance(m, bytes) else m.pack(self._encoder), self.remote)
-                n += 1
-            except Exception:  # noqa: BLE001 - a failed send is counted, never raised
-                self.send_errors += 1
-        self.tx_packets += n
-        return n
-
-    def close(self) -> None:
-        self.sock.close()
-
-    def __enter__(self) -> MavlinkConnection:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-# --------------------------------------------------------------------------- benchmark
-def bench_px4_link_step(n: int = 5000) -> dict:
-    """p50/p99 of :meth:`Px4LinkLogic.step` [µs] on a 100 Hz tick with typical inbound traffic
-    (per tick: ATTITUDE_QUATERNION, LOCAL_POSITION_NED, HIGHRES_IMU; a HEARTBEAT each 100) and
-    a new command each tick, airborne in OFFBOARD. No sockets; encode/decode not included."""
-    import time
-
-    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-
-    def stamped(m):
-        m.pack(enc)
-        return m
-
-    hb = stamped(mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-        mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
-        encode_custom_mode(*MODE_OFFBOARD), mavlink.MAV_STATE_ACTIVE, 3))
-    ext = stamped(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_IN_AIR))
-    logic = Px4LinkLogic()
-    logic.request("calibrate_start")
-    samples = np.empty(n)
-    for k in range(n):
-        t = k * 0.01
-        ms = int(t * 1000)
-        inbound = [
-            stamped(mavlink.MAVLink_attitude_quaternion_message(ms, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0)),
-            stamped(mavlink.MAVLink_local_position_ned_message(ms, 0.0, 0.0, -1.5, 0.0, 0.0, 0.0)),
-            stamped(mavlink.MAVLink_highres_imu_message(ms * 1000, 0.0, 0.0, -GRAVITY_M_S2, 0.01, 0.0, 0.0,
-                                                        0, 0, 0, 0, 0, 0, 0, 63)),
-        ]
-        if k % 100 == 0:
-            inbound += [hb, ext]
-        cmd = QuadrotorCommand(t=t, thrust_accel=GRAVITY_M_S2, body_rates=np.array([0.0, 0.01, 0.0]))
-        t0 = time.perf_counter_ns()
-        logic.step(t, inbound, cmd)
-        samples[k] = (time.perf_counter_ns() - t0) * 1e-3
-    return {"p50": float(np.percentile(samples, 50)), "p99": float(np.percentile(samples, 99)),
-            "unit": "us", "n": n, "inbound_per_step": 3, "tick_hz": 100}

@@ -1,5 +1,7 @@
-"""Run one registered node as an OS process: what ``processes/<name>.py`` and
-``cabletow run NAME`` call, and what the systemd units start."""
+"""Run one node as an OS process: the options every node process takes, ``--set`` parsing
+and checking, and the plain LCM process. The node is handed in as its factory (a params dict
+-> the node); finding it by name is :mod:`cabletow.nodes`' job (``cabletow run NAME``,
+``python -m cabletow.nodes NAME``, the systemd units)."""
 
 from __future__ import annotations
 
@@ -8,11 +10,13 @@ import dataclasses
 import difflib
 import json
 import os
-import sys
+from typing import Any, Callable
 
-from cabletow import nodes
-from cabletow.runtime.node import check_bounds, param_paths, replace_dotted
+from cabletow.runtime.node import Node, check_bounds, param_paths, replace_dotted
 from cabletow.runtime.runner import LcmRunner, lcm_url
+
+Factory = Callable[[dict[str, Any] | None], Node]
+"""Builds a node from a params dict (``dataclasses.asdict`` of its params; None: defaults)."""
 
 
 def parse_set(pairs: list[str]) -> dict[str, str]:
@@ -93,25 +97,22 @@ def node_parser(name: str, description: str | None = None) -> argparse.ArgumentP
     return ap
 
 
-def build_node(name: str, params_json: str | None, sets: dict[str, str]):
-    """The registered node from ``--params-json`` and ``--set`` overrides."""
-    node = nodes.build(name, json.loads(params_json) if params_json else None)
+def build_node(factory: Factory, params_json: str | None, sets: dict[str, str]) -> Node:
+    """The node from ``--params-json`` and ``--set`` overrides (:class:`ParamError` if rejected)."""
+    node = factory(json.loads(params_json) if params_json else None)
     if sets:
-        node = nodes.REGISTRY[name].build(dataclasses.asdict(apply_sets(node.params, sets)))
+        node = factory(dataclasses.asdict(apply_sets(node.params, sets)))
     return node
 
 
-def main(name: str, argv: list[str] | None = None) -> int:
+def main(factory: Factory, name: str, argv: list[str] | None = None) -> int:
+    """Node ``name`` (built by ``factory``) over LCM, until SIGINT/SIGTERM."""
     args = node_parser(name).parse_args(argv)
     try:
-        node = build_node(name, args.params_json, parse_set(args.sets))
+        node = build_node(factory, args.params_json, parse_set(args.sets))
     except ParamError as exc:
         raise SystemExit(f"cabletow run {name}: {exc}") from None
     runner = LcmRunner(node, args.lcm_url, clock=args.clock, lockstep=not args.no_lockstep)
     runner.install_signal_handlers()
     runner.run()
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], sys.argv[2:]))

@@ -2,17 +2,19 @@
 
 The same nodes, parameters and input selection as ``cabletow sim`` (which runs them as separate
 processes over LCM); here they step synchronously on ``memq://`` (:class:`ClosedLoop`) with
-px4_link's MAVLink on real loopback UDP to the plant's PX4 emulator (private ports). Used by the
-integration tests, the studies and anything that needs a quick full run.
+px4_link's MAVLink on real loopback UDP to the plant's PX4 emulator (private ports), through
+the px4_link process's own shell. Used by the integration tests, the studies and anything that
+needs a quick full run.
 """
 
 from __future__ import annotations
 
-import json
-from typing import Iterable
+from typing import Iterable, Mapping
 
 from cabletow import nodes
-from cabletow.quadrotor.px4_link import MavlinkConnection
+from cabletow.nodes.px4_link import MAVLINK_TX, Px4LinkNode
+from cabletow.quadrotor.mavlink_udp import MavlinkShell
+from cabletow.quadrotor.px4_protocol import MavlinkConnection
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop
 
@@ -22,26 +24,40 @@ ORDER = ("quadruped_estimator", "quadruped_observer", "quadruped_mpc", "quadrupe
 (as lockstep's input waits arrange between processes)."""
 
 
+def attach_mavlink(loop: ClosedLoop, node: Px4LinkNode, conn: MavlinkConnection) -> MavlinkShell:
+    """px4_link's own MAVLink shell on ``loop``'s bus, as in its process: before the node's step
+    the frames ``conn`` read go out on PX4_MAVLINK_RX (dispatched at once: the node's inbox, the
+    log), and each PX4_MAVLINK_TX published is sent on ``conn``."""
+    def deliver(channel: str, data: bytes) -> None:
+        loop.lc.publish(channel, data)
+        loop._drain()
+
+    shell = MavlinkShell(node, conn, deliver, lockstep=True, wait_timeout_s=0.5, log=lambda s: None)
+    loop.hooks[node.name] = (shell.pre_step, None)
+    loop.lc.subscribe(MAVLINK_TX, lambda channel, data: shell.transmit(data)).set_queue_capacity(1000)
+    return shell
+
+
 class FullStack(ClosedLoop):
-    """``FullStack("payload", sets=["observer.enabled=false"])``: the run ``cabletow sim payload
-    --set observer.enabled=false`` makes, in one process (same routing of ``--set`` keys to the
-    scenario and to node parameters)."""
+    """``FullStack("indoor")``: the run ``cabletow sim indoor`` makes, in one process.
 
-    def __init__(self, scenario: str = "indoor", sets: Iterable[str] = (), record: str | None = None,
-                 keep: Iterable[str] = (), duration_s: float | None = None):
-        from cabletow.launcher.settings import build_config
-        from processes.px4_link import MavlinkShell  # the px4_link process's own MAVLink shell
+    scenario: a scenario name or a built :class:`~cabletow.sim.scenarios.Scenario`.
+    node_params: node name -> its params dict (``dataclasses.asdict`` form; missing: defaults).
+    The run of a ``cabletow sim`` command line with ``--set``: its validated
+    :class:`~cabletow.launcher.settings.RunConfig` ``cfg`` gives both,
+    ``FullStack(S.apply_overrides(S.scenario(cfg.scenario), cfg.scenario_sets),
+    {n: json.loads(p) for n, p in cfg.node_params.items()})``.
+    """
 
-        cfg = build_config(scenario, duration_s=duration_s, log_path=record or "unused.mcap", sets=tuple(sets))
-        sc = S.apply_overrides(S.scenario(scenario), cfg.scenario_sets) if cfg.scenario_sets else S.scenario(scenario)
-        built = [nodes.build(name, json.loads(cfg.node_params[name])) if name in cfg.node_params
-                 else nodes.build(name) for name in ORDER]
+    def __init__(self, scenario: str | S.Scenario = "indoor", node_params: Mapping[str, dict] | None = None,
+                 record: str | None = None, keep: Iterable[str] = ()):
+        sc = S.scenario(scenario) if isinstance(scenario, str) else scenario
+        node_params = node_params or {}
+        built = [nodes.build(name, node_params.get(name)) for name in ORDER]
         self.nodes = {n.name: n for n in built}
         self.conn = MavlinkConnection("127.0.0.1", 0)
-        self.shell = MavlinkShell(self.nodes["px4_link"], self.conn, lockstep=True, wait_timeout_s=0.5,
-                                  log=lambda s: None)
-        super().__init__(sc, built, hooks={"px4_link": (self.shell.pre_step, self.shell.post_step)},
-                         keep=keep, record=record, px4_remote=self.conn.local_address)
+        super().__init__(sc, built, keep=keep, record=record, px4_remote=self.conn.local_address)
+        self.shell = attach_mavlink(self, self.nodes["px4_link"], self.conn)
 
     def close(self) -> None:
         super().close()

@@ -43,21 +43,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from cabletow import frames
 from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
-from cabletow.quadrotor.px4_link import (
-    ATTITUDE_TARGET_TYPEMASK_RATES_THRUST,
-    FORCE_DISARM_MAGIC,
-    MODE_LAND,
-    MODE_LOITER,
-    MODE_OFFBOARD,
-    MODE_POSCTL,
-    MavlinkConnection,
-    PX4_MAIN_MODE_AUTO,
-    encode_custom_mode,
-    mode_name,
-    normalized_thrust,
-    normalized_thrust_inverse,
-    thrust_model_factor_for_hover,
-)
+from cabletow.quadrotor import px4_protocol as proto
+from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, MavlinkConnection
 from cabletow.types import QuadrotorState
 
 _DEFAULT_STREAMS_HZ = (
@@ -80,12 +67,6 @@ _STREAM_IDS = {
 (px4_link in simulation) takes a tick's ATTITUDE_QUATERNION and LOCAL_POSITION_NED as that
 tick's telemetry being complete, so everything else of the tick must already be on the wire."""
 _SUPPORTED_MODES = (MODE_POSCTL, MODE_OFFBOARD, MODE_LOITER, MODE_LAND)
-_RATE_FIELDS_IGNORE = (
-    mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-    | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-)
 _REQUIRED_PARAMS = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: 1,      # param1 arm; param2 (force magic) optional
     mavlink.MAV_CMD_DO_SET_MODE: 2,               # base mode, main mode; param3 (sub mode) optional
@@ -199,7 +180,7 @@ class Px4Logic:
         self.model = model
         self.weight_n = model.mass_kg * GRAVITY_M_S2
         self.max_thrust_n = 4.0 * model.rotor_max_thrust_n
-        self.thrust_model_factor = thrust_model_factor_for_hover(
+        self.thrust_model_factor = proto.thrust_model_factor_for_hover(
             p.hover_throttle, self.weight_n / self.max_thrust_n)
         if p.offboard_loss_action not in ("hold", "land"):
             raise ValueError("offboard_loss_action must be 'hold' or 'land'")
@@ -239,16 +220,16 @@ class Px4Logic:
     # ----------------------------------------------------------------- thrust curve
     def throttle_to_thrust_n(self, throttle: float) -> float:
         """Collective thrust [N] at throttle u [0..1]: 4 rotor_max (k u^2 + (1 - k) u)."""
-        return self.max_thrust_n * normalized_thrust(throttle, self.thrust_model_factor)
+        return self.max_thrust_n * proto.normalized_thrust(throttle, self.thrust_model_factor)
 
     def thrust_n_to_throttle(self, thrust_n: float) -> float:
         """Throttle [0..1] giving ``thrust_n`` [N] (clipped to the achievable range)."""
-        return normalized_thrust_inverse(thrust_n / self.max_thrust_n, self.thrust_model_factor)
+        return proto.normalized_thrust_inverse(thrust_n / self.max_thrust_n, self.thrust_model_factor)
 
     # ----------------------------------------------------------------- public state
     @property
     def mode_name(self) -> str:
-        return mode_name(*self.mode)
+        return proto.mode_name(*self.mode)
 
     @property
     def last_setpoint_time_boot_ms(self) -> int:
@@ -450,9 +431,7 @@ class Px4Logic:
         if msg.target_system not in (0, self.params.system_id):
             return
         vals = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, msg.thrust)
-        if (not all(math.isfinite(v) for v in vals)
-                or not msg.type_mask & ATTITUDE_TARGET_TYPEMASK_RATES_THRUST
-                or msg.type_mask & _RATE_FIELDS_IGNORE):
+        if not all(math.isfinite(v) for v in vals) or not proto.is_rates_thrust_setpoint(msg):
             self.counters["rejected"] += 1  # only rates + thrust setpoints are supported
             return
         rates_flu = frames.frd_to_flu(np.array(vals[:3], dtype=float))
@@ -489,7 +468,7 @@ class Px4Logic:
         return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
 
     def _on_arm(self, t: float, msg) -> list:
-        force = abs(msg.param2 - FORCE_DISARM_MAGIC) < 0.5
+        force = proto.is_forced(msg)
         if msg.param1 > 0.5:
             if self.armed:
                 return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
@@ -520,12 +499,11 @@ class Px4Logic:
         return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
 
     def _on_set_mode(self, t: float, msg) -> list:
-        if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        mode = proto.requested_mode(msg)
+        if mode is None:
             return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, "Only custom modes supported")
-        main, sub = int(msg.param2), int(msg.param3)
-        mode = (main, sub if main == PX4_MAIN_MODE_AUTO else 0)
         if mode not in _SUPPORTED_MODES:
-            return self._ack(msg, mavlink.MAV_RESULT_DENIED, f"Mode {mode_name(*mode)} unsupported")
+            return self._ack(msg, mavlink.MAV_RESULT_DENIED, f"Mode {proto.mode_name(*mode)} unsupported")
         if mode == MODE_OFFBOARD and self.setpoint_rate_hz(t) <= self.params.offboard_min_rate_hz:
             return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Switching to Offboard denied: no signal")
         if mode != self.mode:
@@ -583,7 +561,7 @@ class Px4Logic:
                   else mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY)
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base,
-            encode_custom_mode(*self.mode), status, 3)
+            proto.encode_custom_mode(*self.mode), status, 3)
 
     def _build(self, name: str, t: float):
         if name == "HEARTBEAT":

@@ -25,10 +25,11 @@ import sys
 import time
 
 from cabletow.codec import pack_datagrams
+from cabletow.nodes import build_node
 from cabletow.nodes.unitree_link import RX, TX, UnitreeLinkNode
 from cabletow.runtime import wire
 from cabletow.runtime.datagram_sender import DatagramSender
-from cabletow.runtime.process import ParamError, address, build_node, node_parser, parse_set
+from cabletow.runtime.process import ParamError, address, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 from cabletow.unitree import protocol as P
 

@@ -20,7 +20,7 @@ import lcm
 import pytest
 
 from cabletow import msgs
-from cabletow.nodes.toy import SIGNAL, ToyFilter
+from tests.runtime.toy_nodes import SIGNAL, ToyFilter
 from cabletow.runtime import wire
 from cabletow.runtime.driver import INT64_MAX, NodeDriver
 from cabletow.runtime.runner import LcmRunner

@@ -189,7 +189,7 @@ def test_split_carries_robot_traffic_over_the_degraded_link_and_cleans_up(tmp_pa
     assert s["link.quadruped_link.peer_timeouts"] == 1
     # the filter (quadrotor namespace) heard the source (quadruped namespace) across the link
     from cabletow import msgs
-    from cabletow.nodes.toy import FILTERED
+    from tests.runtime.toy_nodes import FILTERED
     ys = [msgs.odometry_pose_t.decode(m.data).p[0] for m in iter_lcm_messages(log, [FILTERED])]
     assert len(ys) > 100 and max(abs(y) for y in ys) > 0.1
     meta = read_metadata(log)

@@ -93,7 +93,7 @@ def test_command_lines_and_environment() -> None:
 
 
 def test_runner_never_waits_for_remote_channels(monkeypatch) -> None:
-    from cabletow.nodes.toy import SIGNAL, ToyFilter
+    from tests.runtime.toy_nodes import SIGNAL, ToyFilter
     assert remote_channels({REMOTE_CHANNELS_ENV: " A,B ,,"}) == {"A", "B"}
     monkeypatch.setenv(REMOTE_CHANNELS_ENV, SIGNAL)
     runner = LcmRunner(ToyFilter(), lc=lcm.LCM("memq://"), lockstep_timeout_s=1.0, log=lambda s: None)

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
 from cabletow.models.quadrotor import DEFAULT, GRAVITY_M_S2
-from cabletow.quadrotor.px4_link import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, decode_custom_mode
+from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, decode_custom_mode
 from cabletow.sim.px4_emulator import Px4EmulatorParams, Px4Logic
 from cabletow.types import QuadrotorState
 

@@ -10,13 +10,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
 from cabletow.models.quadrotor import GRAVITY_M_S2
-from cabletow.quadrotor.px4_link import (
-    MODE_LAND,
-    Px4LinkLogic,
-    Px4LinkParams,
-    bench_px4_link_step,
-    encode_custom_mode,
-)
+from cabletow.quadrotor.px4_link import Px4LinkLogic, Px4LinkParams
+from cabletow.quadrotor.px4_link_bench import bench_px4_link_step
+from cabletow.quadrotor.px4_protocol import MODE_LAND, encode_custom_mode
 from cabletow.sim.px4_emulator import Px4EmulatorParams
 from cabletow.types import QuadrotorCommand
 

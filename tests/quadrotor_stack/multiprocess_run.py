@@ -39,7 +39,7 @@ def main(seconds: float) -> None:
     lc.subscribe("QUADROTOR_COMMAND", lambda c, d: commands.append(msgs.quadrotor_command_t.decode(d).source)
                  ).set_queue_capacity(100_000)
     procs = [subprocess.Popen([sys.executable, "-m", "processes.px4_link"]),
-             *[subprocess.Popen([sys.executable, "-m", "cabletow.runtime.process", name]) for name in STACK[1:]]]
+             *[subprocess.Popen([sys.executable, "-m", "cabletow.nodes", name]) for name in STACK[1:]]]
     deadline = time.monotonic() + 60
     while not set(STACK) <= set(status) and time.monotonic() < deadline:
         lc.handle_timeout(100)

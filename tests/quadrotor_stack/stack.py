@@ -12,15 +12,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cabletow import codec, msgs
-from cabletow.nodes.px4_link import Px4LinkNode, Px4LinkNodeParams
+from cabletow.nodes.px4_link import MAVLINK_RX, MAVLINK_TX, Px4LinkNode, Px4LinkNodeParams
 from cabletow.nodes.quadrotor_mpc import QuadrotorMpcNode, QuadrotorMpcNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNode, QuadrotorObserverNodeParams
-from cabletow.quadrotor.px4_link import MavlinkConnection, mavlink_codec, parse_frames
+from cabletow.quadrotor.px4_protocol import MavlinkConnection, mavlink_codec, parse_frames
+from cabletow.runtime import wire
 from cabletow.runtime.node import Inbox, Node, Outputs
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop
+from cabletow.sim.full_stack import attach_mavlink
 from cabletow.types import PredictedTrajectory
-from processes.px4_link import MavlinkShell
 
 KEEP = ("QUADROTOR_STATE", "QUADROTOR_OBSERVER", "QUADROTOR_COMMAND", "QUADROTOR_TRAJECTORY", "GROUND_TRUTH",
         "FAULT_EVENT", "MISSION_GOAL")
@@ -85,27 +86,22 @@ class QuadrotorRun:
         self.link = Px4LinkNode(cfg.link)
         self.observer = QuadrotorObserverNode(cfg.observer)
         self.mpc = QuadrotorMpcNode(cfg.mpc)
-        self.shell = MavlinkShell(self.link, self.conn, lockstep=True, wait_timeout_s=0.5,
-                                  log=lambda s: None)
         self.sent: list[tuple[float, object]] = []
         self._parser = mavlink_codec(0, 0)
         self.received: list[tuple[float, object]] = []
         stack = [self.link] + ([self.observer] if cfg.with_observer else []) + ([self.mpc] if cfg.with_mpc else [])
-        self.loop = ClosedLoop(sc, [*cfg.extra_nodes, *stack],
-                               hooks={"px4_link": (self._pre, self._post)}, keep=KEEP,
+        self.loop = ClosedLoop(sc, [*cfg.extra_nodes, *stack], keep=KEEP,
                                record=cfg.record, px4_remote=self.conn.local_address)
+        self.shell = attach_mavlink(self.loop, self.link, self.conn)
+        # what px4_link received and sent, parsed back from its MAVLink channels
+        for channel, into in ((MAVLINK_RX, self.received), (MAVLINK_TX, self.sent)):
+            self.loop.lc.subscribe(channel, self._frames_into(into)).set_queue_capacity(1000)
 
-    def _pre(self, utime: int) -> None:
-        n0 = len(self.link._inbound)
-        self.shell.pre_step(utime)
-        t = utime / 1e6
-        self.received += [(t, m) for m in self.link._inbound[n0:]]
-
-    def _post(self, utime: int) -> None:
-        t = utime / 1e6
-        # the node packs its own frames: parse them back to see what it sent
-        self.sent += [(t, m) for frame in self.link._outbound for m in parse_frames(self._parser, frame)[0]]
-        self.shell.post_step(utime)
+    def _frames_into(self, into: list):
+        def record(channel: str, data: bytes) -> None:
+            m = wire.decode(data, msgs.mavlink_frames_t, check_finite=False)
+            into.extend((m.utime / 1e6, f) for f in parse_frames(self._parser, bytes(m.data))[0])
+        return record
 
     # ------------------------------------------------------------------ running
     @property

@@ -164,7 +164,7 @@ def test_follows_a_moving_quadruped_in_formation():
         assert run.mpc.fallback == "" and run.mpc.formation_error_m < 0.05
         # the exchanged trajectory is what the quadrotor then does (0.5 s ahead, within 5 cm)
         trajs = [m for m in run.loop.log["QUADROTOR_TRAJECTORY"] if 10.0 <= m.utime / 1e6 <= 14.0]
-        assert trajs and all(m.robot == 1 and m.n == run.mpc.params.mpc.horizon + 1 for m in trajs)
+        assert trajs and all(m.robot == 1 and m.n == run.mpc.params.mpc.horizon_n + 1 for m in trajs)
         m = trajs[0]
         k = 10
         t_k = m.t0_utime / 1e6 + k * m.dt

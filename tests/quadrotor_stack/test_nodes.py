@@ -165,7 +165,7 @@ def test_mpc_mission_takes_off_to_the_goal_height_and_hovers_without_a_quadruped
     c = out["QUADROTOR_COMMAND"]
     assert c.source == 0 and c.request == 1 and c.thrust_accel == pytest.approx(G, abs=0.05)
     tr = out["QUADROTOR_TRAJECTORY"]
-    assert tr.robot == 1 and tr.n == dut.params.mpc.horizon + 1
+    assert tr.robot == 1 and tr.n == dut.params.mpc.horizon_n + 1
     assert np.allclose(np.asarray(tr.p), [0, 0, 1.4], atol=0.01)
     assert all(np.isfinite(v) for v in dut.status_values().values())
     assert dut.status_values()["mission_phase"] == 2.0 and "formation_error_m" not in dut.status_values()
@@ -222,7 +222,7 @@ def test_mpc_falls_back_to_the_shifted_solution_then_hover_without_state():
 
 
 def test_mpc_failed_solve_is_replaced_by_the_hover_command():
-    dut = QuadrotorMpcNode(QuadrotorMpcNodeParams(mpc=QuadrotorMpcParams(max_iter=1)))
+    dut = QuadrotorMpcNode(QuadrotorMpcNodeParams(mpc=QuadrotorMpcParams(osqp_max_iter=1)))
     dut.step(0.0, mpc_inbox(0.0, state_msg(0.0, (0, 0, 0.03), armed=False, offboard=False, landed=True),
                         MISSION_GOAL=GOAL_GO))
     out = dut.step(0.01, mpc_inbox(0.01, state_msg(0.01, (0, 0, 0.03), landed=True)))
@@ -299,18 +299,18 @@ def sent(out) -> list:
     return [] if tx is None else parse_frames(mavlink_codec(1, 1), bytes(tx.data))[0]
 
 
-def received(mav, garbage: bytes = b"") -> list:
-    """PX4_MAVLINK_RX as the shell hands it over: the frames of ``mav`` (and ``garbage``)."""
-    if not mav and not garbage:
+def received(mav) -> list:
+    """PX4_MAVLINK_RX as the shell hands it over: the frames of ``mav``."""
+    if not mav:
         return []
     m = msgs.mavlink_frames_t()
-    m.data = b"".join(x.get_msgbuf() for x in mav) + garbage
+    m.data = b"".join(x.get_msgbuf() for x in mav)
     m.n_bytes, m.n_frames = len(m.data), len(mav)
     return [m]
 
 
-def link_step(dut, t, command=None, mav=(), garbage=b""):
-    out = dut.step(t, Inbox({"QUADROTOR_COMMAND": command}, {}, {"PX4_MAVLINK_RX": received(mav, garbage)}))
+def link_step(dut, t, command=None, mav=()):
+    out = dut.step(t, Inbox({"QUADROTOR_COMMAND": command}, {}, {"PX4_MAVLINK_RX": received(list(mav))}))
     return out, sent(out)
 
 

@@ -1,4 +1,4 @@
-"""processes/px4_link.py (the MAVLink shell) and the stack as real processes."""
+"""px4_link's process (the MAVLink shell, cabletow/quadrotor/mavlink_udp.py) and the stack as real processes."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from cabletow.runtime import netns
-from processes import px4_link as shell
+from cabletow.quadrotor import mavlink_udp as shell
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -57,11 +57,11 @@ def test_stack_as_processes_takes_off_in_lockstep():
 
 def test_node_and_addresses_from_the_command_line():
     ap = shell.parser()
-    sim = shell.build_node(ap.parse_args([]))
+    sim = shell.node_from_args(ap.parse_args([]))
     assert sim.params.link.use_autopilot_time is True
-    host = shell.build_node(ap.parse_args(["--clock", "host", "--set", "link.hover_throttle=0.55"]))
+    host = shell.node_from_args(ap.parse_args(["--clock", "host", "--set", "link.hover_throttle=0.55"]))
     assert host.params.link.use_autopilot_time is False and host.params.link.hover_throttle == 0.55
-    forced = shell.build_node(ap.parse_args(["--clock", "host", "--set", "link.use_autopilot_time=true"]))
+    forced = shell.node_from_args(ap.parse_args(["--clock", "host", "--set", "link.use_autopilot_time=true"]))
     assert forced.params.link.use_autopilot_time is True
     assert shell.bind_address(ap.parse_args([])) == ("127.0.0.1", 14540)
     assert shell.bind_address(ap.parse_args(["--autopilot", "10.213.0.1:14580"])) == ("0.0.0.0", 14540)

@@ -10,7 +10,7 @@ import time
 from cabletow.runtime.bus import Bus
 
 from cabletow import msgs
-from cabletow.nodes.toy import FILTERED
+from tests.runtime.toy_nodes import FILTERED
 from cabletow.runtime.runner import DEFAULT_LCM_URL
 from cabletow.runtime import wire
 
@@ -31,7 +31,7 @@ def main(n_ticks: int) -> None:
     lc.subscribe("STATUS_.*", on_status)
     lc.subscribe(FILTERED, lambda c, d: outputs.__setitem__(
         msgs.odometry_pose_t.decode(d).utime, msgs.odometry_pose_t.decode(d).p[0])).set_queue_capacity(10_000)
-    procs = [subprocess.Popen([sys.executable, "-m", "cabletow.runtime.process", name])
+    procs = [subprocess.Popen([sys.executable, "-m", "cabletow.nodes", name])
              for name in ("toy_filter", "toy_source")]
     deadline = time.monotonic() + 30
     while ready != {"toy_filter", "toy_source"} and time.monotonic() < deadline:

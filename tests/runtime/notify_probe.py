@@ -16,7 +16,7 @@ def main() -> None:
     sock.bind(path)
     sock.settimeout(0.2)
     env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "2000000"}
-    proc = subprocess.Popen([sys.executable, "-m", "cabletow.runtime.process", "toy_source", "--clock", "host"], env=env)
+    proc = subprocess.Popen([sys.executable, "-m", "cabletow.nodes", "toy_source", "--clock", "host"], env=env)
     got: list[str] = []
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not any("WATCHDOG=1" in g for g in got):

@@ -156,7 +156,7 @@ def test_every_input_read_without_a_lockstep_wait_travels_with_the_clock() -> No
     unwaited = set()
     for name in (*nodes.CONTROL_PROCESSES, *nodes.INTERFACE_PROCESSES.values()):
         node = nodes.build(name)
-        shell = {"UNITREE_UDP_RX"}  # delivered by the process's own link, not heard on the bus
+        shell = {"UNITREE_UDP_RX", "PX4_MAVLINK_RX"}  # delivered by the process's own link, not heard on the bus
         unwaited |= {i.channel for i in node.inputs if i.period_s is None and i.channel not in shell}
     assert unwaited == channels.CLOCK_ORDERED
     assert all(bus.lane_offset(c) == bus.lane_offset("SIM_CLOCK") for c in channels.CLOCK_ORDERED)

@@ -3,7 +3,7 @@
 import math
 
 from cabletow import msgs
-from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, ToyFilter
+from tests.runtime.toy_nodes import FILTERED, SIGNAL, FilterParams, ToyFilter
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import Input, to_utime
 from cabletow.runtime import wire

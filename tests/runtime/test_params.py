@@ -3,7 +3,7 @@
 import lcm
 
 from cabletow import msgs
-from cabletow.nodes.toy import FilterParams, ToyFilter
+from tests.runtime.toy_nodes import FilterParams, ToyFilter
 from cabletow.runtime.runner import LcmRunner
 from cabletow.runtime import wire
 

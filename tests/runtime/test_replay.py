@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from cabletow.cli import main as cli
 from cabletow.mcaplog.writer import McapLcmWriter
-from cabletow.nodes import toy
+from tests.runtime import toy_nodes as toy
 from cabletow.replay import PARAMS_METADATA, replay
 from cabletow.runtime.compose import Composition
 

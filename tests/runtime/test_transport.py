@@ -8,7 +8,7 @@ import lcm
 import pytest
 
 from cabletow import msgs
-from cabletow.nodes.toy import FILTERED, SIGNAL, FilterParams, SourceParams, ToyFilter, ToySource
+from tests.runtime.toy_nodes import FILTERED, SIGNAL, FilterParams, SourceParams, ToyFilter, ToySource
 from cabletow.runtime.compose import Composition
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime import netns, wire
@@ -40,7 +40,7 @@ def test_runner_queue_holds_a_burst_far_above_lcm_default() -> None:
 
 OVERFLOW_SCRIPT = """
 import sys, time, lcm
-from cabletow.nodes.toy import ToyFilter, SIGNAL
+from tests.runtime.toy_nodes import ToyFilter, SIGNAL
 from cabletow.runtime.driver import NodeDriver
 from tests.runtime.test_transport import burst, drain
 capacity = int(sys.argv[1])

@@ -1,7 +1,9 @@
 """A toy two-node pipeline (signal source -> first-order filter) for runtime and replay tests.
 
-Not part of the robot stack: it exercises the node contract, composition and replay on
-something small enough to reason about exactly.
+Not part of the robot stack: it exercises the node contract, composition, the launcher and
+replay on something small enough to reason about exactly. Registered as test fixtures
+(``toy_source``, ``toy_filter``) when imported; the test suite names this module in
+``$CABLETOW_EXTRA_NODES`` (tests/conftest.py), so every process the tests start knows them.
 """
 
 from __future__ import annotations
@@ -9,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from cabletow import channels, msgs
+from cabletow import channels, msgs, nodes
 from cabletow.runtime.node import Inbox, Input, Node, Outputs
 
 SIGNAL = "TOY_SIGNAL"
@@ -83,3 +85,8 @@ class ToyFilter(Node):
         m.p = [self.y, 0.0, 0.0]
         m.quat = [1.0, 0.0, 0.0, 0.0]
         return {FILTERED: m}
+
+
+# one node per robot, so ``--split`` has traffic to carry
+nodes.register("toy_source", nodes.NodeEntry(__name__, "ToySource", "SourceParams", fixture=True, side="quadruped"))
+nodes.register("toy_filter", nodes.NodeEntry(__name__, "ToyFilter", "FilterParams", fixture=True, side="quadrotor"))
