@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import collections
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -58,6 +58,7 @@ from cabletow import channels, codec
 from cabletow.math.so3 import Exp, project_to_so3, quat_to_rot, rot_to_quat
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadrotor.mission import MissionParams, MissionStateMachine, Phase, ReferenceMode, build_reference
 from cabletow.quadrotor.mpc import QuadrotorMpc, QuadrotorMpcParams
 from cabletow.quadrotor.observer import ObserverEstimate
@@ -77,57 +78,59 @@ PHASES = tuple(Phase)
 _E3 = np.array([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrotorMpcNodeParams:
-    period_s: float = 0.01
-    """Solve period [s] (100 Hz)."""
-    state_period_s: float = 0.01
-    """px4_link's and the observer's period (lockstep waits for this tick's state) [s]."""
-    state_max_age_s: float = 0.05
-    """Older quadrotor state: no solve, fallback command [s]."""
-    observer_max_age_s: float = 0.05
-    """Older observer estimate: zero disturbance [s]."""
-    quadruped_period_s: float = 0.03
-    """The quadruped MPC's period (its trajectory is used lagged by one of its ticks) [s]."""
-    traj_fresh_s: float = field(default=0.1, metadata={"bounds": (0.0, 5.0)})
-    """A quadruped trajectory whose t0 is older than this is being extrapolated [s]."""
-    traj_max_age_s: float = field(default=0.5, metadata={"bounds": (0.0, 5.0)})
-    """Older than this: not used; hover at the last formation point, keep the distance [s]."""
-    obstacles_max_age_s: float = 1.0
-    """Older obstacle list: no obstacles [s]."""
-    delay_compensation_s: float = field(default=0.01, metadata={"bounds": (0.0, 0.1)})
-    """Solve from the state predicted this far ahead (px4_link's one-tick lag) [s]."""
-    form_up_speed_m_s: float = field(default=0.4, metadata={"bounds": (0.05, 2.0)})
-    """Speed of the form-up ramp onto the formation point [m/s]."""
-    land_when_stopped: bool = True
-    """Land when the quadruped's trajectory shows the pair stopped at the goal [-]."""
-    stop_speed_m_s: float = 0.05
-    """The quadruped counts as stopped below this predicted speed [m/s] ..."""
-    stop_hold_s: float = 3.0
-    """... for this long [s] ..."""
-    min_travel_m: float = 1.0
-    """... after having moved at least this far (x-y) during FOLLOW [m]."""
-    self_filter_radius_m: float = 0.3
+    mpc: QuadrotorMpcParams = QuadrotorMpcParams()
+    """The MPC (10): horizon, weights, constraints, solver."""
+    mission: MissionParams = MissionParams()
+    """The mission state machine: take-off, landing, heading."""
+    reference: ReferenceParams = ReferenceParams()
+    """The desired trajectory x^qd, u^qd by differential flatness."""
+    period_s: float = param(0.01, "s", (1e-3, 0.1))
+    """Solve period (100 Hz)."""
+    state_period_s: float = param(0.01, "s", (1e-3, 0.1))
+    """px4_link's and the observer's period (lockstep waits for this tick's state)."""
+    state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older quadrotor state: no solve, fallback command."""
+    observer_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older observer estimate: zero disturbance."""
+    quadruped_period_s: float = param(0.03, "s", (1e-3, 0.2))
+    """The quadruped MPC's period (its trajectory is used lagged by one of its ticks)."""
+    traj_fresh_s: float = param(0.1, "s", (0.0, 5.0), tunable=True)
+    """A quadruped trajectory whose t0 is older than this is being extrapolated."""
+    traj_max_age_s: float = param(0.5, "s", (0.0, 5.0), tunable=True)
+    """Older than this: not used; hover at the last formation point, keep the distance."""
+    obstacles_max_age_s: float = param(1.0, "s", (0.01, 10.0))
+    """Older obstacle list: no obstacles."""
+    delay_compensation_s: float = param(0.01, "s", (0.0, 0.1), tunable=True)
+    """Solve from the state predicted this far ahead (px4_link's one-tick lag)."""
+    form_up_speed_m_s: float = param(0.4, "m/s", (0.05, 2.0), tunable=True)
+    """Speed of the form-up ramp onto the formation point."""
+    land_when_stopped: bool = param(True, UNITLESS)
+    """Land when the quadruped's trajectory shows the pair stopped at the goal."""
+    stop_speed_m_s: float = param(0.05, "m/s", (0.0, 1.0))
+    """The quadruped counts as stopped below this predicted speed ..."""
+    stop_hold_s: float = param(3.0, "s", (0.0, 60.0))
+    """... for this long ..."""
+    min_travel_m: float = param(1.0, "m", (0.0, 100.0))
+    """... after having moved at least this far (x-y) during FOLLOW."""
+    self_filter_radius_m: float = param(0.3, "m", (0.0, 2.0))
     """An obstacle whose circle came within this (x-y) of where the quadrotor itself was in the
-    last ``self_filter_memory_s`` ... [m]"""
-    self_filter_height_m: float = 0.6
+    last ``self_filter_memory_s`` ..."""
+    self_filter_height_m: float = param(0.6, "m", (0.0, 5.0))
     """... at a height within this of the obstacle's mean height, is the quadrotor itself (the
-    quadruped's lidar sees it, and its map remembers it for a while): dropped [m]."""
-    self_filter_memory_s: float = 1.5
-    """How much of its own past path the quadrotor compares obstacles with [s]."""
-    min_takeoff_height_m: float = 0.5
-    """The take-off target is at least this far above the take-off point [m]."""
-    ground_thrust_accel_m_s2: float = 0.0
-    """Thrust acceleration sent on the ground (IDLE, LANDED) [m/s^2]."""
-    mpc: QuadrotorMpcParams = field(default_factory=QuadrotorMpcParams)
-    mission: MissionParams = field(default_factory=MissionParams)
-    reference: ReferenceParams = field(default_factory=ReferenceParams)
+    quadruped's lidar sees it, and its map remembers it for a while): dropped."""
+    self_filter_memory_s: float = param(1.5, "s", (0.0, 10.0))
+    """How much of its own past path the quadrotor compares obstacles with."""
+    min_takeoff_height_m: float = param(0.5, "m", (0.0, 10.0))
+    """The take-off target is at least this far above the take-off point."""
+    ground_thrust_accel_m_s2: float = param(0.0, "m/s^2", (0.0, 10.0))
+    """Thrust acceleration sent on the ground (IDLE, LANDED)."""
 
 
 class QuadrotorMpcNode(Node):
     name = "quadrotor_mpc"
     outputs = (COMMAND, TRAJECTORY, FAULT_EVENT)
-    tunable = ("form_up_speed_m_s", "delay_compensation_s", "traj_fresh_s", "traj_max_age_s")
 
     def __init__(self, params: QuadrotorMpcNodeParams = QuadrotorMpcNodeParams()):
         super().__init__()
@@ -335,7 +338,7 @@ class QuadrotorMpcNode(Node):
                                    cmd.body_rates)
         self.source = SOURCE_HOVER
         self.fallback = "hover_until_goal"
-        pred = _constant_velocity(t, self.params.mpc.dt_s, self.params.mpc.horizon, state.p_world, np.zeros(3))
+        pred = _constant_velocity(t, self.params.mpc.dt_s, self.params.mpc.horizon_n, state.p_world, np.zeros(3))
         return self._outputs(t, cmd, REQUEST_FLY, pred, "in flight without a mission goal yet")
 
     def _on_phase_change(self, old: Phase, new: Phase) -> None:
@@ -351,13 +354,13 @@ class QuadrotorMpcNode(Node):
         self.source = SOURCE_HOVER
         self.formation_error_m = float("nan")
         self.fallback = ""
-        pred = _constant_velocity(state.t, self.params.mpc.dt_s, self.params.mpc.horizon,
+        pred = _constant_velocity(state.t, self.params.mpc.dt_s, self.params.mpc.horizon_n,
                                   state.p_world, np.zeros(3))
         return self._outputs(t, cmd, request, pred, "")
 
     def _fly(self, t: float, state: QuadrotorState, out, request: int) -> Outputs:
         prm = self.params
-        dt, N = prm.mpc.dt_s, prm.mpc.horizon
+        dt, N = prm.mpc.dt_s, prm.mpc.horizon_n
         fallbacks: list[str] = []
         estimate = self._usable_estimate()
         if estimate is None and (prm.mpc.use_tau_1 or prm.mpc.use_tau_2):
@@ -446,7 +449,7 @@ class QuadrotorMpcNode(Node):
             self.fallback = "shifted_solution" if kind == "shifted" else "hover_command"
             cmd = QuadrotorCommand(t, float(u.thrust_accel), np.asarray(u.body_rates, float).copy())
             if state is not None:
-                pred = _constant_velocity(t, self.params.mpc.dt_s, self.params.mpc.horizon, state.p_world,
+                pred = _constant_velocity(t, self.params.mpc.dt_s, self.params.mpc.horizon_n, state.p_world,
                                           state.v_world)
             else:
                 pred = None

@@ -15,10 +15,12 @@ on its own.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from cabletow.params import param, parameters
 from cabletow.quadrotor.reference import (
     DesiredTrajectory,
     ReferenceParams,
@@ -42,27 +44,29 @@ class ReferenceMode(enum.Enum):
     FORMATION = "formation"
 
 
-@dataclass(frozen=True)
+@parameters
 class MissionParams:
-    takeoff_height_m: float = 1.2
-    """Take-off target height above the take-off point [m] (world z)."""
-    takeoff_speed_m_s: float = 0.5
-    """Climb speed of the take-off ramp [m/s]."""
-    land_speed_m_s: float = 0.3
-    """Descent speed of the landing ramp [m/s]."""
-    ground_z_m: float = 0.0
-    """Landing target height [m]."""
-    reach_tol_m: float = 0.1
-    """Take-off done when within this distance of the target [m] ..."""
-    reach_speed_m_s: float = 0.2
-    """... and slower than this [m/s]."""
-    landed_z_tol_m: float = 0.08
-    """Landed when within this height of ground_z_m (or PX4 reports landed) [m]."""
-    resume_min_height_m: float = 0.3
+    takeoff_height_m: float = param(1.2, "m", (0.0, 100.0))
+    """Take-off target height above the take-off point (world z); quadrotor_mpc replaces it
+    by the mission goal's flight height over the take-off point (at least its
+    ``min_takeoff_height_m``) when the goal gives one."""
+    takeoff_speed_m_s: float = param(0.5, "m/s", (0.05, 5.0))
+    """Climb speed of the take-off ramp."""
+    land_speed_m_s: float = param(0.3, "m/s", (0.05, 5.0))
+    """Descent speed of the landing ramp."""
+    ground_z_m: float = param(0.0, "m", (-100.0, 100.0))
+    """Landing target height."""
+    reach_tol_m: float = param(0.1, "m", (0.001, 2.0))
+    """Take-off done when within this distance of the target ..."""
+    reach_speed_m_s: float = param(0.2, "m/s", (0.001, 2.0))
+    """... and slower than this."""
+    landed_z_tol_m: float = param(0.08, "m", (0.0, 1.0))
+    """Landed when within this height of ground_z_m (or PX4 reports landed)."""
+    resume_min_height_m: float = param(0.3, "m", (0.0, 10.0))
     """Started (or restarted) while armed, in offboard and this high: join the flight in
-    progress in FOLLOW instead of taking off again [m]."""
-    yaw_rad: float = 0.0
-    """Fixed heading during the mission [rad]."""
+    progress in FOLLOW instead of taking off again."""
+    yaw_rad: float = param(0.0, "rad", (-math.pi, math.pi))
+    """Fixed heading during the mission."""
 
 
 @dataclass(frozen=True)

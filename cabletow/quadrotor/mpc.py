@@ -26,7 +26,7 @@ use :meth:`QuadrotorMpc.shifted_previous` and, if that is None, the hover comman
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -35,6 +35,7 @@ import scipy.sparse as sp
 
 from cabletow.math.so3 import quat_to_rot
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadrotor.mpc_model import (
     AD_PATTERN,
     BD_PATTERN,
@@ -81,65 +82,59 @@ change refactorises the KKT matrix, ~50 us): 2 lets a hard solve (a constraint b
 the first warm-started solve) correct rho early instead of finishing on a poor one."""
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrotorMpcParams:
-    horizon: int = 20
-    """N^q, number of steps [-] (>= 2)."""
-    dt_s: float = 0.05
-    """Step Delta t [s] (0.01 .. 0.2)."""
-    w_pos: tuple[float, float, float] = (40.0, 40.0, 60.0)
-    """Position tracking weight L_x^q (p block) [1/m^2]."""
-    w_vel: tuple[float, float, float] = (2.0, 2.0, 2.0)
-    """Velocity-error weight [s^2/m^2]."""
-    w_att: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    """Attitude-error weight [1/rad^2]."""
-    w_thrust: float = 0.05
-    """Input weight on delta a [s^4/m^2]."""
-    w_rate: tuple[float, float, float] = (0.2, 0.2, 0.5)
-    """Input weight on delta omega [s^2/rad^2]."""
-    w_formation: float = 20.0
-    """Soft-formation weight L_p^q of (10a) [1/m^2]."""
-    terminal_scale: float = 5.0
-    """Terminal weight L_N^q = terminal_scale * stage tracking weight [-]."""
-    use_tau_1: bool = True
-    """Use tau_1^q hat in (4a)."""
-    use_tau_2: bool = True
-    """Use the velocity-level estimate tau_2^q in (4b)."""
-    separation_m: float = 0.8
-    """r_1 of (10c): minimum distance to the quadruped's CoM [m]."""
-    obstacle_margin_m: float = 0.4
-    """r_2 of (10d) beyond the obstacle's radius [m]."""
-    max_obstacles: int = 4
-    """Obstacle slots in the QP (nearest first) [-]."""
-    slack_weight_lin: float = 1e3
-    """Linear penalty on constraint slack [1/m]."""
-    slack_weight_quad: float = 1e4
-    """Quadratic penalty on constraint slack [1/m^2]."""
-    discretisation_order: int = 3
-    """1 = the paper's Euler form (4); 2..4 = series of exp(A dt) (:mod:`cabletow.quadrotor.mpc_model`)."""
-    max_iter: int = 4000
-    """OSQP iteration limit [-]."""
-    eps_abs: float = 1e-4
-    """OSQP absolute tolerance [-] (1e-4: cost within ~0.05 % of IPOPT's optimum)."""
-    eps_rel: float = 1e-4
-    """OSQP relative tolerance [-]."""
-    accept_inaccurate: bool = True
-    """Treat OSQP 'solved inaccurate' as success (solution is still checked for finiteness)."""
-    max_shift_age_s: float = 0.5
-    """shifted_previous() returns None when the last good solution is older than this [s]."""
-    hover_level_gain_1_s: float = 2.0
-    """Hover fallback: body-rate gain levelling the attitude [1/s]."""
-    model: QuadrotorModel = field(default_factory=QuadrotorModel)
+    """Parameters of the quadrotor MPC (10). Weights are quadratic-cost diagonals; the names
+    are those of the quadruped's MPC (9) for the same quantities."""
 
-    def __post_init__(self) -> None:
-        if self.horizon < 2:
-            raise ValueError("horizon must be >= 2")
-        if not 0.01 <= self.dt_s <= 0.2:
-            raise ValueError("dt_s must be in [0.01, 0.2]")
-        if not 1 <= self.discretisation_order <= 4:
-            raise ValueError("discretisation_order must be in 1..4")
-        if self.max_obstacles < 0:
-            raise ValueError("max_obstacles must be >= 0")
+    horizon_n: int = param(20, UNITLESS, (2, 100))
+    """Number of steps N^q."""
+    dt_s: float = param(0.05, "s", (0.01, 0.2))
+    """Step Delta t."""
+    weight_p: tuple[float, float, float] = param((40.0, 40.0, 60.0), "1/m^2", (0.0, 1e6))
+    """Position tracking weight L_x^q (p block) of (10a)."""
+    weight_v: tuple[float, float, float] = param((2.0, 2.0, 2.0), "s^2/m^2", (0.0, 1e6))
+    """Velocity-error weight (L_x^q, v block)."""
+    weight_attitude: tuple[float, float, float] = param((1.0, 1.0, 1.0), "1/rad^2", (0.0, 1e6))
+    """Attitude-error weight (L_x^q, on the SO(3) error dR)."""
+    weight_thrust: float = param(0.05, "s^4/m^2", (0.0, 1e6))
+    """Input weight on delta a (L_u^q)."""
+    weight_omega: tuple[float, float, float] = param((0.2, 0.2, 0.5), "s^2/rad^2", (0.0, 1e6))
+    """Input weight on delta omega, the body-rate input (L_u^q)."""
+    weight_formation: float = param(20.0, "1/m^2", (0.0, 1e6))
+    """Soft-formation weight L_p^q of (10a)."""
+    terminal_weight_scale: float = param(5.0, UNITLESS, (0.0, 1000.0))
+    """Terminal weight L_N^q = scale * stage tracking weight."""
+    use_tau_1: bool = param(True, UNITLESS)
+    """Use tau_1^q hat in (4a)."""
+    use_tau_2: bool = param(True, UNITLESS)
+    """Use the velocity-level estimate tau_2^q in (4b)."""
+    separation_r1_m: float = param(0.8, "m", (0.0, 10.0))
+    """Safe distance r_1 of (10c) to the quadruped's CoM."""
+    obstacle_r2_m: float = param(0.4, "m", (0.0, 5.0))
+    """Safe distance r_2 of (10d) beyond the obstacle's radius."""
+    max_obstacles: int = param(4, UNITLESS, (0, 32))
+    """Obstacle slots in the QP (nearest first)."""
+    slack_linear_weight: float = param(1e3, "1/m", (0.0, 1e8))
+    """Linear penalty on constraint slack."""
+    slack_quadratic_weight: float = param(1e4, "1/m^2", (0.0, 1e8))
+    """Quadratic penalty on constraint slack."""
+    discretisation_order: int = param(3, UNITLESS, (1, 4))
+    """1 = the paper's Euler form (4); 2..4 = series of exp(A dt) (:mod:`cabletow.quadrotor.mpc_model`)."""
+    osqp_max_iter: int = param(4000, UNITLESS, (1, 100000))
+    """OSQP iteration limit."""
+    osqp_eps_abs: float = param(1e-4, UNITLESS, (1e-10, 1.0))
+    """OSQP absolute tolerance (1e-4: cost within ~0.05 % of IPOPT's optimum)."""
+    osqp_eps_rel: float = param(1e-4, UNITLESS, (1e-10, 1.0))
+    """OSQP relative tolerance."""
+    accept_inaccurate: bool = param(True, UNITLESS)
+    """Treat OSQP 'solved inaccurate' as success (solution is still checked for finiteness)."""
+    max_shift_age_s: float = param(0.5, "s", (0.0, 5.0))
+    """shifted_previous() returns None when the last good solution is older than this."""
+    hover_level_gain_1_s: float = param(2.0, "1/s", (0.0, 50.0))
+    """Hover fallback: body-rate gain levelling the attitude."""
+    model: QuadrotorModel = QuadrotorModel()
+    """The quadrotor's mass and input limits (10e), (10f)."""
 
 
 @dataclass(frozen=True)
@@ -169,14 +164,15 @@ class MpcResult:
 
 def _cost_weights(prm: QuadrotorMpcParams) -> CostWeights:
     """(10a)'s weights per knot: the terminal ones scaled, the formation weight on p for k < N."""
-    N = prm.horizon
-    w_state = np.tile(np.r_[prm.w_pos, prm.w_vel, prm.w_att], (N + 1, 1)).astype(float)
-    w_state[N] *= prm.terminal_scale
+    N = prm.horizon_n
+    w_state = np.tile(np.r_[prm.weight_p, prm.weight_v, prm.weight_attitude], (N + 1, 1)).astype(float)
+    w_state[N] *= prm.terminal_weight_scale
     w_state0 = w_state[0].copy()
     w_pos = w_state[:, 0:3].copy()
-    w_state[:N, 0:3] += prm.w_formation                 # formation term, k < N
-    return CostWeights(w_state0, w_pos, 2.0 * w_state.ravel(), 2.0 * np.tile(np.r_[prm.w_thrust, prm.w_rate], N),
-                       2.0 * prm.slack_weight_quad, prm.slack_weight_lin, prm.w_formation)
+    w_state[:N, 0:3] += prm.weight_formation            # formation term, k < N
+    w_input = np.tile(np.r_[prm.weight_thrust, prm.weight_omega], N)
+    return CostWeights(w_state0, w_pos, 2.0 * w_state.ravel(), 2.0 * w_input,
+                       2.0 * prm.slack_quadratic_weight, prm.slack_linear_weight, prm.weight_formation)
 
 
 class QuadrotorMpc:
@@ -193,7 +189,7 @@ class QuadrotorMpc:
     def __init__(self, params: QuadrotorMpcParams | None = None) -> None:
         self.params = params or QuadrotorMpcParams()
         prm = self.params
-        self.N = prm.horizon
+        self.N = prm.horizon_n
         self.M = prm.max_obstacles
         self.u_min, self.u_max = input_bounds(prm.model)
         disc_constants(self.N, prm.dt_s, prm.discretisation_order)  # built here, not in the first solve
@@ -254,8 +250,8 @@ class QuadrotorMpc:
             pq = sample_knots(quadruped_traj, ref.t0, dt, N + 1)
             if formation:
                 form_target = pq[:N] - np.asarray(p_d, dtype=float).reshape(3)  # (10a) formation term
-            sep_n, sep_rhs = separation_half_spaces(lin_p, pq, prm.separation_m)
-        obs_n, obs_rhs, n_obs = obstacle_half_spaces(lin_p, x_init, obstacles, self.M, prm.obstacle_margin_m)
+            sep_n, sep_rhs = separation_half_spaces(lin_p, pq, prm.separation_r1_m)
+        obs_n, obs_rhs, n_obs = obstacle_half_spaces(lin_p, x_init, obstacles, self.M, prm.obstacle_r2_m)
         return LinearisedProblem(Ad, Bd, cd, x_init, ref.p.copy(), form_target, du_lo, du_hi,
                                  sep_n, sep_rhs, obs_n, obs_rhs, qd_ok, n_obs)
 
@@ -351,8 +347,9 @@ class QuadrotorMpc:
             A.data = qp.Ax.copy()
             # terminates on the primal/dual residuals only (no duality-gap test per check)
             qp.solver.setup(qp.P, qp.q.copy(), A, qp.lo.copy(), qp.hi.copy(), verbose=False, warm_starting=True,
-                            polishing=False, max_iter=prm.max_iter, eps_abs=prm.eps_abs, eps_rel=prm.eps_rel,
-                            check_termination=_OSQP_CHECK_EVERY, check_dualgap=False, scaling=_OSQP_SCALING,
+                            polishing=False, max_iter=prm.osqp_max_iter, eps_abs=prm.osqp_eps_abs,
+                            eps_rel=prm.osqp_eps_rel, check_termination=_OSQP_CHECK_EVERY, check_dualgap=False,
+                            scaling=_OSQP_SCALING,
                             adaptive_rho=True, adaptive_rho_interval=_OSQP_RHO_INTERVAL,
                             adaptive_rho_tolerance=_OSQP_RHO_TOLERANCE)
             qp.Ax_sent = qp.Ax.copy()

@@ -37,7 +37,7 @@ class CasadiQuadrotorMpc:
     def __init__(self, params: QuadrotorMpcParams | None = None, ipopt_tol: float = 1e-9) -> None:
         self.params = params or QuadrotorMpcParams()
         self.ipopt_tol = ipopt_tol
-        self.N = self.params.horizon
+        self.N = self.params.horizon_n
         self._solvers: dict[tuple[bool, int], tuple[object, int, int]] = {}
 
     def _solver(self, separation: bool, n_obs: int) -> tuple[object, int, int]:
@@ -58,25 +58,25 @@ class CasadiQuadrotorMpc:
         ftgt = ca.SX.sym("ftgt", 3, N)
         sepn = ca.SX.sym("sepn", 3, N if separation else 0)
         obsn = ca.SX.sym("obsn", 3, N * M)
-        wp = ca.DM(prm.w_pos)
-        wv = ca.DM(prm.w_vel)
-        wa = ca.DM(prm.w_att)
-        wu = ca.DM(np.r_[prm.w_thrust, prm.w_rate])
+        wp = ca.DM(prm.weight_p)
+        wv = ca.DM(prm.weight_v)
+        wa = ca.DM(prm.weight_attitude)
+        wu = ca.DM(np.r_[prm.weight_thrust, prm.weight_omega])
         J = 0
         g = [X[:, 0] - x0]
         for k in range(N + 1):
-            s = prm.terminal_scale if k == N else 1.0
+            s = prm.terminal_weight_scale if k == N else 1.0
             ep = X[0:3, k] - pref[:, k]
             J += s * (ca.dot(wp * ep, ep) + ca.dot(wv * X[3:6, k], X[3:6, k]) + ca.dot(wa * X[6:9, k], X[6:9, k]))
             if k < N:
                 ef = X[0:3, k] - ftgt[:, k]          # (10a) |p - p^q - p^d|, target p - p^d
-                J += prm.w_formation * ca.dot(ef, ef)
+                J += prm.weight_formation * ca.dot(ef, ef)
                 J += ca.dot(wu * U[:, k], U[:, k])
                 A_k = ca.reshape(Ad[:, k], NX, NX)
                 B_k = ca.reshape(Bd[:, k], NX, NU)
                 g.append(X[:, k + 1] - (ca.mtimes(A_k, X[:, k]) + ca.mtimes(B_k, U[:, k]) + cd[:, k]))  # (10b)
         S = ca.vertcat(Ssep, Sobs)
-        J += prm.slack_weight_lin * ca.sum1(S) + prm.slack_weight_quad * ca.dot(S, S)
+        J += prm.slack_linear_weight * ca.sum1(S) + prm.slack_quadratic_weight * ca.dot(S, S)
         if separation:
             for k in range(1, N + 1):
                 g.append(ca.dot(sepn[:, k - 1], X[0:3, k]) + Ssep[k - 1])     # (10c)
@@ -135,7 +135,7 @@ def _instances(mpc: QuadrotorMpc, n_steps: int, seed: int = 0):
 
     rng = np.random.default_rng(seed)
     prm = mpc.params
-    N, dt = prm.horizon, prm.dt_s
+    N, dt = prm.horizon_n, prm.dt_s
     p_d = np.array([-1.0, 0.0, -1.0])  # quadruped minus quadrotor: quadrotor 1 m ahead, 1 m up
     p = np.array([-1.3, 0.2, 1.1]); v = np.zeros(3); R = np.eye(3)
     obstacles = [Obstacle(np.array([1.5, 1.0, 0.0]), 0.3)]
@@ -190,7 +190,7 @@ def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | Non
     p50, p99 = _pct(t_ours)
     r50, r99 = _pct(t_ref)
     n_vars, n_constraints = bench_mpc.last_qp_size  # the QP OSQP solved (rows of empty slots left out)
-    cond = {"horizon": prm.horizon, "dt_s": prm.dt_s, "n_vars": n_vars, "n_constraints": n_constraints,
+    cond = {"horizon": prm.horizon_n, "dt_s": prm.dt_s, "n_vars": n_vars, "n_constraints": n_constraints,
             "obstacle_slots": prm.max_obstacles, "instances": n_instances}
     return {
         "quadrotor_mpc.solve": {"p50": p50, "p99": p99, "unit": "ms", **cond,

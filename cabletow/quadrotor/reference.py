@@ -26,6 +26,7 @@ import numpy as np
 
 from cabletow.math.so3 import Log
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.types import PredictedTrajectory, QuadrotorState
 
 _E3 = np.array([0.0, 0.0, 1.0])
@@ -65,22 +66,20 @@ class DesiredTrajectory:
         return True
 
 
-@dataclass(frozen=True)
+@parameters
 class ReferenceParams:
-    min_thrust_dir_m_s2: float = 1.0
-    """Below this |a + g e3 - tau_2| [m/s^2] the thrust direction is undefined: z_b = e3 is used."""
-    max_accel_m_s2: float = 4.0
-    """Per-axis clamp on reference accelerations from the formation fit [m/s^2]."""
-    max_jerk_m_s3: float = 20.0
-    """Per-axis clamp on reference jerk [m/s^3]."""
-    fit_degree: int = 3
-    """Degree of the polynomial fitted to the formation positions over the horizon (0..5)."""
-    max_traj_age_s: float = 0.5
-    """A quadruped trajectory whose t0 is older than this [s] is treated as missing."""
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.fit_degree <= 5:
-            raise ValueError("fit_degree must be in 0..5")
+    min_thrust_dir_m_s2: float = param(1.0, "m/s^2", (0.01, 9.0))
+    """Below this |a + g e3 - tau_2| the thrust direction is undefined: z_b = e3 is used."""
+    max_accel_m_s2: float = param(4.0, "m/s^2", (0.1, 50.0))
+    """Per-axis clamp on reference accelerations from the formation fit."""
+    max_jerk_m_s3: float = param(20.0, "m/s^3", (0.1, 1000.0))
+    """Per-axis clamp on reference jerk."""
+    fit_degree: int = param(3, UNITLESS, (0, 5))
+    """Degree of the polynomial fitted to the formation positions over the horizon."""
+    max_traj_age_s: float = param(0.5, "s", (0.0, 10.0))
+    """A quadruped trajectory whose t0 is older than this is treated as missing (quadrotor_mpc
+    replaces it by its traj_max_age_s + delay_compensation_s: the reference starts that much
+    later)."""
 
 
 def _attitude(z_b: np.ndarray, yaw: float) -> np.ndarray:

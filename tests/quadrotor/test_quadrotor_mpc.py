@@ -69,7 +69,7 @@ def test_follows_moving_formation_with_cable_pull_and_observer():
 def test_respects_input_bounds_and_separation_on_random_instances():
     rng = np.random.default_rng(3)
     model = QuadrotorModel()
-    dut = QuadrotorMpc(QuadrotorMpcParams(separation_m=0.8))
+    dut = QuadrotorMpc(QuadrotorMpcParams(separation_r1_m=0.8))
     lo = np.r_[model.min_thrust_accel_m_s2, -np.array(model.max_body_rate_rad_s)]
     hi = np.r_[model.max_thrust_accel_m_s2, np.array(model.max_body_rate_rad_s)]
     for i in range(15):
@@ -100,7 +100,7 @@ def test_respects_input_bounds_and_separation_on_random_instances():
 
 def test_obstacle_avoidance_closed_loop():
     obs = [Obstacle(np.array([1.0, 0.05, 0.0]), 0.3)]
-    prm = QuadrotorMpcParams(obstacle_margin_m=0.3)
+    prm = QuadrotorMpcParams(obstacle_r2_m=0.3)
     target = np.array([2.0, 0.0, 1.0])
 
     def ref_fn(t, s, tr, tau):
@@ -154,12 +154,12 @@ def test_nan_state_fails_without_calling_osqp():
 def test_max_iter_and_inconsistent_bounds_fail():
     ref = hover_reference(0.0, DT, N, np.array([0, 0, 1.0]))
     s = QuadrotorState(0.0, np.array([0.5, 0, 0.5]), np.zeros(3), np.array([1.0, 0, 0, 0]))
-    dut = QuadrotorMpc(QuadrotorMpcParams(max_iter=1, accept_inaccurate=False))
+    dut = QuadrotorMpc(QuadrotorMpcParams(osqp_max_iter=1, accept_inaccurate=False))
     res = dut.solve(0.0, s, ref)
     assert not res.ok and "max" in res.status.lower()
     assert dut.shifted_previous(0.0) is None
-    # l > u (min thrust above max thrust) is caught before OSQP sees it
-    bad_model = QuadrotorModel(min_thrust_accel_m_s2=40.0)
+    # l > u (min thrust above max thrust: 4 x 0.5 N on 1.8 kg is 1.1 m/s^2) is caught before OSQP sees it
+    bad_model = QuadrotorModel(rotor_max_thrust_n=0.5)
     dut = QuadrotorMpc(QuadrotorMpcParams(model=bad_model))
     res = dut.solve(0.0, s, ref)
     assert not res.ok and res.status == "invalid_input:qp_data" and dut._solver is None
@@ -183,7 +183,7 @@ def test_formation_target_is_the_quadruped_trajectory_at_the_knot_times(traj_dt)
 
     prm = QuadrotorMpcParams()
     mpc = QuadrotorMpc(prm)
-    N, dt = prm.horizon, prm.dt_s
+    N, dt = prm.horizon_n, prm.dt_s
     t = 7.31
     ts = t - 0.01 + traj_dt * np.arange(40)
     v = np.array([0.3, 0.05, 0.0])

@@ -18,7 +18,7 @@ from cabletow.quadrotor.mpc import QuadrotorMpcParams
 from cabletow.quadrotor.px4_protocol import MODE_OFFBOARD, encode_custom_mode, mavlink_codec, parse_frames
 from cabletow.runtime import wire
 from cabletow.runtime.node import Inbox, to_utime
-from cabletow.runtime.process import apply_sets
+from cabletow.params import apply_sets
 from cabletow.types import MissionGoal, Obstacle, PredictedTrajectory, QuadrotorCommand, QuadrotorState
 
 G = GRAVITY_M_S2
