@@ -1,6 +1,6 @@
 """quadruped_mpc: problem (9) by real-time-iteration SQP, the mission reference, the exchange.
 
-Every ``period_s`` (one MPC knot) it reads the base estimate, the observer's tau_1-hat,
+Every ``mpc.dt_s`` (one MPC knot) it reads the base estimate, the observer's tau_1-hat,
 tau_2-hat (held over the horizon), the local obstacles (9d), the quadrotor's latest predicted
 trajectory (9c) and the mission goal; advances the tow mission (:mod:`cabletow.quadruped.mission`)
 to get the reference CoM position and velocity; solves one SQP iteration; publishes the plan
@@ -18,12 +18,12 @@ state counts as a failure: shifted plan first, then stand.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from cabletow import codec
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.mission import TowMission, TowMissionParams
 from cabletow.quadruped.mpc import MpcCommand, QuadrupedMpc, QuadrupedMpcParams, predicted_com, stand_plan
 from cabletow.quadruped.centroidal import base_from_state
@@ -34,47 +34,46 @@ QUADROTOR_TRAJECTORY, PLAN, TRAJECTORY = "QUADROTOR_TRAJECTORY", "QUADRUPED_PLAN
 SOURCE_SOLVED, SOURCE_SHIFTED, SOURCE_STAND = 0, 1, 2
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedMpcNodeParams:
-    period_s: float = 0.03
-    """Solve period = knot spacing [s]."""
-    state_max_age_s: float = 0.05
-    """Older base state: shifted plan, then stand [s]. A younger one that is late is carried
+    mpc: QuadrupedMpcParams = QuadrupedMpcParams()
+    """The MPC (9); its knot spacing ``mpc.dt_s`` is the solve period."""
+    mission: TowMissionParams = TowMissionParams()
+    """The tow mission: formation wait and the reference CoM path."""
+    state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older base state: shifted plan, then stand. A younger one that is late is carried
     forward to the solve time at its velocities (latency compensation)."""
-    state_period_s: float = 0.002
-    """The estimator's period (lockstep waits for this tick's estimate) [s]."""
-    observer_max_age_s: float = 0.05
-    """Older observer estimate: tau-hat taken as zero [s]."""
-    traj_max_age_s: float = 0.3
-    """Older quadrotor trajectory: not used for (9c) [s]."""
-    quadrotor_period_s: float = 0.01
-    """The quadrotor MPC's period (its trajectory is used lagged by one of its ticks) [s]."""
-    obstacles_max_age_s: float = 1.0
-    """Older obstacle list: no obstacles [s]."""
-    position_gain_1_s: float = field(default=0.8, metadata={"bounds": (0.0, 5.0)})
-    """Velocity command = v_ref + this x (p_ref - p) [1/s] (keeps the CoM on the path)."""
-    stand_deadband_m: float = 0.04
-    """With the reference at rest, position errors below this do not start the trot [m]."""
-    tau_1_rate_limit_rad_s3: float = 100.0
-    """Largest change of the tau_1-hat the MPC uses, per second [rad/s^3]: a restarted
-    observer (or a noise burst) must not jump the plan."""
-    tau_2_rate_limit_m_s3: float = 20.0
-    """Largest change of the tau_2-hat the MPC uses, per second [m/s^3]."""
-    gait: str = "auto"
+    state_period_s: float = param(0.002, "s", (1e-4, 0.1))
+    """The estimator's period (lockstep waits for this tick's estimate)."""
+    observer_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
+    """Older observer estimate: tau-hat taken as zero."""
+    traj_max_age_s: float = param(0.3, "s", (0.0, 10.0))
+    """Older quadrotor trajectory: not used for (9c)."""
+    quadrotor_period_s: float = param(0.01, "s", (1e-4, 1.0))
+    """The quadrotor MPC's period (its trajectory is used lagged by one of its ticks)."""
+    obstacles_max_age_s: float = param(1.0, "s", (1e-3, 60.0))
+    """Older obstacle list: no obstacles."""
+    position_gain_1_s: float = param(0.8, "1/s", (0.0, 5.0), tunable=True)
+    """Velocity command = v_ref + this x (p_ref - p) (keeps the CoM on the path)."""
+    stand_deadband_m: float = param(0.04, "m", (0.0, 1.0))
+    """With the reference at rest, position errors below this do not start the trot."""
+    tau_1_rate_limit_rad_s3: float = param(100.0, "rad/s^3", (0.0, 1e4))
+    """Largest change of the tau_1-hat the MPC uses, per second: a restarted observer (or a
+    noise burst) must not jump the plan."""
+    tau_2_rate_limit_m_s3: float = param(20.0, "m/s^3", (0.0, 1e4))
+    """Largest change of the tau_2-hat the MPC uses, per second."""
+    gait: str = param("auto", UNITLESS, choices=("auto", "trot"))
     """"auto": trot while the CoM must move, stand otherwise; "trot": trot also at rest."""
-    mpc: QuadrupedMpcParams = field(default_factory=QuadrupedMpcParams)
-    mission: TowMissionParams = field(default_factory=TowMissionParams)
 
 
 class QuadrupedMpcNode(Node):
     name = "quadruped_mpc"
     outputs = (PLAN, TRAJECTORY, FAULT_EVENT)
-    tunable = ("position_gain_1_s", "mission.accel_m_s2", "mpc.slack_linear_weight")
 
     def __init__(self, params: QuadrupedMpcNodeParams = QuadrupedMpcNodeParams()):
         super().__init__()
         self.params = params
-        self.period_s = params.period_s
+        self.period_s = params.mpc.dt_s
         self.inputs = (
             Input(BASE_STATE, params.state_max_age_s, period_s=params.state_period_s),
             Input(OBSERVER, params.observer_max_age_s, period_s=params.state_period_s),
@@ -99,6 +98,7 @@ class QuadrupedMpcNode(Node):
 
     def on_params_changed(self) -> None:
         self.mission.params = self.params.mission
+        self.mpc.retune(self.params.mpc)
 
     def _observed_tau(self, t: float, obs) -> tuple[np.ndarray, np.ndarray]:
         """tau_1-hat, tau_2-hat for this solve: the observer's valid estimate (the last valid
@@ -109,7 +109,7 @@ class QuadrupedMpcNode(Node):
             target_1, target_2 = np.zeros(3), np.zeros(3)  # no observer: the nominal model
         else:
             target_1, target_2 = self.tau_used  # flagged: hold
-        dt = self.params.period_s if self._tau_t is None else max(0.0, t - self._tau_t)
+        dt = self.period_s if self._tau_t is None else max(0.0, t - self._tau_t)
         self._tau_t = t
         lim_1, lim_2 = self.params.tau_1_rate_limit_rad_s3 * dt, self.params.tau_2_rate_limit_m_s3 * dt
         tau_1 = self.tau_used[0] + np.clip(target_1 - self.tau_used[0], -lim_1, lim_1)

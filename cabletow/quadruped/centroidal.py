@@ -28,7 +28,6 @@ Modelling choices (documented, tested in ``tests/quadruped_mpc``):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -37,6 +36,7 @@ import pinocchio as pin
 from cabletow.math.so3 import euler_zyx_to_quat, euler_zyx_to_rot, hat, quat_to_euler_zyx
 from cabletow.models import a1
 from cabletow.models.physics import GRAVITY_M_S2
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.types import BaseState
 
 NX = 24
@@ -49,18 +49,16 @@ TH, P, W, V, Q = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 
 F, VJ = slice(0, 12), slice(12, 24)
 
 _EX, _EY, _EZ = np.eye(3)
-rot_zyx = euler_zyx_to_rot  # TODO(lead): remove once quadruped/mpc imports from cabletow.math.so3
-skew = hat
 
 
-@dataclass(frozen=True)
+@parameters
 class CentroidalParams:
     """Parameters of the centroidal model (1)."""
 
-    include_transport_term: bool = False
-    """Add ``-omega x v`` to (1d) (exact body-frame kinematics) [-]. Default: the paper's form."""
-    gravity_m_s2: float = GRAVITY_M_S2
-    """Magnitude of gravity [m/s^2], bounds (9.7, 9.9)."""
+    include_transport_term: bool = param(False, UNITLESS)
+    """Add ``-omega x v`` to (1d) (exact body-frame kinematics). Default: the paper's form."""
+    gravity_m_s2: float = param(GRAVITY_M_S2, "m/s^2", (9.7, 9.9))
+    """Magnitude of gravity in (1d)."""
 
 
 class Kinematics(NamedTuple):

@@ -17,29 +17,29 @@ Ground height is 0 unless a ``height_fn(x, y) -> z`` hook is given (terrain).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
 from cabletow.math.so3 import yaw_rotation
 from cabletow.models import a1
+from cabletow.params import param, parameters
 from cabletow.quadruped.gait import GaitScheduler
 
 HeightFn = Callable[[float, float], float]
 
 
-@dataclass(frozen=True)
+@parameters
 class FootholdParams:
     """Raibert foothold and swing-curve parameters."""
 
-    raibert_gain_s: float = 0.03
-    """Velocity-error feedback gain k [s], bounds (0, 0.2)."""
-    max_correction_m: float = 0.10
-    """Clip on the norm of the feedback term k (v - v_cmd) [m], bounds (0, 0.2)."""
-    swing_apex_m: float = 0.08
-    """Swing apex height above the straight line lift-off -> touch-down [m], bounds (0.02, 0.15)."""
-    foot_radius_m: float = a1.FOOT_RADIUS_M
-    """Foot sphere radius: the foot frame sits this far above the ground [m]."""
+    raibert_gain_s: float = param(0.03, "s", (0.0, 0.2))
+    """Velocity-error feedback gain k of the Raibert heuristic."""
+    max_correction_m: float = param(0.10, "m", (0.0, 0.2))
+    """Clip on the norm of the feedback term k (v - v_cmd)."""
+    swing_apex_m: float = param(0.08, "m", (0.02, 0.15))
+    """Swing apex height above the straight line lift-off -> touch-down."""
+    foot_radius_m: float = param(a1.FOOT_RADIUS_M, "m", (0.0, 0.1))
+    """Foot sphere radius: the foot frame sits this far above the ground."""
 
 
 def swing_curve(

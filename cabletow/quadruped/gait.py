@@ -14,25 +14,26 @@ Time is always an argument [s]; the scheduler's only state is its explicit field
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from cabletow.params import UNITLESS, param, parameters
 
-@dataclass(frozen=True)
+
+@parameters
 class GaitParams:
     """Trot timing."""
 
-    period_s: float = 0.4
-    """Trot cycle period [s], bounds (0.25, 0.8)."""
-    duty: float = 0.6
-    """Stance fraction of the cycle [-], bounds (0.5, 0.75)."""
-    phase_offsets: tuple[float, float, float, float] = (0.0, 0.5, 0.5, 0.0)
-    """Phase offset per leg, Unitree order FR, FL, RR, RL [cycles]."""
-    in_place_cycles: float = 1.0
-    """Trot cycles in place before walking starts [-], bounds (0, 5)."""
-    ramp_cycles: float = 1.0
-    """Cycles over which the walking speed ramps up to the command [-], bounds (0, 5)."""
+    period_s: float = param(0.4, "s", (0.25, 0.8))
+    """Trot cycle period T."""
+    duty: float = param(0.6, UNITLESS, (0.5, 0.75))
+    """Stance fraction d of the cycle."""
+    phase_offsets: tuple[float, float, float, float] = param((0.0, 0.5, 0.5, 0.0), UNITLESS, (0.0, 1.0))
+    """Phase offset per leg, in cycles, Unitree order FR, FL, RR, RL."""
+    in_place_cycles: float = param(1.0, UNITLESS, (0.0, 5.0))
+    """Trot cycles in place before walking starts."""
+    ramp_cycles: float = param(1.0, UNITLESS, (0.0, 5.0))
+    """Cycles over which the walking speed ramps up to the command."""
 
     @property
     def swing_s(self) -> float:

@@ -21,34 +21,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cabletow.params import param, parameters
 from cabletow.types import Obstacle, PredictedTrajectory
 
 
-@dataclass(frozen=True)
+@parameters
 class TowMissionParams:
-    payload_standoff_m: float = 1.2
-    """Horizontal CoM-to-payload distance with the tether taut [m] (tether length 1.0 m plus
-    the attachment's offset behind the CoM)."""
-    formation_tolerance_m: float = 0.05
-    """The quadrotor counts as formed up within this distance of p - p^d [m] (towing while
-    it still closes in puts its approach into the formation error: 0.3 m at 0.35)."""
-    formation_settled_tolerance_m: float = 0.35
+    """When to tow, and how the reference point moves."""
+
+    payload_standoff_m: float = param(1.2, "m", (0.0, 10.0))
+    """Horizontal CoM-to-payload distance with the tether taut (tether length 1.0 m plus the
+    attachment's offset behind the CoM)."""
+    formation_tolerance_m: float = param(0.05, "m", (0.0, 5.0))
+    """The quadrotor counts as formed up within this distance of p - p^d (towing while it
+    still closes in puts its approach into the formation error: 0.3 m at 0.35)."""
+    formation_settled_tolerance_m: float = param(0.35, "m", (0.0, 5.0))
     """...or within this distance if its predicted trajectory has stopped closing in: it will
-    get no closer (e.g. sagging under the payload without its observer) [m]."""
-    formation_settled_motion_m: float = 0.02
-    """Settled: its predicted position moves less than this over its horizon [m]."""
-    formation_timeout_s: float = 20.0
-    """Tow anyway after waiting this long for the quadrotor [s]."""
-    accel_m_s2: float = 0.25
-    """Acceleration limit of the reference point [m/s^2]."""
-    arrive_tolerance_m: float = 0.05
-    """Reference at the end of the path and CoM within this of it: arrived [m]."""
-    max_lead_m: float = 0.25
-    """The reference point waits while it is this far ahead of the CoM [m] (a snagged payload
-    or a push must not leave the robot chasing a point running away from it)."""
-    obstacle_clearance_m: float = 0.5
-    """Distance kept from an obstacle's circle by the detour [m] (the CoM's safe distance r_2
-    of (9d) plus room for the trailing payload cutting the corners)."""
+    get no closer (e.g. sagging under the payload without its observer)."""
+    formation_settled_motion_m: float = param(0.02, "m", (0.0, 1.0))
+    """Settled: its predicted position moves less than this over its horizon."""
+    formation_timeout_s: float = param(20.0, "s", (0.0, 3600.0))
+    """Tow anyway after waiting this long for the quadrotor."""
+    accel_m_s2: float = param(0.25, "m/s^2", (0.01, 5.0), tunable=True)
+    """Acceleration limit of the reference point."""
+    arrive_tolerance_m: float = param(0.05, "m", (1e-3, 1.0))
+    """Reference at the end of the path and CoM within this of it: arrived."""
+    max_lead_m: float = param(0.25, "m", (0.01, 5.0))
+    """The reference point waits while it is this far ahead of the CoM (a snagged payload or
+    a push must not leave the robot chasing a point running away from it)."""
+    obstacle_clearance_m: float = param(0.5, "m", (0.0, 5.0))
+    """Distance kept from an obstacle's circle by the detour (the CoM's safe distance r_2 of
+    (9d) plus room for the trailing payload cutting the corners)."""
 
 
 @dataclass(frozen=True)

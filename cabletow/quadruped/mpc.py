@@ -17,13 +17,14 @@ falls back on :func:`shifted_plan`, then :func:`stand_plan` (see
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import osqp
 
 from cabletow.math.so3 import euler_zyx_to_rot
 from cabletow.models import a1
+from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.centroidal import (
     NU,
     NX,
@@ -55,76 +56,79 @@ __all__ = ["MpcCommand", "MpcResult", "QpData", "QuadrupedMpc", "QuadrupedMpcPar
            "predicted_com", "reference_from_goal", "shifted_plan", "stand_plan"]
 
 
-@dataclass(frozen=True)
+@parameters
 class QuadrupedMpcParams:
     """Parameters of the quadruped MPC (9). Weights are quadratic-cost diagonals."""
 
-    horizon_n: int = field(default=10, metadata={"bounds": (5, 40)})
-    """Number of knots N [-]."""
-    dt_s: float = field(default=0.03, metadata={"bounds": (0.01, 0.05)})
-    """Knot spacing [s]."""
-    com_height_m: float = 0.28
-    """Nominal CoM height above the ground [m], bounds (0.2, 0.34)."""
-    friction_mu: float = 0.5
-    """Friction coefficient mu_c of the pyramid (9e) [-], bounds (0.1, 1.2)."""
-    f_max_n: float = 250.0
-    """Upper bound on the normal force of a stance foot [N], bounds (50, 500)."""
-    separation_r1_m: float = 0.7
-    """Safe distance r_1 between the two robots' centres (9c) [m]."""
-    obstacle_r2_m: float = 0.4
-    """Safe x-y distance r_2 from the CoM to an obstacle's surface (9d) [m]."""
-    max_obstacles: int = 4
-    """Obstacle constraints allocated per knot (nearest ones used) [-]."""
-    slack_linear_weight: float = 1e4
-    """Linear penalty on the collision slacks [1/m]."""
-    slack_quadratic_weight: float = 1e5
-    """Quadratic penalty on the collision slacks [1/m^2]."""
-    weight_theta: tuple[float, float, float] = (200.0, 200.0, 50.0)
-    """Lx on (roll, pitch, yaw) [1/rad^2]."""
-    weight_p: tuple[float, float, float] = (100.0, 100.0, 300.0)
-    """Lx on CoM position [1/m^2]."""
-    weight_omega: tuple[float, float, float] = (2.0, 2.0, 2.0)
-    """Lx on base angular velocity [s^2/rad^2]."""
-    weight_v: tuple[float, float, float] = (10.0, 10.0, 10.0)
-    """Lx on CoM velocity [s^2/m^2]."""
-    weight_q: float = 1.0
-    """Lx on joint positions (toward the stand posture) [1/rad^2]."""
-    weight_force: float = 1e-4
-    """Lu on ground reaction forces (toward gravity compensation) [1/N^2]."""
-    weight_joint_velocity: float = 1e-3
-    """Lu on joint velocities [s^2/rad^2]."""
-    terminal_weight_scale: float = 5.0
-    """L_N = scale * Lx [-]."""
-    swing_feedback_gain_1_s: float = 15.0
-    """Position feedback of the swing-foot velocity constraint [1/s]."""
-    swing_feedback_max_m_s: float = 0.5
-    """Clip on the swing-foot position feedback velocity [m/s]."""
-    joint_limit_margin_rad: float = 0.05
-    """Margin inside the URDF joint limits [rad]."""
-    joint_velocity_limit_rad_s: float = a1.MOTOR_VELOCITY_LIMIT_RAD_S
-    """Joint velocity bound (also clipped to the URDF's) [rad/s]."""
-    gait_speed_threshold_m_s: float = 0.02
-    """'auto' gait: trot while |v_cmd| or |yaw_rate| exceeds this [m/s or rad/s]."""
-    max_speed_m_s: float = 0.6
-    """Clip on the commanded speed [m/s]."""
-    osqp_max_iter: int = 4000
-    """OSQP iteration limit [-]."""
-    osqp_eps_abs: float = 1e-4
-    """OSQP absolute tolerance [-]."""
-    osqp_eps_rel: float = 1e-4
-    """OSQP relative tolerance [-]."""
-    force_scale_n: float = 30.0
-    """OSQP sees forces in units of this (and friction/force-box rows divided by it) [N]."""
-    osqp_check_termination: int = 5
-    """OSQP checks convergence every this many iterations [-]."""
-    residual_tol: float = 1e-2
-    """Accepted max constraint violation of the QP solution [SI units of the row; force rows
-    in units of force_scale_n]."""
-    max_shift_failures: int = 5
-    """Consecutive failures served by the shifted previous plan before standing [-]."""
-    gait: GaitParams = field(default_factory=GaitParams)
-    footholds: FootholdParams = field(default_factory=FootholdParams)
-    model: CentroidalParams = field(default_factory=CentroidalParams)
+    horizon_n: int = param(10, UNITLESS, (5, 40))
+    """Number of knots N."""
+    dt_s: float = param(0.03, "s", (0.01, 0.05))
+    """Knot spacing; also the node's solve period."""
+    com_height_m: float = param(0.28, "m", (0.2, 0.34))
+    """Nominal CoM height above the ground."""
+    friction_mu: float = param(0.5, UNITLESS, (0.1, 1.2))
+    """Friction coefficient mu_c of the pyramid (9e)."""
+    f_max_n: float = param(250.0, "N", (50.0, 500.0))
+    """Upper bound on the normal force of a stance foot."""
+    separation_r1_m: float = param(0.7, "m", (0.0, 5.0))
+    """Safe distance r_1 between the two robots' centres (9c)."""
+    obstacle_r2_m: float = param(0.4, "m", (0.0, 5.0))
+    """Safe x-y distance r_2 from the CoM to an obstacle's surface (9d)."""
+    max_obstacles: int = param(4, UNITLESS, (0, 20))
+    """Obstacle constraints allocated per knot (nearest ones used)."""
+    slack_linear_weight: float = param(1e4, "1/m", (0.0, 1e8), tunable=True)
+    """Linear penalty on the collision slacks."""
+    slack_quadratic_weight: float = param(1e5, "1/m^2", (0.0, 1e8))
+    """Quadratic penalty on the collision slacks."""
+    weight_theta: tuple[float, float, float] = param((200.0, 200.0, 50.0), "1/rad^2", (0.0, 1e6))
+    """Lx on (roll, pitch, yaw)."""
+    weight_p: tuple[float, float, float] = param((100.0, 100.0, 300.0), "1/m^2", (0.0, 1e6))
+    """Lx on CoM position."""
+    weight_omega: tuple[float, float, float] = param((2.0, 2.0, 2.0), "s^2/rad^2", (0.0, 1e6))
+    """Lx on base angular velocity."""
+    weight_v: tuple[float, float, float] = param((10.0, 10.0, 10.0), "s^2/m^2", (0.0, 1e6))
+    """Lx on CoM velocity."""
+    weight_q: float = param(1.0, "1/rad^2", (0.0, 1e6))
+    """Lx on joint positions (toward the stand posture)."""
+    weight_force: float = param(1e-4, "1/N^2", (0.0, 1e6))
+    """Lu on ground reaction forces (toward gravity compensation)."""
+    weight_joint_velocity: float = param(1e-3, "s^2/rad^2", (0.0, 1e6))
+    """Lu on joint velocities."""
+    terminal_weight_scale: float = param(5.0, UNITLESS, (0.0, 1e3))
+    """L_N = scale * Lx."""
+    swing_feedback_gain_1_s: float = param(15.0, "1/s", (0.0, 100.0))
+    """Position feedback of the swing-foot velocity constraint."""
+    swing_feedback_max_m_s: float = param(0.5, "m/s", (0.0, 5.0))
+    """Clip on the swing-foot position feedback velocity."""
+    joint_limit_margin_rad: float = param(0.05, "rad", (0.0, 0.5))
+    """Margin inside the URDF joint limits."""
+    joint_velocity_limit_rad_s: float = param(a1.MOTOR_VELOCITY_LIMIT_RAD_S, "rad/s", (0.1, 100.0))
+    """Joint velocity bound (also clipped to the URDF's)."""
+    gait_speed_threshold_m_s: float = param(0.02, "m/s", (0.0, 1.0))
+    """'auto' gait: trot while |v_cmd| (m/s) or |yaw_rate| (rad/s) exceeds this."""
+    max_speed_m_s: float = param(0.6, "m/s", (0.0, 3.0))
+    """Clip on the commanded speed."""
+    osqp_max_iter: int = param(4000, UNITLESS, (1, 100000))
+    """OSQP iteration limit."""
+    osqp_eps_abs: float = param(1e-4, UNITLESS, (1e-10, 1.0))
+    """OSQP absolute tolerance."""
+    osqp_eps_rel: float = param(1e-4, UNITLESS, (1e-10, 1.0))
+    """OSQP relative tolerance."""
+    force_scale_n: float = param(30.0, "N", (1.0, 1000.0))
+    """OSQP sees forces in units of this (and friction/force-box rows divided by it)."""
+    osqp_check_termination: int = param(5, UNITLESS, (1, 1000))
+    """OSQP checks convergence every this many iterations."""
+    residual_tol: float = param(1e-2, UNITLESS, (1e-8, 1.0))
+    """Accepted max constraint violation of the QP solution, in the SI unit of each row (force
+    rows in units of force_scale_n)."""
+    max_shift_failures: int = param(5, UNITLESS, (0, 1000))
+    """Consecutive failures served by the shifted previous plan before standing."""
+    gait: GaitParams = GaitParams()
+    """The trot timing (the contact set C of (9e), (9f))."""
+    footholds: FootholdParams = FootholdParams()
+    """The Raibert footholds and swing curves of the foot references."""
+    model: CentroidalParams = CentroidalParams()
+    """The centroidal model (1)."""
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,12 @@ class QuadrupedMpc:
             eps_prim_inf=1e-5, eps_dual_inf=1e-5, check_termination=params.osqp_check_termination,
         )
         self._dq_lim = np.minimum(self.model.dq_limit, params.joint_velocity_limit_rad_s)
+
+    def retune(self, params: QuadrupedMpcParams) -> None:
+        """Take ``params``, differing from the current ones in live-tunable fields only (the
+        linear slack penalty, written into the QP's cost each solve)."""
+        self.params = params
+        self._layout.slack_lin = params.slack_linear_weight
 
     @property
     def nz(self) -> int:

@@ -7,15 +7,13 @@ import mujoco
 import numpy as np
 import pytest
 
+from cabletow.math.so3 import euler_zyx_to_quat, euler_zyx_to_rot, quat_to_euler_zyx
 from cabletow.models import a1
 from cabletow.quadruped.centroidal import (
     CentroidalModel,
     CentroidalParams,
     base_from_state,
-    euler_zyx_to_quat,
     linearise_horizon,
-    quat_to_euler_zyx,
-    rot_zyx,
 )
 
 
@@ -112,7 +110,7 @@ def test_euler_quaternion_round_trip():
         r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                       [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                       [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-        np.testing.assert_allclose(r, rot_zyx(th), atol=1e-12)
+        np.testing.assert_allclose(r, euler_zyx_to_rot(th), atol=1e-12)
 
 
 def test_state_from_base_round_trip(model, stand_base):
@@ -128,11 +126,11 @@ def test_state_from_base_round_trip(model, stand_base):
     np.testing.assert_allclose(x[:3], th, atol=1e-10)
     # CoM velocity by finite difference of the CoM position along the base motion
     eps = 1e-6
-    rot = rot_zyx(th)
+    rot = euler_zyx_to_rot(th)
     def com(s):
         q = base.q + s * base.dq
         th_s = th  # attitude change handled by the omega x c term below
-        return base.p_world + s * base.v_world + rot_zyx(th_s) @ model.kinematics(q).com_b
+        return base.p_world + s * base.v_world + euler_zyx_to_rot(th_s) @ model.kinematics(q).com_b
     v_fd = (com(eps) - com(-eps)) / (2 * eps) + rot @ np.cross(base.omega_body, model.kinematics(base.q).com_b)
     np.testing.assert_allclose(rot @ x[9:12], v_fd, atol=1e-6)
 
@@ -182,7 +180,7 @@ def test_dynamics_match_mujoco_rigid_body(model, tmp_path, seed):
     d.qvel[3:6] = omega  # MuJoCo free joint: angular velocity in the body frame
     mujoco.mj_forward(mjm, d)
     kin = model.kinematics(q)
-    rot = rot_zyx(th)
+    rot = euler_zyx_to_rot(th)
     com_w = p_base + rot @ kin.com_b
     # the CoM velocity is omega x c, set the linear dofs so that v (CoM, body) = 0
     d.qvel[:3] = -rot @ np.cross(omega, kin.com_b)

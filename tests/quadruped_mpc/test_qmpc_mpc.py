@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from cabletow.math.so3 import euler_zyx_to_quat
 from cabletow.models import a1
-from cabletow.quadruped.centroidal import base_from_state, euler_zyx_to_quat, rot_zyx
+from cabletow.quadruped.centroidal import base_from_state
 from cabletow.quadruped.mpc import (
     MpcCommand,
     QuadrupedMpc,
