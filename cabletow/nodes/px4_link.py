@@ -42,11 +42,13 @@ throttle curve), then stops. ``calibrate`` is tunable: setting it to 1 live star
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 from cabletow import channels, codec, msgs
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
-from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic, Px4LinkParams
+from cabletow.params import UNITLESS, param, parameters
+from cabletow.quadrotor.px4_link import LinkOutput, Px4LinkLogic
+from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.quadrotor.px4_protocol import mavlink_codec, parse_frames
 from cabletow.runtime.node import Inbox, Input, Node, Outputs, to_utime
 
@@ -71,34 +73,34 @@ def frames_msg(frames: list[bytes]) -> msgs.mavlink_frames_t:
     return m
 
 
-def _default_link() -> Px4LinkParams:
-    # A setpoint at every 100 Hz step, even when the command did not change: the lockstep
-    # plant waits for one stamped with each px4_link tick.
-    return replace(Px4LinkParams(), setpoint_min_rate_hz=100.0)
+PERIOD_S = 0.01
+"""Default step period [s]."""
+DEFAULT_LINK = Px4LinkParams(setpoint_min_rate_hz=1.0 / PERIOD_S)
+"""The link logic's defaults in this node: a setpoint at every step, even when the command did
+not change (the lockstep plant waits for one stamped with each px4_link tick)."""
 
 
-@dataclass(frozen=True)
+@parameters
 class Px4LinkNodeParams:
-    period_s: float = 0.01
-    """Step period [s] (100 Hz: the MPC's rate and the telemetry rate requested from PX4)."""
-    command_period_s: float = 0.01
-    """The MPC's period (lockstep waits for its previous tick) [s]."""
-    command_max_age_s: float = 0.5
-    """The driver hides older commands; the logic's ``stale_command_s`` decides hover [s]."""
-    stamp_setpoints_with_step_time: bool = True
-    """SET_ATTITUDE_TARGET.time_boot_ms = the step's time (else the command's stamp) [-]."""
-    calibrate: bool = False
-    """Run the in-flight hover-throttle calibration (see module doc) [-]."""
-    calibration_duration_s: float = field(default=5.0, metadata={"bounds": (0.0, 600.0)})
-    """Length of a calibration run, counted in commanded airborne OFFBOARD flight [s]."""
-    link: Px4LinkParams = field(default_factory=_default_link)
-    """The link logic's parameters (hover throttle, time-outs, retries, stream rates)."""
+    period_s: float = param(PERIOD_S, "s", (1e-3, 0.1))
+    """Step period (100 Hz: the MPC's rate and the telemetry rate requested from PX4)."""
+    command_period_s: float = param(0.01, "s", (1e-3, 0.1))
+    """The MPC's period (lockstep waits for its previous tick)."""
+    command_max_age_s: float = param(0.5, "s", (1e-3, 5.0))
+    """The driver hides older commands; the logic's ``stale_command_s`` decides hover."""
+    stamp_setpoints_with_step_time: bool = param(True, UNITLESS)
+    """SET_ATTITUDE_TARGET.time_boot_ms = the step's time (else the command's stamp)."""
+    calibrate: bool = param(False, UNITLESS, tunable=True)
+    """Run the in-flight hover-throttle calibration (see module doc); set live to start a run."""
+    calibration_duration_s: float = param(5.0, "s", (0.0, 600.0), tunable=True)
+    """Length of a calibration run, counted in commanded airborne OFFBOARD flight."""
+    link: Px4LinkParams = DEFAULT_LINK
+    """The link logic's parameters (hover throttle, time-outs, retries, telemetry rate)."""
 
 
 class Px4LinkNode(Node):
     name = "px4_link"
     outputs = (STATE, FAULT_EVENT, MAVLINK_TX)
-    tunable = ("calibrate", "calibration_duration_s")
 
     def __init__(self, params: Px4LinkNodeParams = Px4LinkNodeParams()):
         super().__init__()

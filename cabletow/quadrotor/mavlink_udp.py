@@ -41,6 +41,8 @@ TELEMETRY_TIMEOUT_S = 0.5
 """Lockstep: longest wall-clock wait for a tick's telemetry [s]."""
 PORT = 14540
 """PX4's onboard-client UDP port (``mavlink start -u 14580 -o 14540 -m onboard``)."""
+AUTOPILOT_TIME = "link.use_autopilot_time"
+"""The parameter the clock's stamping rule sets (:func:`clock_sets`)."""
 
 
 class MavlinkShell:
@@ -138,9 +140,9 @@ def parser() -> argparse.ArgumentParser:
 def clock_sets(clock: str, sets: dict[str, str]) -> dict[str, str]:
     """``sets`` with the clock's stamping rule: on the robot (``host``) the other nodes step on
     this host's clock, so the state is stamped with it, not with PX4's time since boot (a
-    different clock), unless ``link.use_autopilot_time`` is set explicitly."""
-    if clock == "host" and "link.use_autopilot_time" not in sets:
-        return {**sets, "link.use_autopilot_time": "false"}
+    different clock), unless ``link.use_autopilot_time`` (:data:`AUTOPILOT_TIME`) is set explicitly."""
+    if clock == "host" and AUTOPILOT_TIME not in sets:
+        return {**sets, AUTOPILOT_TIME: "false"}
     return sets
 
 

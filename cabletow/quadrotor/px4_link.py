@@ -6,7 +6,9 @@ the quadrotor state (world ENU / body FLU) and a status dict. It reads no clock 
 it replays from a log message for message. The node around it is
 :class:`cabletow.nodes.px4_link.Px4LinkNode`; the UDP shell :mod:`cabletow.quadrotor.mavlink_udp`;
 the PX4 conventions it shares with the sim plant's emulator (modes, thrust curve, message
-builders, frame codec) :mod:`cabletow.quadrotor.px4_protocol`.
+builders, frame codec) :mod:`cabletow.quadrotor.px4_protocol`; its parameters
+:mod:`cabletow.quadrotor.px4_link_params`; the arm/mode requests and their retries
+:mod:`cabletow.quadrotor.px4_requests`.
 
 Clock: ``t`` must be on the clock of ``QuadrotorCommand.t``. With
 ``use_autopilot_time`` (default, simulation/lockstep) the published state is stamped with the
@@ -23,92 +25,21 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
-from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
-from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor import px4_protocol as proto
+from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.quadrotor.px4_protocol import (
-    MODE_LAND,
-    MODE_LOITER,
-    MODE_OFFBOARD,
-    PX4_MAIN_MODE_AUTO,
     PX4_MAIN_MODE_OFFBOARD,
     decode_custom_mode,
     mode_name,
     normalized_thrust,
     normalized_thrust_inverse,
-    thrust_model_factor_for_hover,
 )
+from cabletow.quadrotor.px4_requests import MODE_OF_ACTION, Requests
 from cabletow.types import QuadrotorCommand, QuadrotorState
-
-_DEFAULT_HOVER_THROTTLE = 0.5
-_DEFAULT_THRUST_MODEL_FACTOR = thrust_model_factor_for_hover(
-    _DEFAULT_HOVER_THROTTLE,
-    DEFAULT_QUADROTOR.mass_kg * GRAVITY_M_S2 / (4.0 * DEFAULT_QUADROTOR.rotor_max_thrust_n),
-)
 
 
 def _finite(*values: float) -> bool:
     return all(math.isfinite(float(v)) for v in values)
-
-
-# --------------------------------------------------------------------------- parameters
-@dataclass(frozen=True)
-class Px4LinkParams:
-    """Parameters of :class:`Px4LinkLogic` (units in names)."""
-
-    system_id: int = 1
-    """Our MAVLink system id (same vehicle as the autopilot)."""
-    component_id: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-    """Our MAVLink component id (191, onboard computer)."""
-    link_timeout_s: float = 1.0
-    """No autopilot HEARTBEAT for longer than this => link lost [s]."""
-    heartbeat_period_s: float = 1.0
-    """Period of our own HEARTBEAT [s]."""
-    setpoint_min_rate_hz: float = 50.0
-    """SET_ATTITUDE_TARGET is sent on every new command and at least this often [Hz]."""
-    stale_command_s: float = 0.1
-    """An MPC command older than this is stale => hover setpoint [s]."""
-    stale_land_s: float = 2.0
-    """A command stale for longer than this (airborne, offboard) => request AUTO.LAND [s]."""
-    hover_throttle: float = _DEFAULT_HOVER_THROTTLE
-    """Initial throttle that hovers the vehicle [0..1] (refined by calibration)."""
-    thrust_model_factor: float = _DEFAULT_THRUST_MODEL_FACTOR
-    """Assumed thrust-curve shape k (THR_MDL_FAC) of the autopilot's throttle [-]."""
-    idle_throttle: float = 0.05
-    """Throttle sent while landed without a fresh command [0..1]."""
-    offboard_prestream_s: float = 1.0
-    """Stream setpoints at least this long before requesting OFFBOARD [s]."""
-    retry_initial_s: float = 0.3
-    """First retry delay of an unconfirmed arm/mode request [s]."""
-    retry_backoff: float = 2.0
-    """Retry delay multiplier per attempt [-]."""
-    retry_max_s: float = 2.0
-    """Largest retry delay [s]."""
-    max_attempts: int = 8
-    """Attempts before a request is given up (counted in ``failed_requests``)."""
-    calibration_time_constant_s: float = 2.0
-    """Low-pass time constant of the hover-throttle estimate [s]."""
-    calibration_max_vz_m_s: float = 0.3
-    """Calibrate only while |vertical velocity| is below this [m/s]."""
-    calibration_max_tilt_rad: float = 0.2
-    """Calibrate only while the tilt is below this [rad]."""
-    calibration_max_rate_rad_s: float = 0.5
-    """Calibrate only while |body rate| is below this [rad/s]."""
-    hover_throttle_bounds: tuple[float, float] = (0.15, 0.85)
-    """The hover-throttle estimate is kept inside these bounds [0..1]."""
-    max_quat_norm_error: float = 0.1
-    """Reject ATTITUDE_QUATERNION whose | |q| - 1 | exceeds this [-]."""
-    stream_requests_hz: tuple[tuple[int, float], ...] = (
-        (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 100.0),
-        (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100.0),
-        (mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 100.0),
-    )
-    """(message id, rate [Hz]) asked for with MAV_CMD_SET_MESSAGE_INTERVAL whenever the link
-    comes up (PX4's onboard defaults, 50/30/50 Hz, are slower than a 100 Hz MPC)."""
-    use_autopilot_time: bool = True
-    """Stamp the published state with the autopilot's sample time (else with ``t``)."""
-    gravity_m_s2: float = GRAVITY_M_S2
-    """|g| [m/s^2]."""
 
 
 @dataclass(frozen=True)
@@ -124,17 +55,6 @@ class LinkOutput:
 
 
 @dataclass
-class _Request:
-    """A pending arm/disarm or mode goal, retried with exponential backoff until confirmed."""
-
-    kind: str  # "arm" | "disarm" | "mode"
-    mode: tuple[int, int] = (0, 0)
-    next_send_s: float = -math.inf
-    delay_s: float = 0.0
-    attempts: int = 0
-
-
-@dataclass
 class _Telemetry:
     quat_enu_flu: np.ndarray | None = None
     omega_flu: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -144,7 +64,9 @@ class _Telemetry:
     sample_time_s: float = 0.0
 
 
-_MODE_OF_ACTION = {"offboard": MODE_OFFBOARD, "land": MODE_LAND, "hold": MODE_LOITER}
+TELEMETRY_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                     mavlink.MAVLINK_MSG_ID_HIGHRES_IMU)
+"""Telemetry asked for at ``telemetry_rate_hz`` when the link comes up: the state and the IMU."""
 ACTIONS = ("arm", "disarm", "offboard", "land", "hold", "calibrate_start", "calibrate_stop")
 
 
@@ -190,8 +112,8 @@ class Px4LinkLogic:
         self._stale = False
         self._stale_land_done = False
         self._last_calib_s: float | None = None
-        self._arm_request: _Request | None = None
-        self._mode_request: _Request | None = None
+        self.requests = Requests(p)
+        """The pending arm/disarm and mode goals (:mod:`cabletow.quadrotor.px4_requests`)."""
         self._last_ack: dict[int, int] = {}
         self._statustext: str = ""
         self.counters = {
@@ -217,13 +139,8 @@ class Px4LinkLogic:
         while hovering free, before a cable is taut: it attributes all thrust error to the
         hover throttle).
         """
-        if action in ("arm", "disarm"):
-            if self._arm_request is None or self._arm_request.kind != action:
-                self._arm_request = _Request(action)
-        elif action in _MODE_OF_ACTION:
-            mode = _MODE_OF_ACTION[action]
-            if self._mode_request is None or self._mode_request.mode != mode:
-                self._mode_request = _Request("mode", mode)
+        if action in ("arm", "disarm") or action in MODE_OF_ACTION:
+            self.requests.ask(action)
         elif action == "calibrate_start":
             self.calibrating = True
             self._last_calib_s = None
@@ -279,8 +196,10 @@ class Px4LinkLogic:
             self._own_heartbeat(t, out)
             if self._link_ok and not self._streams_requested:
                 self._streams_requested = True
-                out += [proto.set_message_interval(self._target, mid, hz) for mid, hz in self.params.stream_requests_hz]
-            self._pursue_requests(t, out)
+                out += [proto.set_message_interval(self._target, mid, self.params.telemetry_rate_hz)
+                        for mid in TELEMETRY_STREAMS]
+            out += self.requests.pursue(t, self._armed, (self._main_mode, self._sub_mode), self._link_ok,
+                                        self._stream_start_s, self._target, self.counters)
             # the setpoint goes last: a lockstep autopilot (the sim's emulator) takes it as the
             # end of this step's frames, so a command sent with it is read at the same tick
             self._setpoint(t, command, out)
@@ -300,8 +219,7 @@ class Px4LinkLogic:
             "calibrating": self.calibrating,
             "setpoint_source": self._setpoint_source,
             "last_throttle": self._last_sent_throttle,
-            "pending": [r.kind if r.kind != "mode" else mode_name(*r.mode)
-                        for r in (self._arm_request, self._mode_request) if r is not None],
+            "pending": self.requests.pending(),
             "last_ack": dict(self._last_ack),
             "last_statustext": self._statustext,
             **self.counters,
@@ -425,7 +343,7 @@ class Px4LinkLogic:
         lo, hi = p.hover_throttle_bounds
         self.hover_throttle = float(np.clip(self.hover_throttle + alpha * (h_meas - self.hover_throttle), lo, hi))
 
-    # ----------------------------------------------------------------- link and requests
+    # ----------------------------------------------------------------- link
     def _update_link(self, t: float) -> None:
         ok = self._last_heartbeat_s is not None and t - self._last_heartbeat_s <= self.params.link_timeout_s
         if self._link_ok and not ok:
@@ -441,45 +359,6 @@ class Px4LinkLogic:
         if t - self._last_own_heartbeat_s >= self.params.heartbeat_period_s:
             self._last_own_heartbeat_s = t
             out.append(proto.onboard_heartbeat())
-
-    def _request_done(self, r: _Request) -> bool:
-        if r.kind == "arm":
-            return self._armed
-        if r.kind == "disarm":
-            return not self._armed
-        main, sub = r.mode
-        return self._main_mode == main and (main != PX4_MAIN_MODE_AUTO or self._sub_mode == sub)
-
-    def _pursue_requests(self, t: float, out: list) -> None:
-        p = self.params
-        for attr in ("_arm_request", "_mode_request"):
-            r: _Request | None = getattr(self, attr)
-            if r is None:
-                continue
-            if self._request_done(r):
-                setattr(self, attr, None)
-                continue
-            if not self._link_ok or t < r.next_send_s:
-                continue
-            if r.mode == MODE_OFFBOARD and (
-                self._stream_start_s is None or t - self._stream_start_s < p.offboard_prestream_s
-            ):
-                continue  # PX4 needs the setpoint stream before it accepts OFFBOARD
-            if r.attempts >= p.max_attempts:
-                self.counters["failed_requests"] += 1
-                setattr(self, attr, None)
-                continue
-            if r.attempts:
-                self.counters["command_retries"] += 1
-            r.attempts += 1
-            r.delay_s = p.retry_initial_s if r.delay_s == 0.0 else min(r.delay_s * p.retry_backoff, p.retry_max_s)
-            r.next_send_s = t + r.delay_s
-            out.append(self._command_for(r))
-
-    def _command_for(self, r: _Request):
-        if r.kind in ("arm", "disarm"):
-            return proto.arm_disarm(self._target, r.kind == "arm", r.attempts - 1)
-        return proto.set_mode(self._target, r.mode, r.attempts - 1)
 
     # ----------------------------------------------------------------- setpoints
     def _valid_command(self, c: QuadrotorCommand | None) -> bool:
@@ -510,7 +389,7 @@ class Px4LinkLogic:
         ):
             self._stale_land_done = True
             self.counters["land_requests"] += 1
-            self._mode_request = _Request("mode", MODE_LAND)
+            self.requests.land()
         if not new and t - self._last_setpoint_s < 1.0 / p.setpoint_min_rate_hz - 1e-9:
             return
         if fresh:

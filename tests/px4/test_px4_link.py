@@ -10,8 +10,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
 from cabletow.models.quadrotor import GRAVITY_M_S2
-from cabletow.quadrotor.px4_link import Px4LinkLogic, Px4LinkParams
+from cabletow.quadrotor.px4_link import Px4LinkLogic
 from cabletow.quadrotor.px4_link_bench import bench_px4_link_step
+from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.quadrotor.px4_protocol import MODE_LAND, encode_custom_mode
 from cabletow.sim.px4_emulator import Px4EmulatorParams
 from cabletow.types import QuadrotorCommand
@@ -77,7 +78,7 @@ def test_link_connects_and_publishes_state_in_enu(rig):
     # the link asked for 100 Hz attitude/position/IMU, and the emulator obliged
     for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "HIGHRES_IMU"):
         assert rig.emu.logic.stream_interval_s(name) == pytest.approx(0.01)
-    assert rig.link.params.stream_requests_hz and st["command_denied"] == 0
+    assert rig.link.params.telemetry_rate_hz == 100.0 and st["command_denied"] == 0
 
 
 def test_link_arms_enters_offboard_and_climbs_on_a_climb_command(rig):
@@ -251,3 +252,19 @@ def test_the_setpoint_is_the_last_frame_of_a_step_that_also_sends_a_command():
     types = [m.get_type() for m in out.messages]
     assert "COMMAND_LONG" in types and types[-1] == "SET_ATTITUDE_TARGET"
     assert types.count("SET_ATTITUDE_TARGET") == 1
+
+
+def test_link_parameters_are_checked_and_set_by_path():
+    from cabletow import params
+    from cabletow.nodes.px4_link import Px4LinkNodeParams
+    from cabletow.quadrotor.mavlink_udp import AUTOPILOT_TIME, clock_sets
+
+    root = Px4LinkNodeParams()
+    assert root.link.setpoint_min_rate_hz == 1.0 / root.period_s  # a setpoint at every step
+    with pytest.raises(ValueError):
+        Px4LinkParams(hover_throttle_bounds=(0.8, 0.2))
+    with pytest.raises(params.ParamError):
+        params.apply_sets(root, {"link.hover_throttle": "1.5"})
+    tuned = params.apply_sets(root, {"link.telemetry_rate_hz": "50", **clock_sets("host", {})})
+    assert tuned.link.telemetry_rate_hz == 50.0 and params.get(tuned, AUTOPILOT_TIME) is False
+    assert params.tunable(root) == ("calibrate", "calibration_duration_s")
