@@ -98,7 +98,8 @@ def _attach_optional() -> None:
     """Subcommands that live in their own modules."""
     for module, attr in (("cabletow.cli_log", "log_group"), ("cabletow.cli_log", "play_command"),
                          ("cabletow.cli_sim", "sim_command"), ("cabletow.cli_report", "report_command"),
-                         ("cabletow.cli_spy", "spy_command"), ("cabletow.cli_campaign", "campaign_command")):
+                         ("cabletow.cli_spy", "spy_command"), ("cabletow.cli_campaign", "campaign_command"),
+                         ("cabletow.cli_params", "params_command")):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

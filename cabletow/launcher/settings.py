@@ -9,12 +9,14 @@ Routing of ``--set KEY=VALUE`` (first rule that applies):
 
 1. ``link.delay_ms``, ``link.jitter_ms``, ``link.loss``, ``link.backend`` — the emulated Wi-Fi
    link of ``--split`` (:class:`LinkSettings`).
-2. A key the scenario knows (``payload.mass``, ``goal.x``, ``observer.enabled``, …,
-   :func:`cabletow.sim.scenarios.override_keys`) — the sim plant's scenario; if the key is also
-   in :data:`SCENARIO_TO_NODE_PARAMS`, the matching parameter of each launched node as well.
-3. ``NODE.PARAM`` with NODE a registered node (``quadruped_mpc.horizon_n=12``) — ``--set
-   PARAM=VALUE`` of that node's process.
-Anything else is an error naming the forms.
+2. An alias (``observer.epsilon``, ``observer.enabled``; :data:`cabletow.params.aliases.ALIASES`)
+   — the parameter it names in each launched process.
+3. A key the scenario knows (``payload.mass``, ``goal.x``, …,
+   :func:`cabletow.sim.scenarios.override_keys`) — the sim plant's scenario.
+4. ``NODE.PATH`` with NODE a registered node (``quadruped_mpc.mpc.horizon_n=12``) — parameter
+   PATH of that node.
+Anything else is an error naming the forms. Every process is handed its parameters checked and
+complete (``--params-json``), exactly as the log records them.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ import dataclasses
 import difflib
 import importlib
 import json
-import math
 import sys
 from dataclasses import dataclass, field
 from typing import Any
 
-from cabletow import nodes
+from cabletow import nodes, params
+from cabletow.params import UNITLESS, param, parameters
+from cabletow.params.aliases import ALIASES
 from cabletow.runtime import faults as F
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -36,33 +39,26 @@ DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 SPLIT_LCM_URL = "udpm://239.255.76.67:7667?ttl=1"
 """Bus of a ``--split`` run: ttl=1 so multicast leaves each namespace onto the link."""
 
-SCENARIO_TO_NODE_PARAMS: dict[str, tuple[tuple[str, tuple[str, ...]], ...]] = {
-    # scenario key -> ((node, candidate parameter paths, first existing one wins), ...)
-    "observer.enabled": (("quadruped_observer", ("enabled", "observer.enabled")),
-                         ("quadrotor_observer", ("enabled", "observer.enabled"))),
-    "observer.epsilon": (("quadruped_observer", ("epsilon", "observer.epsilon")),
-                         ("quadrotor_observer", ("epsilon", "observer.epsilon"))),
-}
-"""Scenario-level keys that are also node parameters (the one table of such mappings)."""
-
-
-
 class ConfigError(ValueError):
     """A bad command line: the message is for the user (``cabletow sim`` exits 2)."""
 
 
-@dataclass(frozen=True)
+@parameters
 class LinkSettings:
     """The emulated Wi-Fi link between the two robots' namespaces (``--split``)."""
 
-    delay_ms: float = 5.0
-    """One-way delay [ms]."""
-    jitter_ms: float = 2.0
-    """Delay jitter: uniform in [delay - jitter, delay + jitter] [ms]."""
-    loss: float = 0.01
-    """Fraction of datagrams lost [-]."""
-    backend: str = "auto"
+    delay_ms: float = param(5.0, "ms", (0.0, 10_000.0))
+    """One-way delay."""
+    jitter_ms: float = param(2.0, "ms", (0.0, 10_000.0))
+    """Delay jitter: uniform in [delay - jitter, delay + jitter]."""
+    loss: float = param(0.01, UNITLESS, (0.0, 1.0))
+    """Fraction of datagrams lost."""
+    backend: str = param("auto", UNITLESS, choices=("auto", "netem", "relay"))
     """"netem" (kernel tc netem), "relay" (user-space relay) or "auto" (netem if the kernel has it)."""
+
+    def __post_init__(self) -> None:
+        if self.jitter_ms > self.delay_ms:
+            raise ValueError(f"link.jitter_ms ({self.jitter_ms:g}) must not exceed link.delay_ms ({self.delay_ms:g})")
 
 
 @dataclass(frozen=True)
@@ -82,9 +78,10 @@ class RunConfig:
     scenario_dict: dict[str, Any] = field(default_factory=dict)
     """:func:`cabletow.sim.scenarios.to_dict` of the final scenario (for the log)."""
     node_sets: dict[str, dict[str, str]] = field(default_factory=dict)
-    """process -> {param path: value} passed as ``--set`` to that process."""
+    """process -> {param path: value} the command line set (for messages and the log)."""
     node_params: dict[str, str] = field(default_factory=dict)
-    """process -> JSON of its params dataclass after the overrides (``cabletow.params``)."""
+    """process -> JSON of its checked parameters after the overrides: what the process is
+    started with and what the log records (``cabletow.params``)."""
     faults: tuple[str, ...] = ()
     split: bool = False
     link: LinkSettings = field(default_factory=LinkSettings)
@@ -145,45 +142,19 @@ def parse_processes(text: str | None) -> tuple[tuple[str, ...], dict[str, str]]:
 
 
 # ------------------------------------------------------------------------------- params
-def params_class(name: str) -> type:
-    entry = nodes.REGISTRY[name]
-    try:
-        mod = importlib.import_module(entry.module)
-    except ModuleNotFoundError as exc:
-        raise ConfigError(f"process {name!r}: its node module {entry.module} is not available ({exc})") from None
-    return getattr(mod, entry.params_class)
-
-
-def has_param(cls: type, path: str) -> bool:
-    obj: Any = cls
-    for part in path.split("."):
-        if not dataclasses.is_dataclass(obj):
-            return False
-        fields = {f.name: f for f in dataclasses.fields(obj)}
-        if part not in fields:
-            return False
-        f = fields[part]
-        if f.default is not dataclasses.MISSING:
-            obj = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            obj = f.default_factory()  # type: ignore[misc]
-        else:
-            obj = None
-    return True
-
-
 def node_params_json(name: str, sets: dict[str, str]) -> str:
-    """JSON of ``name``'s params after ``sets`` (what replay rebuilds the node from)."""
-    from cabletow.runtime.process import ParamError, apply_sets
-    cls = params_class(name)
+    """JSON of ``name``'s parameters after ``sets`` (what the process starts with and replay
+    rebuilds the node from); ConfigError naming a refused key by its full ``NODE.PATH``."""
     try:
-        params = apply_sets(cls(), sets)
-    except ParamError as exc:
+        group = params.apply_sets(nodes.REGISTRY[name].params_type()(), sets)
+    except params.ParamError as exc:
         if exc.key:  # an unknown key: name it and its nearest valid ones by their full path
             near = f"; did you mean {', '.join(f'{name}.{n}' for n in exc.near)}?" if exc.near else ""
             raise ConfigError(f"unknown --set key '{name}.{exc.key}'{near}") from None
         raise ConfigError(f"--set {name}.{exc}") from None
-    return json.dumps(dataclasses.asdict(params), default=_json_default)
+    except ModuleNotFoundError as exc:
+        raise ConfigError(f"process {name!r}: its node module is not available ({exc})") from None
+    return json.dumps(params.to_dict(group), default=_json_default)
 
 
 def _json_default(obj: Any) -> Any:
@@ -194,38 +165,19 @@ def _json_default(obj: Any) -> Any:
 
 # ------------------------------------------------------------------------------- build
 def parse_pairs(pairs: list[str] | tuple[str, ...]) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set expects KEY=VALUE, got {pair!r}")
-        out[key.strip()] = value.strip()
-    return out
+    try:
+        return params.parse_pairs(pairs)
+    except params.ParamError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def _link_settings(sets: dict[str, str]) -> LinkSettings:
-    link = LinkSettings()
-    kw: dict[str, Any] = {}
-    for key, value in sets.items():
-        name = key.split(".", 1)[1]
-        if name not in {f.name for f in dataclasses.fields(LinkSettings)}:
-            raise ConfigError(f"unknown link key {key!r}; valid: link.delay_ms, link.jitter_ms, link.loss, link.backend")
-        if name == "backend":
-            if value not in ("auto", "netem", "relay"):
-                raise ConfigError(f"link.backend must be auto, netem or relay, got {value!r}")
-            kw[name] = value
-            continue
-        try:
-            x = float(value)
-        except ValueError:
-            raise ConfigError(f"{key}: not a number: {value!r}") from None
-        if not math.isfinite(x) or x < 0 or (name == "loss" and x > 1):
-            raise ConfigError(f"{key}: out of range: {value!r}")
-        kw[name] = x
-    link = dataclasses.replace(link, **kw)
-    if link.jitter_ms > link.delay_ms:
-        raise ConfigError(f"link.jitter_ms ({link.jitter_ms:g}) must not exceed link.delay_ms ({link.delay_ms:g})")
-    return link
+    try:
+        return params.apply_sets(LinkSettings(), {k.split(".", 1)[1]: v for k, v in sets.items()})
+    except params.ParamError as exc:
+        raise ConfigError(f"link.{exc}" if not exc.key else
+                          f"unknown link key 'link.{exc.key}'; valid: "
+                          + ", ".join(f"link.{p}" for p in params.paths(LinkSettings()))) from None
 
 
 def _with_links(names: tuple[str, ...], sides: dict[str, str]) -> tuple[tuple[str, ...], dict[str, str], str]:
@@ -265,6 +217,42 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
     from cabletow.sim import scenarios as S
     if scenario not in S.SCENARIO_NAMES:
         raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(S.SCENARIO_NAMES)}")
+    pairs = parse_pairs(sets)
+    names, sides, link_extra = _launched(processes, split, pairs.get("quadruped.interface", "lcm"))
+    parsed = _parsed_faults(faults, names, split)
+    warnings: list[str] = []
+    link_sets = {k: v for k, v in pairs.items() if k.startswith("link.")}
+    link = _link_settings(link_sets)
+    if link_sets and not split:
+        warnings.append("link.* settings only apply with --split")
+    scenario_sets, node_sets = _route(pairs, S.scenario(scenario), names, warnings)
+    if link_extra:
+        for link_process in nodes.LINK_PROCESSES.values():
+            node_sets[link_process]["extra_channels"] = link_extra
+    if seed is not None:
+        scenario_sets["seed"] = str(int(seed))
+    try:
+        sc = S.apply_overrides(S.scenario(scenario), scenario_sets)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    duration = float(duration_s) if duration_s is not None else float(sc.duration_s)
+    if not duration > 0:
+        raise ConfigError(f"--duration must be positive, got {duration:g}")
+    return RunConfig(
+        scenario=scenario, duration_s=duration, lockstep=lockstep, seed=int(sc.seed),
+        log_path=log_path, summary_path=summary_path or f"{log_path}.summary.json",
+        processes=names, sides=sides, scenario_sets=scenario_sets, scenario_dict=S.to_dict(sc),
+        node_sets={n: s for n, s in node_sets.items() if s},
+        node_params={n: node_params_json(n, node_sets[n]) for n in names},
+        faults=tuple(f.spec for f in parsed), split=split, link=link, viewer=viewer,
+        lcm_url=SPLIT_LCM_URL if split else DEFAULT_LCM_URL, user_sets=tuple(sets),
+        warnings=tuple(warnings))
+
+
+def _launched(processes: str | None, split: bool,
+              interface: str) -> tuple[tuple[str, ...], dict[str, str], str]:
+    """The processes to launch, their robot sides, and (``--split``) the extra channels the
+    robot links carry."""
     names, sides = parse_processes(processes)
     link_extra = ""
     if split:
@@ -272,11 +260,12 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
             if not sides.get(n):
                 raise ConfigError(f"--split: no robot side for {n!r}; give it as {n}@quadruped or {n}@quadrotor")
         names, sides, link_extra = _with_links(names, sides)
-    warnings: list[str] = []
-    pairs = parse_pairs(sets)
-    names, sides = _with_interface(names, sides, pairs.get("quadruped.interface", "lcm"))
+    names, sides = _with_interface(names, sides, interface)
+    return names, sides, link_extra
 
-    # faults: all parsed before anything starts
+
+def _parsed_faults(faults: list[str] | tuple[str, ...], names: tuple[str, ...], split: bool) -> list[F.Fault]:
+    """Every ``--fault``, parsed and checked against what runs, before anything starts."""
     parsed: list[F.Fault] = []
     for spec in faults:
         try:
@@ -287,59 +276,6 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
         if f.kind in ("kill", "stop") and f.target not in names:
             raise ConfigError(f"fault {f.spec!r}: {f.target!r} is not a launched process "
                               f"(launched: {', '.join(names)})")
-
-    link_sets = {k: v for k, v in pairs.items() if k.startswith("link.")}
-    link = _link_settings(link_sets)
-    if link_sets and not split:
-        warnings.append("link.* settings only apply with --split")
-
-    sc = S.scenario(scenario)
-    scenario_keys = set(S.override_keys(sc))
-    scenario_sets: dict[str, str] = {}
-    node_sets: dict[str, dict[str, str]] = {n: {} for n in names}
-    if link_extra:
-        for link_process in nodes.LINK_PROCESSES.values():
-            node_sets[link_process]["extra_channels"] = link_extra
-    for key, value in pairs.items():
-        if key.startswith("link."):
-            continue
-        if key in scenario_keys:
-            scenario_sets[key] = value
-            for node, candidates in SCENARIO_TO_NODE_PARAMS.get(key, ()):
-                if node not in names:
-                    continue
-                cls = params_class(node)
-                path = next((c for c in candidates if has_param(cls, c)), None)
-                if path is None:
-                    warnings.append(f"{key}: {node} has none of the parameters {candidates}; "
-                                    "only the scenario gets it")
-                else:
-                    node_sets[node][path] = value
-            continue
-        node, dot, rest = key.partition(".")
-        if dot and node in nodes.REGISTRY:
-            if node not in names:
-                warnings.append(f"--set {key}: {node} is not launched; ignored")
-                continue
-            node_sets[node][rest] = value
-            continue
-        near = difflib.get_close_matches(key, valid_keys(sc, names), n=3, cutoff=0.6)
-        raise ConfigError(f"unknown --set key {key!r}" + (f"; did you mean {', '.join(near)}?" if near else "")
-                          + " (keys: a scenario key such as payload.mass, NODE.PARAM such as "
-                          "quadruped_mpc.mpc.horizon_n, or link.delay_ms/jitter_ms/loss/backend; "
-                          "`cabletow sim --help` names them)")
-    if seed is not None:
-        scenario_sets["seed"] = str(int(seed))
-    try:
-        sc = S.apply_overrides(sc, scenario_sets)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    final_seed = int(sc.seed)
-    duration = float(duration_s) if duration_s is not None else float(sc.duration_s)
-    if not duration > 0:
-        raise ConfigError(f"--duration must be positive, got {duration:g}")
-
-    for f in parsed:
         if f.kind in F.WIFI_KINDS:
             from cabletow.robot_link.exchange import EXCHANGE
             if not split:
@@ -348,16 +284,42 @@ def build_config(scenario: str = "indoor", *, duration_s: float | None = None, l
             if f.target not in exchanged:
                 raise ConfigError(f"fault {f.spec!r}: {f.target} does not cross the robot link; "
                                   f"it carries {', '.join(exchanged)}")
+    return parsed
 
-    node_params = {n: node_params_json(n, node_sets[n]) for n in names}
-    return RunConfig(
-        scenario=scenario, duration_s=duration, lockstep=lockstep, seed=final_seed,
-        log_path=log_path, summary_path=summary_path or f"{log_path}.summary.json",
-        processes=names, sides=sides, scenario_sets=scenario_sets, scenario_dict=S.to_dict(sc),
-        node_sets={n: s for n, s in node_sets.items() if s}, node_params=node_params,
-        faults=tuple(f.spec for f in parsed), split=split, link=link, viewer=viewer,
-        lcm_url=SPLIT_LCM_URL if split else DEFAULT_LCM_URL, user_sets=tuple(sets),
-        warnings=tuple(warnings))
+
+def _route(pairs: dict[str, str], sc: Any, names: tuple[str, ...],
+           warnings: list[str]) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
+    """(scenario sets, process -> its sets) of the ``--set`` pairs (rules 2-4 of the module
+    docstring); ConfigError for a key no rule takes."""
+    from cabletow.sim import scenarios as S
+    scenario_keys = set(S.override_keys(sc))
+    scenario_sets: dict[str, str] = {}
+    node_sets: dict[str, dict[str, str]] = {n: {} for n in names}
+    for key, value in pairs.items():
+        if key.startswith("link."):
+            continue
+        if key in scenario_keys and key not in ALIASES:
+            scenario_sets[key] = value
+            continue
+        targets = ALIASES.get(key, (key,))
+        launched = [t for t in targets if t.partition(".")[0] in names]
+        for target in targets:
+            node, dot, path = target.partition(".")
+            if not dot or node not in nodes.REGISTRY:
+                raise _unknown_key(key, sc, names)
+            if node in names:
+                node_sets[node][path] = value
+        if not launched:
+            warnings.append(f"--set {key}: {', '.join(t.partition('.')[0] for t in targets)} not launched; ignored")
+    return scenario_sets, node_sets
+
+
+def _unknown_key(key: str, sc: Any, names: tuple[str, ...]) -> ConfigError:
+    near = difflib.get_close_matches(key, valid_keys(sc, names), n=3, cutoff=0.6)
+    return ConfigError(f"unknown --set key {key!r}" + (f"; did you mean {', '.join(near)}?" if near else "")
+                       + " (keys: a scenario key such as payload.mass, NODE.PATH such as "
+                       "quadruped_mpc.mpc.horizon_n, observer.epsilon / observer.enabled for both "
+                       "robots, or link.delay_ms/jitter_ms/loss/backend; `cabletow params` lists them)")
 
 
 def preflight(cfg: RunConfig) -> None:
@@ -383,15 +345,15 @@ def preflight(cfg: RunConfig) -> None:
 
 
 def valid_keys(sc: Any = None, processes: tuple[str, ...] | None = None) -> list[str]:
-    """Every ``--set`` key of a run: the scenario's, every parameter of each product node by its
-    full path (``quadruped_mpc.mpc.horizon_n``), and the link's; test fixtures are not listed."""
-    from cabletow.runtime.node import param_paths
+    """Every ``--set`` key of a run: the scenario's, the aliases, every parameter of each product
+    node by its full path (``quadruped_mpc.mpc.horizon_n``), and the link's; test fixtures are
+    not listed."""
     from cabletow.sim import scenarios as S
-    keys = list(S.override_keys(sc))
+    keys = list(S.override_keys(sc)) + list(ALIASES)
     for name in processes or nodes.product_nodes():
         if name in nodes.product_nodes():
-            keys += [f"{name}.{p}" for p in param_paths(params_class(name)())]
-    keys += [f"link.{f.name}" for f in dataclasses.fields(LinkSettings)]
+            keys += [f"{name}.{p}" for p in params.paths(nodes.REGISTRY[name].params_type()())]
+    keys += [f"link.{p}" for p in params.paths(LinkSettings())]
     return keys
 
 

@@ -104,8 +104,8 @@ def control_argv(cfg: RunConfig, name: str, extra: list[str] | None = None) -> l
     argv += ["--lcm-url", cfg.lcm_url, "--clock", "sim"]
     if not cfg.lockstep:
         argv.append("--no-lockstep")
-    for key, value in cfg.node_sets.get(name, {}).items():
-        argv += ["--set", f"{key}={value}"]
+    if name in cfg.node_params:  # checked and complete: the parameters the log records
+        argv += ["--params-json", cfg.node_params[name]]
     return argv + list(extra or ())
 
 

@@ -17,6 +17,7 @@ import importlib
 import os
 from typing import Any, Callable
 
+from cabletow import params
 from cabletow.runtime.node import Node
 
 EXTRA_NODES_ENV = "CABLETOW_EXTRA_NODES"
@@ -33,41 +34,15 @@ class NodeEntry:
     side: str = ""
     """A fixture's robot computer under ``--split`` (the product's sides are the tuples below)."""
 
-    def build(self, params: dict[str, Any] | None = None) -> Node:
-        mod = importlib.import_module(self.module)
-        pcls = getattr(mod, self.params_class)
-        p = params_from_dict(pcls, params or {})
-        return getattr(mod, self.node_class)(p)
+    def params_type(self) -> type:
+        """The node's parameter group."""
+        return getattr(importlib.import_module(self.module), self.params_class)
 
-
-def params_from_dict(cls: type, values: dict[str, Any]) -> Any:
-    """Rebuild a (nested) frozen params dataclass from ``dataclasses.asdict`` output."""
-    kwargs = {}
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key, value in values.items():
-        if key not in fields:
-            raise KeyError(f"{cls.__name__} has no parameter {key!r}")
-        ftype = fields[key].type
-        sub = _dataclass_type(cls, key)
-        if sub is not None and isinstance(value, dict):
-            kwargs[key] = params_from_dict(sub, value)
-        elif isinstance(value, list):
-            kwargs[key] = tuple(value)
-        else:
-            kwargs[key] = value
-        del ftype
-    return cls(**kwargs)
-
-
-def _dataclass_type(cls: type, key: str) -> type | None:
-    default = {f.name: f for f in dataclasses.fields(cls)}[key]
-    obj = default.default if default.default is not dataclasses.MISSING else (
-        default.default_factory() if default.default_factory is not dataclasses.MISSING else None)  # type: ignore[misc]
-    return type(obj) if dataclasses.is_dataclass(obj) else None
-
-
-def params_to_dict(params: Any) -> dict[str, Any]:
-    return dataclasses.asdict(params) if dataclasses.is_dataclass(params) else {}
+    def build(self, values: dict[str, Any] | None = None) -> Node:
+        """The node with its parameters from ``values`` (:func:`cabletow.params.to_dict` form;
+        missing keys: defaults)."""
+        p = params.from_dict(self.params_type(), values or {})
+        return getattr(importlib.import_module(self.module), self.node_class)(p)
 
 
 REGISTRY: dict[str, NodeEntry] = {

@@ -29,10 +29,10 @@ Outputs:
   command (COMMAND_ACK) or a request is given up after its retries.
   The node packs its own frames (its ids, its sequence numbers): what it logs is what is sent.
 
-Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.stale_command_s``
+Safe behaviours (``self.fallback``): ``hover_setpoint`` (command stale > ``link.command_timeout_s``
 while airborne: hover throttle, zero rates), ``land_request`` (still stale after
 ``link.stale_land_s`` in OFFBOARD: AUTO.LAND requested once), ``link_lost`` (no autopilot
-HEARTBEAT for ``link.link_timeout_s``; state publishing stops with the telemetry).
+HEARTBEAT for ``link.peer_timeout_s``; state publishing stops with the telemetry).
 
 Hover throttle: ``link.hover_throttle`` is the initial value; with ``calibrate`` on, the logic
 refines it from the IMU's specific force during the first ``calibration_duration_s`` of
@@ -87,7 +87,7 @@ class Px4LinkNodeParams:
     command_period_s: float = param(0.01, "s", (1e-3, 0.1))
     """The MPC's period (lockstep waits for its previous tick)."""
     command_max_age_s: float = param(0.5, "s", (1e-3, 5.0))
-    """The driver hides older commands; the logic's ``stale_command_s`` decides hover."""
+    """The driver hides older commands; the logic's ``command_timeout_s`` decides hover."""
     stamp_setpoints_with_step_time: bool = param(True, UNITLESS)
     """SET_ATTITUDE_TARGET.time_boot_ms = the step's time (else the command's stamp)."""
     calibrate: bool = param(False, UNITLESS, tunable=True)
@@ -107,7 +107,7 @@ class Px4LinkNode(Node):
         self.params = params
         self.period_s = params.period_s
         self.inputs = (Input(COMMAND, params.command_max_age_s, period_s=params.command_period_s, lag=True),
-                       Input(MAVLINK_RX, params.link.link_timeout_s, history=True))
+                       Input(MAVLINK_RX, params.link.peer_timeout_s, history=True))
         self.logic = Px4LinkLogic(params.link)
         self.events = FallbackEvents(self.name)
         link = params.link
@@ -183,7 +183,7 @@ class Px4LinkNode(Node):
         command = None
         if cmd_msg is not None:
             command = codec.quadrotor_command_from_msg(cmd_msg)
-            if t - command.t <= self.params.link.stale_command_s:
+            if t - command.t <= self.params.link.command_timeout_s:
                 request, _ = codec.quadrotor_command_meta_from_msg(cmd_msg)
                 self._apply_request(request)  # only a live MPC's requests count
         out = self.logic.step(t, inbound, command)
@@ -204,12 +204,12 @@ class Px4LinkNode(Node):
             self._landing = False
         fallback, detail = "", ""
         if self._was_link_ok and not st["link_ok"]:
-            fallback, detail = "link_lost", f"no autopilot HEARTBEAT for > {self.params.link.link_timeout_s:g} s"
+            fallback, detail = "link_lost", f"no autopilot HEARTBEAT for > {self.params.link.peer_timeout_s:g} s"
         elif self._landing:
             fallback, detail = "land_request", (f"command stale > {self.params.link.stale_land_s:g} s: "
                                                 "AUTO.LAND requested")
         elif st["setpoint_source"] == "hover":
-            fallback, detail = "hover_setpoint", f"command stale > {self.params.link.stale_command_s:g} s"
+            fallback, detail = "hover_setpoint", f"command stale > {self.params.link.command_timeout_s:g} s"
         if st["link_ok"]:
             self._was_link_ok = True
         self.fallback = fallback

@@ -22,7 +22,8 @@ import dataclasses
 
 import numpy as np
 
-from cabletow import codec, frames, msgs
+from cabletow import codec, msgs
+from cabletow.math import so3
 from cabletow.params import param, parameters
 from cabletow.quadruped.contact_forces import MomentumContactObserver, MomentumObserverParams
 from cabletow.quadruped.estimator import EstimatorParams, QuadrupedEstimator
@@ -38,7 +39,7 @@ QUADROTOR_TRAJECTORY, OWN_TRAJECTORY = "QUADROTOR_TRAJECTORY", "QUADRUPED_TRAJEC
 
 def _state_msg(base: BaseState) -> msgs.base_state_t:
     """BASE_STATE of an estimate (with its Z-Y-X Euler angles for lcm-spy)."""
-    return codec.base_state_to_msg(base, np.array(frames.quat_to_euler_zyx(base.quat_wxyz)))
+    return codec.base_state_to_msg(base, np.array(so3.quat_to_euler_zyx(base.quat_wxyz)))
 
 
 @parameters

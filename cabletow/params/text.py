@@ -72,7 +72,7 @@ def apply_sets(group: Any, sets: dict[str, str]) -> Any:
         try:
             value = parse_value(current, text, f.metadata.get("variable_length", False))
         except ValueError as exc:
-            raise ParamError(f"{key} = {text}: {exc}") from None
+            raise ParamError(f"{key} = {text}: bad value, {_reason(current, exc)}") from None
         problem = violation(f, value)
         if problem:
             raise ParamError(f"{key} = {text} is {problem}")
@@ -81,6 +81,14 @@ def apply_sets(group: Any, sets: dict[str, str]) -> Any:
         except (TypeError, ValueError) as exc:  # a relation between fields (__post_init__)
             raise ParamError(f"{key} = {text}: {exc}") from None
     return group
+
+
+def _reason(current: Any, exc: ValueError) -> str:
+    if isinstance(current, float):
+        return "not a number"
+    if isinstance(current, int) and not isinstance(current, bool):
+        return "not a whole number"
+    return str(exc)
 
 
 def unknown_key(key: str, valid: list[str]) -> ParamError:

@@ -25,6 +25,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
+from cabletow.math import so3
 from cabletow.quadrotor import px4_protocol as proto
 from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.quadrotor.px4_protocol import (
@@ -82,7 +83,7 @@ class Px4LinkLogic:
 
     Behaviour: waits for an autopilot HEARTBEAT; then streams SET_ATTITUDE_TARGET (type_mask
     128, rates FRD, thrust = throttle 0..1) on every new command and at least at
-    ``setpoint_min_rate_hz``; stale command (> ``stale_command_s``) => hover setpoint (hover
+    ``setpoint_min_rate_hz``; stale command (> ``command_timeout_s``) => hover setpoint (hover
     throttle, zero rates), still stale after ``stale_land_s`` while airborne in OFFBOARD =>
     one AUTO.LAND request per stale episode; requests from :meth:`request` are sent as
     COMMAND_LONG and retried with backoff until the HEARTBEAT shows them (ACKs are recorded).
@@ -167,7 +168,7 @@ class Px4LinkLogic:
 
     @property
     def link_ok(self) -> bool:
-        """An autopilot HEARTBEAT arrived within ``link_timeout_s`` at the last step."""
+        """An autopilot HEARTBEAT arrived within ``peer_timeout_s`` at the last step."""
         return self._link_ok
 
     # ----------------------------------------------------------------- conversions
@@ -328,7 +329,7 @@ class Px4LinkLogic:
             return
         if tel.quat_enu_flu is None or tel.specific_force_flu is None or prev is None:
             return
-        tilt = math.acos(min(1.0, max(-1.0, frames.quat_to_rotmat(tel.quat_enu_flu)[2, 2])))
+        tilt = math.acos(min(1.0, max(-1.0, so3.quat_to_rot(tel.quat_enu_flu)[2, 2])))
         f_z = float(tel.specific_force_flu[2])
         if (abs(float(tel.v_enu[2])) > p.calibration_max_vz_m_s or tilt > p.calibration_max_tilt_rad
                 or float(np.max(np.abs(tel.omega_flu))) > p.calibration_max_rate_rad_s
@@ -345,7 +346,7 @@ class Px4LinkLogic:
 
     # ----------------------------------------------------------------- link
     def _update_link(self, t: float) -> None:
-        ok = self._last_heartbeat_s is not None and t - self._last_heartbeat_s <= self.params.link_timeout_s
+        ok = self._last_heartbeat_s is not None and t - self._last_heartbeat_s <= self.params.peer_timeout_s
         if self._link_ok and not ok:
             self.counters["link_lost_events"] += 1
             self._streams_requested = False  # ask again when the autopilot is back (it may have rebooted)
@@ -375,7 +376,7 @@ class Px4LinkLogic:
 
     def _setpoint(self, t: float, command: QuadrotorCommand | None, out: list) -> None:
         p = self.params
-        fresh = self._valid_command(command) and t - command.t <= p.stale_command_s
+        fresh = self._valid_command(command) and t - command.t <= p.command_timeout_s
         new = fresh and command.t != self._last_command_t
         if fresh:
             self._stale = False

@@ -27,14 +27,14 @@ class Px4LinkParams:
     """Our MAVLink system id (same vehicle as the autopilot)."""
     component_id: int = param(mavlink.MAV_COMP_ID_ONBOARD_COMPUTER, UNITLESS, (1, 255))
     """Our MAVLink component id (191, onboard computer)."""
-    link_timeout_s: float = param(1.0, "s", (0.05, 60.0))
+    peer_timeout_s: float = param(1.0, "s", (0.05, 60.0))
     """No autopilot HEARTBEAT for longer than this: link lost."""
     heartbeat_period_s: float = param(1.0, "s", (0.05, 10.0))
     """Period of our own HEARTBEAT."""
     setpoint_min_rate_hz: float = param(50.0, "Hz", (2.0, 1000.0))
     """SET_ATTITUDE_TARGET is sent on every new command and at least this often (PX4 leaves
     OFFBOARD below 2 Hz)."""
-    stale_command_s: float = param(0.1, "s", (1e-3, 5.0))
+    command_timeout_s: float = param(0.1, "s", (1e-3, 5.0))
     """An MPC command older than this is stale: hover setpoint."""
     stale_land_s: float = param(2.0, "s", (0.0, 60.0))
     """A command stale for longer than this (airborne, offboard): request AUTO.LAND."""

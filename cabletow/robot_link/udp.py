@@ -29,11 +29,12 @@ from cabletow import nodes
 from cabletow.codec import pack_datagrams
 from cabletow.nodes import build_node
 from cabletow.nodes.robot_link import RobotLinkNode
+from cabletow.params import ParamError
 from cabletow.robot_link.datagram import KEY_MIN_BYTES, MAX_DATAGRAM
 from cabletow.runtime import wire
 from cabletow.runtime.bus import Bus
 from cabletow.runtime.datagram_sender import DatagramSender
-from cabletow.runtime.process import ParamError, address, node_parser, parse_set
+from cabletow.runtime.process import address, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 
 LINK_PORT = 17600

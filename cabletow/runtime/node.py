@@ -149,13 +149,3 @@ def to_utime(t: float) -> int:
 def from_utime(utime: int) -> float:
     return utime / US
 
-
-# TODO(lead): remove once runtime/process.py and launcher/settings.py use cabletow.params.
-param_paths = params.paths
-replace_dotted = params.replace
-
-
-def check_bounds(group: Any, dotted: str) -> None:
-    problem = params.violation(params.field_of(group, dotted), params.get(group, dotted))
-    if problem:
-        raise ValueError(f"{dotted} = {params.get(group, dotted)!r} is {problem}")

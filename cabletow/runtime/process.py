@@ -6,13 +6,13 @@ and checking, and the plain LCM process. The node is handed in as its factory (a
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import difflib
 import json
 import os
 from typing import Any, Callable
 
-from cabletow.runtime.node import Node, check_bounds, param_paths, replace_dotted
+from cabletow import params
+from cabletow.params import ParamError, apply_sets
+from cabletow.runtime.node import Node
 from cabletow.runtime.runner import LcmRunner, lcm_url
 
 Factory = Callable[[dict[str, Any] | None], Node]
@@ -20,61 +20,11 @@ Factory = Callable[[dict[str, Any] | None], Node]
 
 
 def parse_set(pairs: list[str]) -> dict[str, str]:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set expects KEY=VALUE, got {pair!r}")
-        out[key.strip()] = value.strip()
-    return out
-
-
-def _coerce(current, text: str):
-    if isinstance(current, bool):
-        if text.lower() in ("1", "true", "yes", "on"):
-            return True
-        if text.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError(f"not a boolean: {text!r}")
-    if isinstance(current, int):
-        return int(text)
-    if isinstance(current, float):
-        return float(text)
-    if isinstance(current, tuple):
-        return tuple(float(x) for x in text.split(","))
-    return text
-
-
-class ParamError(ValueError):
-    """A ``--set`` a node's parameters reject: unknown key (``near``: the nearest valid ones),
-    unparsable value, or a value outside the field's declared bounds."""
-
-    def __init__(self, message: str, key: str = "", near: tuple[str, ...] = ()):
-        super().__init__(message)
-        self.key, self.near = key, near
-
-
-def apply_sets(params, sets: dict[str, str]):
-    """``params`` with each dotted ``key=text`` of ``sets`` applied; :class:`ParamError` if not."""
-    for key, text in sets.items():
-        obj = params
-        for part in key.split("."):
-            if not dataclasses.is_dataclass(obj) or not hasattr(obj, part):
-                paths = param_paths(params)
-                near = difflib.get_close_matches(key, paths, n=3, cutoff=0.5) or \
-                    [p for p in paths if p.rsplit(".", 1)[-1] == key.rsplit(".", 1)[-1]]
-                hint = f"; did you mean {', '.join(near)}?" if near else f"; valid: {', '.join(paths)}"
-                raise ParamError(f"unknown parameter {key!r}{hint}", key, tuple(near))
-            obj = getattr(obj, part)
-        try:
-            params = replace_dotted(params, key, _coerce(obj, text))
-        except (TypeError, ValueError) as exc:
-            raise ParamError(f"{key} = {text}: {exc}") from None
-        try:
-            check_bounds(params, key)
-        except ValueError as exc:
-            raise ParamError(str(exc)) from None
-    return params
+    """``--set`` pairs as a dict (SystemExit naming a pair without ``=``)."""
+    try:
+        return params.parse_pairs(pairs)
+    except params.ParamError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def address(text: str) -> tuple[str, int]:
@@ -101,7 +51,7 @@ def build_node(factory: Factory, params_json: str | None, sets: dict[str, str]) 
     """The node from ``--params-json`` and ``--set`` overrides (:class:`ParamError` if rejected)."""
     node = factory(json.loads(params_json) if params_json else None)
     if sets:
-        node = factory(dataclasses.asdict(apply_sets(node.params, sets)))
+        node = factory(params.to_dict(apply_sets(node.params, sets)))
     return node
 
 

@@ -20,7 +20,7 @@ import lcm
 
 from cabletow import channels
 from cabletow.mcaplog.writer import McapLcmWriter
-from cabletow.nodes import params_to_dict
+from cabletow.params import to_dict as params_to_dict
 from cabletow.runtime import wire
 from cabletow.runtime.driver import NodeDriver
 from cabletow.runtime.node import Node, to_utime
@@ -93,7 +93,8 @@ class ClosedLoop:
         """Replace node ``name`` by a fresh instance with the same parameters, as a supervisor
         restarting its process does (in lockstep the plant waits for it: no sim time passes).
         The new node has no state and hears only what is published from now on."""
-        from cabletow.nodes import build, params_to_dict
+        from cabletow.nodes import build
+        from cabletow.params import to_dict as params_to_dict
         i = next(k for k, d in enumerate(self.drivers) if d.node.name == name)
         for sub in self._subs.pop(name):
             self.lc.unsubscribe(sub)

@@ -41,6 +41,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import frames
+from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
 from cabletow.quadrotor import px4_protocol as proto
@@ -341,8 +342,8 @@ class Px4Logic:
         y_b = np.cross(z_des, x_c)
         y_b /= np.linalg.norm(y_b)
         r_des = np.column_stack([np.cross(y_b, z_des), y_b, z_des])
-        q = frames.quat_normalize(x.quat_wxyz)
-        r = frames.quat_to_rotmat(q)
+        q = so3.quat_normalize(x.quat_wxyz)
+        r = so3.quat_to_rot(q)
         thrust_n = max(float(f @ r[:, 2]), 0.0)
         # attitude error (body): rate_sp = P * vee(R^T R_des - R_des^T R) / 2 (small-angle axis)
         e_r = r.T @ r_des
@@ -353,7 +354,7 @@ class Px4Logic:
 
     def _capture_hold(self, x: QuadrotorState) -> None:
         self._hold_target = np.asarray(x.p_world, dtype=float).copy()
-        self._hold_yaw = frames.quat_to_euler_zyx(frames.quat_normalize(x.quat_wxyz))[2]
+        self._hold_yaw = so3.quat_to_euler_zyx(so3.quat_normalize(x.quat_wxyz))[2]
         self._vel_int[:] = 0.0
 
     # ----------------------------------------------------------------- commander
@@ -476,7 +477,7 @@ class Px4Logic:
             if x is None:
                 return self._ack(msg, mavlink.MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: no state")
             if not force:
-                tilt = math.acos(min(1.0, frames.quat_to_rotmat(frames.quat_normalize(x.quat_wxyz))[2, 2]))
+                tilt = math.acos(min(1.0, so3.quat_to_rot(so3.quat_normalize(x.quat_wxyz))[2, 2]))
                 if tilt > self.params.arm_max_tilt_rad:
                     return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Arming denied: vehicle tilted")
                 if not self.landed:
@@ -575,12 +576,12 @@ class Px4Logic:
                             else mavlink.MAV_LANDED_STATE_LANDING if self.mode == MODE_LAND and self.armed
                             else mavlink.MAV_LANDED_STATE_IN_AIR)
             return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, landed_state)
-        q_ned = frames.quat_enu_flu_to_ned_frd(frames.quat_normalize(x.quat_wxyz))
+        q_ned = frames.quat_enu_flu_to_ned_frd(so3.quat_normalize(x.quat_wxyz))
         w_frd = frames.flu_to_frd(x.omega_body)
         if name == "ATTITUDE_QUATERNION":
             return mavlink.MAVLink_attitude_quaternion_message(ms, *map(float, q_ned), *map(float, w_frd))
         if name == "ATTITUDE":
-            roll, pitch, yaw = frames.quat_to_euler_zyx(q_ned)
+            roll, pitch, yaw = so3.quat_to_euler_zyx(q_ned)
             return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, *map(float, w_frd))
         if name == "LOCAL_POSITION_NED":
             pn, vn = frames.enu_to_ned(x.p_world), frames.enu_to_ned(x.v_world)

@@ -27,9 +27,10 @@ import time
 from cabletow.codec import pack_datagrams
 from cabletow.nodes import build_node
 from cabletow.nodes.unitree_link import RX, TX, UnitreeLinkNode
+from cabletow.params import ParamError
 from cabletow.runtime import wire
 from cabletow.runtime.datagram_sender import DatagramSender
-from cabletow.runtime.process import ParamError, address, node_parser, parse_set
+from cabletow.runtime.process import address, node_parser, parse_set
 from cabletow.runtime.runner import LcmRunner
 from cabletow.unitree import protocol as P
 

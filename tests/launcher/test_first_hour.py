@@ -36,7 +36,7 @@ def test_every_set_example_of_the_help_is_accepted() -> None:
     ("payload.mass=-3", "payload.mass = -3 is out of range: it must lie in [0.05, 20]"),
     ("quadruped_mpc.mpc.horizon_n=-4", "horizon_n = -4 is out of range: it must lie in [5, 40]"),
     ("observer.epsilon=5", "observer.epsilon = 5 is out of range: it must lie in [0.001, 1]"),
-    ("quadrotor_mpc.mpc.horizon=1", "horizon must be >= 2"),
+    ("quadrotor_mpc.mpc.horizon_n=1", "horizon_n = 1 is out of range: it must lie in [2, 100]"),
 ])
 def test_a_bad_set_is_refused_before_anything_starts(tmp_path: pathlib.Path, pair: str, words: str) -> None:
     t0 = time.monotonic()
@@ -54,10 +54,21 @@ def test_valid_keys_are_the_products_by_their_full_path() -> None:
     assert "quadrotor_observer.observer.epsilon" in keys and not any(k.startswith("toy_") for k in keys)
 
 
-def test_a_plant_that_rejects_the_scenario_says_which_value() -> None:
-    cfg = build_config("indoor", log_path="x.mcap", sets=["obstacle.enabled=true", "obstacle.size=0,0,0"])
+def test_a_scenario_value_out_of_its_declared_range_is_refused_with_the_range() -> None:
+    with pytest.raises(ConfigError, match=r"obstacle.size = 0,0,0 is out of range: it must lie in \[0.01, 20\]"):
+        build_config("indoor", log_path="x.mcap", sets=["obstacle.enabled=true", "obstacle.size=0,0,0"])
+
+
+def test_a_plant_that_rejects_the_scenario_says_which_value(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A value within its range that MuJoCo's compiler still refuses is named before launch."""
+    import cabletow.sim.plant as plant
+
+    def refuse(*_args, **_kwargs):
+        raise ValueError("Error: size 0.01 of geom 'wall_0'\n is too small")
+    monkeypatch.setattr(plant, "Plant", refuse)
+    cfg = build_config("indoor", log_path="x.mcap", sets=["obstacle.enabled=true", "obstacle.size=0.01,1,1"])
     with pytest.raises(ConfigError, match=r"the sim plant rejects scenario 'indoor' with obstacle.enabled=true, "
-                                          r"obstacle.size=0,0,0: .*size"):
+                                          r"obstacle.size=0.01,1,1: Error: size 0.01 of geom 'wall_0' is too small"):
         preflight(cfg)
 
 

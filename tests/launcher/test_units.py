@@ -61,7 +61,7 @@ def test_the_a1_protocol_interface_adds_unitree_link_and_the_plant_waits_for_it(
                                processes="quadruped_estimator")
     assert "unitree_link" not in without_wbc.processes and "--no-wait-low-cmd" in stack.plant_spec(without_wbc).argv
     assert "unitree_link" not in build_config("indoor", log_path="/tmp/x.mcap").processes
-    with pytest.raises(ConfigError, match="quadruped.interface must be one of lcm, unitree_udp"):
+    with pytest.raises(ConfigError, match="quadruped.interface = can is not one of lcm, unitree_udp"):
         build_config("indoor", log_path="/tmp/x.mcap", sets=["quadruped.interface=can"])
 
 
@@ -161,15 +161,19 @@ def test_supervisor_restarts_on_failure_up_to_the_start_limit(tmp_path) -> None:
     assert any("start limit hit" in line for line in logs)
 
 
-def test_scenario_observer_keys_reach_both_observers() -> None:
+def test_observer_aliases_reach_both_observers_and_each_process_gets_its_checked_params() -> None:
     c = cfg(processes="quadruped_observer,quadrotor_observer",
             sets=["observer.enabled=false", "observer.epsilon=0.1"])
-    assert c.scenario_sets == {"observer.enabled": "false", "observer.epsilon": "0.1"}
+    assert c.scenario_sets == {}
     for n in ("quadruped_observer", "quadrotor_observer"):
-        assert c.node_sets[n] == {"enabled": "false", "epsilon": "0.1"}
+        assert c.node_sets[n] == {"observer.enabled": "false", "observer.epsilon": "0.1"}
         p = json.loads(c.node_params[n])
-        assert p["enabled"] is False and p["epsilon"] == 0.1
+        assert p["observer"]["enabled"] is False and p["observer"]["epsilon"] == 0.1
+        argv = stack.control_argv(c, n)
+        assert "--set" not in argv and argv[argv.index("--params-json") + 1] == c.node_params[n]
     assert not c.warnings
+    alone = cfg(processes="quadruped_estimator", sets=["observer.epsilon=0.1"])
+    assert alone.warnings and "not launched" in alone.warnings[0]
 
 
 def test_cpu_of_a_process_from_proc_and_per_computer() -> None:

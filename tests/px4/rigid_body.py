@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cabletow import frames
+from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT, GRAVITY_M_S2, QuadrotorModel
 from cabletow.types import QuadrotorState
 
@@ -22,7 +22,7 @@ class RigidBody:
         self.J = np.asarray(model.inertia_kg_m2, dtype=float)
         self.p = np.array(p0, dtype=float)
         self.v = np.zeros(3)
-        self.q = frames.quat_from_euler_zyx(0.0, 0.0, yaw_rad)
+        self.q = so3.euler_zyx_to_quat((0.0, 0.0, yaw_rad))
         self.w = np.zeros(3)
         self.specific_force = np.array([0.0, 0.0, GRAVITY_M_S2])
 
@@ -31,7 +31,7 @@ class RigidBody:
                               quat_wxyz=self.q.copy(), omega_body=self.w.copy())
 
     def step(self, dt: float, thrust_n: float, torque_nm: np.ndarray) -> None:
-        r = frames.quat_to_rotmat(self.q)
+        r = so3.quat_to_rot(self.q)
         a = r[:, 2] * thrust_n / self.mass - np.array([0.0, 0.0, GRAVITY_M_S2])
         on_floor = self.p[2] <= 0.0 and a[2] <= 0.0
         if on_floor:
@@ -44,8 +44,8 @@ class RigidBody:
             self.p += self.v * dt
             wd = (np.asarray(torque_nm) - np.cross(self.w, self.J * self.w)) / self.J
             self.w += wd * dt
-            dq = 0.5 * frames.quat_multiply(self.q, np.array([0.0, *self.w]))
-            self.q = frames.quat_normalize(self.q + dq * dt)
+            dq = 0.5 * so3.quat_multiply(self.q, np.array([0.0, *self.w]))
+            self.q = so3.quat_normalize(self.q + dq * dt)
             if self.p[2] < 0.0:
                 self.p[2] = 0.0
                 self.v[:] = 0.0

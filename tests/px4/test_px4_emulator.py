@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from cabletow import frames
+from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT, GRAVITY_M_S2
 from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, decode_custom_mode
 from cabletow.sim.px4_emulator import Px4EmulatorParams, Px4Logic
@@ -70,7 +70,7 @@ def test_heartbeat_identifies_a_px4_quadrotor(rig):
 
 def test_default_onboard_stream_rates_and_contents(rig):
     rig.body.p[:] = (1.0, 2.0, 0.0)  # 1 m east, 2 m north
-    rig.body.q = frames.quat_from_euler_zyx(0.0, 0.0, math.pi / 2)  # nose north
+    rig.body.q = so3.euler_zyx_to_quat((0.0, 0.0, math.pi / 2))  # nose north
     rig.run(2.0)
     counts = {n: len(rig.of_type(n, since_s=0.0005)) for n in
               ("ATTITUDE_QUATERNION", "HIGHRES_IMU", "LOCAL_POSITION_NED", "ATTITUDE", "EXTENDED_SYS_STATE")}
@@ -113,7 +113,7 @@ def test_unused_command_params_may_be_nan_as_mavsdk_sends_them(rig):
 
 def test_arming_denied_with_reason_when_tilted():
     rig = EmulatorRig(body=RigidBody())
-    rig.body.q = frames.quat_from_euler_zyx(1.0, 0.0, 0.0)
+    rig.body.q = so3.euler_zyx_to_quat((1.0, 0.0, 0.0))
     try:
         rig.run(0.1)
         rig.command(ARM, 1.0)

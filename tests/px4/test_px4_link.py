@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from cabletow import frames
+from cabletow.math import so3
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor.px4_link import Px4LinkLogic
 from cabletow.quadrotor.px4_link_bench import bench_px4_link_step
@@ -31,7 +31,7 @@ def altitude_hold(z_ref, kp=2.0, kd=2.5, att_p=5.0):
         if not (s.armed and s.offboard):
             return QuadrotorCommand(t=s.t, thrust_accel=2.0, body_rates=np.zeros(3))
         a = G + kp * (z_ref - s.p_world[2]) - kd * s.v_world[2]
-        r = frames.quat_to_rotmat(s.quat_wxyz)
+        r = so3.quat_to_rot(s.quat_wxyz)
         tilt_axis = np.cross(r[:, 2], [0.0, 0.0, 1.0])  # world axis to rotate body z to vertical
         rates = att_p * (r.T @ tilt_axis)
         return QuadrotorCommand(t=s.t, thrust_accel=float(a), body_rates=rates)
@@ -217,7 +217,7 @@ def test_non_finite_telemetry_and_commands_are_rejected():
     s = out.state
     assert s.t == pytest.approx(0.02) and s.p_world == pytest.approx([2, 1, 3]) and s.v_world[2] == 1.0
     assert s.omega_body == pytest.approx([0.1, -0.2, -0.3])
-    assert s.quat_wxyz == pytest.approx(frames.quat_from_euler_zyx(0, 0, math.pi / 2))
+    assert s.quat_wxyz == pytest.approx(so3.euler_zyx_to_quat((0, 0, math.pi / 2)))
     sp = [m for m in out.messages if m.get_type() == "SET_ATTITUDE_TARGET"][-1]
     assert math.isfinite(sp.thrust) and sp.thrust == pytest.approx(Px4LinkParams().idle_throttle)
 

@@ -145,7 +145,7 @@ def test_mpc_safe_output_without_any_state_is_silent():
 
 @pytest.mark.parametrize("name", ["quadruped_estimator", "quadruped_observer", "quadruped_mpc", "quadruped_wbc"])
 def test_registered_and_rebuildable_from_params(name):
-    from cabletow.nodes import params_to_dict
+    from cabletow.params import to_dict as params_to_dict
     node = build(name)
     again = build(name, params_to_dict(node.params))
     assert again.params == node.params and again.name == name

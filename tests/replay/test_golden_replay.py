@@ -112,7 +112,7 @@ def _outputs_of(node: str) -> set[str]:
 @pytest.mark.parametrize("log,node,path,expect", [
     ("quadruped_tow", "quadruped_mpc", ("mpc", "weight_p", 0), "QUADRUPED_PLAN"),
     ("quadruped_tow", "quadruped_wbc", ("wbc", "w_base_lin"), "QUADRUPED_GRF"),
-    ("full_stack_takeoff", "quadrotor_mpc", ("mpc", "w_pos", 2), "QUADROTOR_COMMAND"),
+    ("full_stack_takeoff", "quadrotor_mpc", ("mpc", "weight_p", 2), "QUADROTOR_COMMAND"),
 ])
 def test_one_controller_weight_changed_by_one_percent_fails_the_replay(log, node, path, expect) -> None:
     messages, meta = read_log(str(DATA / f"{log}.mcap"))

@@ -61,12 +61,6 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
-    m = np.zeros(9)
-    mujoco.mju_quat2Mat(m, q)
-    return m.reshape(3, 3)
-
-
 class McuSensors:
     """The A1 MCU's sensors with ``params``' noise; the IMU biases are drawn from ``rng`` once,
     here, and every reading draws its noise from it."""
