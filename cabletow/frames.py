@@ -9,7 +9,7 @@ Both frame changes are rotations by pi, hence their own inverses:
   FLU <-> FRD: (x, y, z) -> (x, -y, -z), the rotation by pi about x.
 So R_ned_frd = T_ne R_enu_flu T_fb and the same formula maps back.
 
-Only the MAVLink side uses these: ``cabletow/sim/px4_emulator.py`` and ``cabletow/quadrotor/px4_link.py``.
+Only the MAVLink side uses these: ``cabletow/sim/px4_emulator.py`` (the emulated PX4) and ``cabletow/quadrotor/px4_link.py``.
 """
 
 from __future__ import annotations

@@ -60,7 +60,7 @@ MISSION_CHECKS: tuple[Criterion, ...] = (
     _check("observer.quadrotor_relative_error", "<=", 0.35),
     _check("messages.dropped", "==", 0),
 )
-"""The acceptance figures every scenario is held to (issue 6), the report's verdict table."""
+"""The acceptance figures every scenario is held to: the report's verdict table."""
 OBSTACLE_CHECKS: tuple[Criterion, ...] = (_check("min_obstacle_clearance_m", ">=", 0.0),)
 """Added where the scenario has obstacles: nobody touched one."""
 
@@ -73,7 +73,7 @@ def _fmt(v: Any) -> str:
     return f"{v:.4g}" if isinstance(v, float) else repr(v)
 
 GOAL_TOLERANCE_M = 0.3
-"""Payload distance from its goal at the end of a successful mission [m] (issue 6's figure)."""
+"""Payload distance from its goal at the end of a successful mission [m]."""
 STOPPED_SPEED_M_S = 0.05
 """A robot whose speed stayed below this over the last :data:`STOPPED_WINDOW_S` has stopped [m/s]."""
 STOPPED_WINDOW_S = 1.0

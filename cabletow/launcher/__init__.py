@@ -1,4 +1,4 @@
-"""``cabletow sim``: the launcher of a simulated run (issue 6 item 1, issue 8 items 1 and 4).
+"""``cabletow sim``: the launcher of a simulated run.
 
 One concern per module: :mod:`~cabletow.launcher.settings` (the run's validated
 configuration and the routing of ``--set``), :mod:`~cabletow.launcher.stack` (command lines and

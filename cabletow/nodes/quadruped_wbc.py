@@ -1,6 +1,6 @@
 """quadruped_wbc: the MPC's plan to joint torques with the full rigid-body dynamics (500 Hz).
 
-Declared safe behaviours (issue 8): a plan older than ``plan_max_age_s`` (3 MPC periods) ->
+Declared safe behaviours: a plan older than ``plan_max_age_s`` (3 MPC periods) ->
 hold a stand (PD to the stand posture with gravity compensation); a stale base state -> damping
 (Unitree's protection); a failed QP -> the WBC's own gravity-compensation fallback. Leaving a
 fallback, the command is blended from the fallback's over ``blend_s`` so a restarted MPC (or a

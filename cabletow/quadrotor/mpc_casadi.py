@@ -15,13 +15,13 @@ import time
 import casadi as ca
 import numpy as np
 
-from cabletow.math.so3 import Exp
+from cabletow.bench_timing import percentiles
+from cabletow.math.so3 import Exp, rot_to_quat
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor.mpc import QuadrotorMpc, QuadrotorMpcParams
 from cabletow.quadrotor.mpc_model import NU, NX, LinearisedProblem
 from cabletow.quadrotor.observer import QuadrotorObserver
 from cabletow.quadrotor.reference import formation_reference
-from cabletow.math.so3 import rot_to_quat
 from cabletow.types import Obstacle, PredictedTrajectory, QuadrotorState
 
 _INF = 1e19  # IPOPT's nlp_upper_bound_inf default is 1e19
@@ -157,11 +157,6 @@ def _instances(mpc: QuadrotorMpc, n_steps: int, seed: int = 0):
         R = project_to_so3(R @ Exp(u.body_rates * 0.01))
 
 
-def _pct(x: list[float]) -> tuple[float, float]:
-    a = np.asarray(x)
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
-
-
 def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | None = None) -> dict[str, dict]:
     """Times OSQP (linearise + update + solve, warm-started, closed loop) vs IPOPT on the same
     instances, each solver in its own pass; returns {"quadrotor_mpc.solve": ..., "ratio.quadrotor_mpc_vs_casadi_ipopt": ...}."""
@@ -187,8 +182,8 @@ def bench_quadrotor_mpc(n_instances: int = 100, params: QuadrotorMpcParams | Non
         t_ref.append((time.perf_counter() - t1) * 1e3)
         if res.ok and ok:
             rel.append(abs(res.cost - cost_ref) / max(abs(cost_ref), 1e-9))
-    p50, p99 = _pct(t_ours)
-    r50, r99 = _pct(t_ref)
+    p50, p99 = percentiles(t_ours)
+    r50, r99 = percentiles(t_ref)
     n_vars, n_constraints = bench_mpc.last_qp_size  # the QP OSQP solved (rows of empty slots left out)
     cond = {"horizon": prm.horizon_n, "dt_s": prm.dt_s, "n_vars": n_vars, "n_constraints": n_constraints,
             "obstacle_slots": prm.max_obstacles, "instances": n_instances}
@@ -213,6 +208,6 @@ def bench_quadrotor_observer(n_steps: int = 2000) -> dict[str, dict]:
         t1 = time.perf_counter()
         obs.update(t, s, GRAVITY_M_S2)
         times.append((time.perf_counter() - t1) * 1e6)
-    p50, p99 = _pct(times[10:])
+    p50, p99 = percentiles(times[10:])
     return {"quadrotor_observer.step": {"p50": p50, "p99": p99, "unit": "us", "sample_rate_hz": 200.0,
                                         "axes": 3, "channels": 2}}

@@ -7,6 +7,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from cabletow.bench_timing import summarise
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor.px4_link import Px4LinkLogic
 from cabletow.quadrotor.px4_protocol import MODE_OFFBOARD, encode_custom_mode
@@ -43,8 +44,7 @@ def bench_px4_link_step(n: int = 5000) -> dict:
         if k % 100 == 0:
             inbound += [hb, ext]
         cmd = QuadrotorCommand(t=t, thrust_accel=GRAVITY_M_S2, body_rates=np.array([0.0, 0.01, 0.0]))
-        t0 = time.perf_counter_ns()
+        t0 = time.perf_counter()
         logic.step(t, inbound, cmd)
-        samples[k] = (time.perf_counter_ns() - t0) * 1e-3
-    return {"p50": float(np.percentile(samples, 50)), "p99": float(np.percentile(samples, 99)),
-            "unit": "us", "n": n, "inbound_per_step": 3, "tick_hz": 100}
+        samples[k] = time.perf_counter() - t0
+    return summarise(samples, inbound_per_step=3, tick_hz=100)

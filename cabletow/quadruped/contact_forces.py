@@ -39,6 +39,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from cabletow.bench_timing import summarise
 from cabletow.models import a1
 from cabletow.params import param, parameters
 from cabletow.quadruped.kinematics import A1Kinematics, leg_velocity_columns
@@ -153,7 +154,4 @@ def bench_contact_forces(n: int = 2000) -> dict:
         t0 = time.perf_counter()
         dut.update(t, q, v, tau)
         times.append(time.perf_counter() - t0)
-    us = np.array(times[100:]) * 1e6
-    return {"contact_forces.update": {"p50": float(np.percentile(us, 50)),
-                                      "p99": float(np.percentile(us, 99)), "unit": "us",
-                                      "samples": len(us), "rate_hz": 500}}
+    return {"contact_forces.update": summarise(times, warmup=100, rate_hz=500)}

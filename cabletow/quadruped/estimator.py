@@ -51,6 +51,7 @@ from scipy.linalg.blas import dtrsm as _dtrsm
 from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dpotrf as _dpotrf
 
+from cabletow.bench_timing import summarise
 from cabletow.models import a1
 from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics
@@ -566,8 +567,5 @@ def bench_estimator(n: int = 2000) -> dict:
         t0 = time.perf_counter()
         dut.update_low_state(ls)
         times.append(time.perf_counter() - t0)
-    us = np.array(times[100:]) * 1e6
-    return {"estimator.step": {"p50": float(np.percentile(us, 50)),
-                               "p99": float(np.percentile(us, 99)), "unit": "us",
-                               "samples": len(us), "states": QuadrupedEstimator.N_X,
-                               "measurements": 28, "rate_hz": 500}}
+    return {"estimator.step": summarise(times, warmup=100, states=QuadrupedEstimator.N_X, measurements=28,
+                                        rate_hz=500)}

@@ -18,10 +18,12 @@ import time
 import casadi as ca
 import numpy as np
 
+from cabletow.bench_timing import percentiles, summarise
 from cabletow.models import a1
-from cabletow.quadruped.mpc import MpcCommand, QpData, QuadrupedMpc, QuadrupedMpcParams
 from cabletow.quadruped.centroidal import base_from_state
+from cabletow.quadruped.mpc import MpcCommand, QpData, QuadrupedMpc, QuadrupedMpcParams
 from cabletow.types import BaseState, Obstacle, PredictedTrajectory
+
 
 _BIG = 1e29
 
@@ -95,17 +97,15 @@ def bench_quadruped_mpc(
             x = x + ctrl_dt / sub * model.f(x, u, zero, zero)
         dq = u[12:]
         t += ctrl_dt
-    ms = np.array(ours[min(warmup, len(ours) - 1):]) * 1e3  # steady state (after the cold start)
     cond = {"N": n, "dt_s": dt, "nx": 24, "nu": 24, "n_variables": mpc.nz,
             "n_constraints": mpc.n_constraints}
     return {
-        "quadruped_mpc.solve": {"p50": float(np.percentile(ms, 50)),
-                                "p99": float(np.percentile(ms, 99)), "unit": "ms", **cond,
-                                "what": "one SQP iteration incl. linearisation (RTI)",
-                                "warmup_excluded": warmup},
+        # steady state: the cold start's solves left out
+        "quadruped_mpc.solve": summarise(ours, "ms", warmup=min(warmup, len(ours) - 1), **cond,
+                                         what="one SQP iteration incl. linearisation (RTI)",
+                                         warmup_excluded=warmup),
         "ratio.quadruped_mpc_vs_casadi_ipopt": {
-            "p50": float(np.percentile(ref_ratio, 50)) if ref_ratio else float("nan"),
-            "p99": float(np.percentile(ref_ratio, 99)) if ref_ratio else float("nan"),
+            **dict(zip(("p50", "p99"), percentiles(ref_ratio))),
             "unit": "x (reference time / ours)",
             "cost_rel_diff": float(max(cost_diff)) if cost_diff else float("nan"),
             "samples": len(ref_ratio), **cond},

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from cabletow.bench_timing import summarise
 from cabletow.models import a1
 from cabletow.observers.disturbance import HighGainObserver, HighGainParams
 from cabletow.params import UNITLESS, param, parameters
@@ -268,7 +269,4 @@ def bench_quadruped_observer(n: int = 2000) -> dict:
         t0 = time.perf_counter()
         dut.step(base, forces)
         times.append(time.perf_counter() - t0)
-    us = np.array(times[100:]) * 1e6
-    return {"quadruped_observer.step": {"p50": float(np.percentile(us, 50)),
-                                        "p99": float(np.percentile(us, 99)), "unit": "us",
-                                        "samples": len(us), "rate_hz": 500}}
+    return {"quadruped_observer.step": summarise(times, warmup=100, rate_hz=500)}

@@ -34,8 +34,9 @@ import osqp
 import pinocchio as pin
 import scipy.sparse as sp
 
-from cabletow.models import a1
+from cabletow.bench_timing import summarise
 from cabletow.math.so3 import euler_zyx_to_rot, rot_to_euler_zyx
+from cabletow.models import a1
 from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.kinematics import GRAVITY_M_S2, A1Kinematics, configuration, leg_velocity_columns
 from cabletow.types import BaseState, LowCommand, QuadrupedPlan
@@ -514,8 +515,5 @@ def bench_wbc(n: int = 1000) -> dict:
         r = dut.step(min(k * 0.002, 0.15), base, plan)
         times.append(time.perf_counter() - t0)
         oks += r.ok
-    us = np.array(times[50:]) * 1e6
-    return {"quadruped_wbc.step": {"p50": float(np.percentile(us, 50)),
-                                   "p99": float(np.percentile(us, 99)), "unit": "us",
-                                   "n_variables": N_X, "n_constraints": N_ROWS,
-                                   "n_stance": 4, "solved_fraction": oks / n}}
+    return {"quadruped_wbc.step": summarise(times, warmup=50, n_variables=N_X, n_constraints=N_ROWS,
+                                            n_stance=4, solved_fraction=oks / n)}

@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from cabletow import msgs
+from cabletow.bench_timing import summarise
 from cabletow.robot_link import datagram as D
 from cabletow.runtime import wire
 
@@ -34,7 +35,5 @@ def bench_link(n: int = 20_000) -> dict:
         assert isinstance(result, D.Datagram)
     out = {}
     for name, times in (("link.sign", sign_s), ("link.verify", verify_s)):
-        us = np.asarray(times[200:]) * 1e6
-        out[name] = {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)), "unit": "us",
-                     "samples": int(us.size), "datagram_bytes": len(datagrams[0])}
+        out[name] = summarise(times, warmup=200, datagram_bytes=len(datagrams[0]))
     return out

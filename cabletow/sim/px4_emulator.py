@@ -7,7 +7,7 @@ Two parts:
   the controllers (body-rate PID at every physics call; a cascaded position controller for
   HOLD/POSCTL and AUTO.LAND). Time is the simulation time ``t`` [s] passed in; PX4's
   ``time_boot_ms``/``time_usec`` are derived from it (boot at t = 0).
-* :class:`Px4Emulator` — the I/O shell: a non-blocking UDP socket bound to 127.0.0.1:14580 that
+* :class:`~cabletow.sim.px4_emulator_udp.Px4Emulator` — the I/O shell: a non-blocking UDP socket bound to 127.0.0.1:14580 that
   sends to 127.0.0.1:14540 (PX4 SITL's onboard ports, ``mavlink start -u 14580 -o 14540 -m
   onboard``), using the pymavlink codec.
 
@@ -45,117 +45,14 @@ from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT as DEFAULT_QUADROTOR
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
 from cabletow.quadrotor import px4_protocol as proto
-from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, MavlinkConnection
-from cabletow.types import QuadrotorState
-
-_DEFAULT_STREAMS_HZ = (
-    ("HEARTBEAT", 1.0),
-    ("HIGHRES_IMU", 50.0),
-    ("ATTITUDE_QUATERNION", 50.0),
-    ("ATTITUDE", 100.0),
-    ("LOCAL_POSITION_NED", 30.0),
-    ("EXTENDED_SYS_STATE", 5.0),
+from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL
+from cabletow.sim.px4_emulator_params import (
+    REQUIRED_PARAMS,
+    STREAM_IDS,
+    SUPPORTED_MODES,
+    Px4EmulatorParams,
 )
-_STREAM_IDS = {
-    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-    "EXTENDED_SYS_STATE": mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    "HIGHRES_IMU": mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
-    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
-    "ATTITUDE_QUATERNION": mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-}
-"""The streams, in the order a poll sends those due together: the pose last. A lockstep client
-(px4_link in simulation) takes a tick's ATTITUDE_QUATERNION and LOCAL_POSITION_NED as that
-tick's telemetry being complete, so everything else of the tick must already be on the wire."""
-_SUPPORTED_MODES = (MODE_POSCTL, MODE_OFFBOARD, MODE_LOITER, MODE_LAND)
-_REQUIRED_PARAMS = {
-    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: 1,      # param1 arm; param2 (force magic) optional
-    mavlink.MAV_CMD_DO_SET_MODE: 2,               # base mode, main mode; param3 (sub mode) optional
-    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: 2,      # message id, interval
-}
-"""Leading parameters each supported COMMAND_LONG needs finite; the rest may be NaN (unused)."""
-
-
-@dataclass(frozen=True)
-class Px4EmulatorParams:
-    """Parameters of the emulated autopilot (PX4 parameter names in the docs)."""
-
-    system_id: int = 1
-    """MAVLink system id of the vehicle."""
-    component_id: int = mavlink.MAV_COMP_ID_AUTOPILOT1
-    """MAVLink component id of the autopilot (1)."""
-    hover_throttle: float = 0.5
-    """MPC_THR_HOVER: throttle [0..1] that hovers ``model.mass_kg``; fixes the thrust curve."""
-    idle_throttle: float = 0.05
-    """Throttle while armed on the ground in HOLD/LAND (MPC_THR_MIN-like) [0..1]."""
-    # body-rate controller: torque = J (P e + I ∫e - D d(omega)/dt), per FLU axis
-    rate_p_1_s: tuple[float, float, float] = (20.0, 20.0, 10.0)
-    """Rate P gain [1/s] (angular acceleration per rate error)."""
-    rate_i_1_s2: tuple[float, float, float] = (10.0, 10.0, 5.0)
-    """Rate I gain [1/s^2]."""
-    rate_d: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """Rate D gain on the measured angular acceleration [-]."""
-    rate_integrator_limit_rad_s2: tuple[float, float, float] = (20.0, 20.0, 10.0)
-    """|I term| limit [rad/s^2]."""
-    max_torque_nm: tuple[float, float, float] = (2.0, 2.0, 0.4)
-    """Body torque limits [N·m]."""
-    rate_control_period_s: float = 0.0
-    """Run the rate loop when this long has passed since its last run [s]; 0 = every update."""
-    # attitude and position control (HOLD / POSCTL / AUTO.LAND)
-    att_p_1_s: tuple[float, float, float] = (6.5, 6.5, 2.8)
-    """MC_ROLL_P, MC_PITCH_P, MC_YAW_P: rate setpoint per attitude error [1/s]."""
-    pos_p_xy_1_s: float = 0.95
-    """MPC_XY_P [1/s]."""
-    pos_p_z_1_s: float = 1.0
-    """MPC_Z_P [1/s]."""
-    vel_p_xy_1_s: float = 1.8
-    """MPC_XY_VEL_P_ACC [1/s]."""
-    vel_p_z_1_s: float = 4.0
-    """MPC_Z_VEL_P_ACC [1/s]."""
-    vel_i_xy_1_s2: float = 0.4
-    """MPC_XY_VEL_I_ACC [1/s^2]."""
-    vel_i_z_1_s2: float = 2.0
-    """MPC_Z_VEL_I_ACC [1/s^2]."""
-    vel_integrator_limit_m_s2: float = 4.0
-    """|velocity I term| limit [m/s^2]."""
-    vel_max_xy_m_s: float = 2.0
-    """MPC_XY_VEL_MAX [m/s]."""
-    vel_max_up_m_s: float = 1.0
-    """MPC_Z_VEL_MAX_UP [m/s]."""
-    vel_max_down_m_s: float = 1.0
-    """MPC_Z_VEL_MAX_DN [m/s]."""
-    max_tilt_rad: float = 0.6
-    """MPC_TILTMAX_AIR [rad]."""
-    land_speed_m_s: float = 0.7
-    """MPC_LAND_SPEED: AUTO.LAND descent rate [m/s]."""
-    # commander
-    offboard_loss_timeout_s: float = 1.0
-    """COM_OF_LOSS_T: no setpoint for longer than this in OFFBOARD => failsafe [s]."""
-    offboard_loss_action: str = "hold"
-    """COM_OBL_RC_ACT: "hold" (AUTO.LOITER, position hold) or "land" (AUTO.LAND)."""
-    offboard_signal_window_s: float = 0.5
-    """Window over which the setpoint rate is measured for entering OFFBOARD [s]."""
-    offboard_min_rate_hz: float = 2.0
-    """OFFBOARD is entered/armed-into only with a setpoint rate above this [Hz]."""
-    arm_max_tilt_rad: float = 0.5
-    """Arming is denied above this tilt [rad]."""
-    disarm_land_s: float = 2.0
-    """COM_DISARM_LAND: auto-disarm this long after landing [s]."""
-    disarm_preflight_s: float = 10.0
-    """COM_DISARM_PRFLT: auto-disarm if not taken off this long after arming [s]."""
-    takeoff_thrust_ratio: float = 1.0
-    """Land detector: thrust above this fraction of the weight => in air [-]."""
-    landed_max_thrust_ratio: float = 0.7
-    """Land detector: thrust below this fraction of the weight ... [-]"""
-    landed_max_vz_m_s: float = 0.25
-    """... and |vertical speed| below this ... [m/s]"""
-    landed_time_s: float = 0.3
-    """... for this long => landed [s]."""
-    max_dt_s: float = 0.02
-    """Controller time steps are clamped to [0, max_dt_s] [s]."""
-    stream_rates_hz: tuple[tuple[str, float], ...] = _DEFAULT_STREAMS_HZ
-    """Default telemetry streams (name, rate [Hz])."""
-
+from cabletow.types import QuadrotorState
 
 @dataclass
 class _Setpoint:
@@ -214,7 +111,7 @@ class Px4Logic:
         # streams
         self._default_interval = {n: 1.0 / hz for n, hz in p.stream_rates_hz if hz > 0}
         self._interval = dict(self._default_interval)
-        self._next_due = {n: 0.0 for n in _STREAM_IDS}
+        self._next_due = {n: 0.0 for n in STREAM_IDS}
         self._outbox: list = []
         self.counters = {"setpoints": 0, "rejected": 0, "commands": 0, "failsafes": 0}
 
@@ -451,7 +348,7 @@ class Px4Logic:
 
     def _on_command(self, t: float, msg) -> list:
         self.counters["commands"] += 1
-        required = _REQUIRED_PARAMS.get(msg.command, 0)
+        required = REQUIRED_PARAMS.get(msg.command, 0)
         used = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)[:required]
         bad = [i + 1 for i, v in enumerate(used) if not math.isfinite(v)]
         if bad:
@@ -503,7 +400,7 @@ class Px4Logic:
         mode = proto.requested_mode(msg)
         if mode is None:
             return self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED, "Only custom modes supported")
-        if mode not in _SUPPORTED_MODES:
+        if mode not in SUPPORTED_MODES:
             return self._ack(msg, mavlink.MAV_RESULT_DENIED, f"Mode {proto.mode_name(*mode)} unsupported")
         if mode == MODE_OFFBOARD and self.setpoint_rate_hz(t) <= self.params.offboard_min_rate_hz:
             return self._ack(msg, mavlink.MAV_RESULT_DENIED, "Switching to Offboard denied: no signal")
@@ -513,7 +410,7 @@ class Px4Logic:
         return self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
 
     def _on_message_interval(self, t: float, msg) -> list:
-        names = {v: k for k, v in _STREAM_IDS.items()}
+        names = {v: k for k, v in STREAM_IDS.items()}
         name = names.get(int(msg.param1))
         if name is None:
             return self._ack(msg, mavlink.MAV_RESULT_DENIED)
@@ -536,7 +433,7 @@ class Px4Logic:
     def due_messages(self, t: float) -> list:
         """Status texts and the telemetry streams due at ``t`` [s], ready to send."""
         out, self._outbox = self._outbox, []
-        for name in _STREAM_IDS:
+        for name in STREAM_IDS:
             interval = self._interval.get(name)
             if interval is None:
                 continue
@@ -592,72 +489,3 @@ class Px4Logic:
                 int(round(t * 1e6)), *map(float, a), *map(float, w_frd),
                 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b111111)
         return None
-
-
-class Px4Emulator:
-    """I/O shell around :class:`Px4Logic`: one non-blocking UDP socket, pymavlink codec.
-
-    Binds ``bind`` (default 127.0.0.1:14580) and sends everything to ``remote`` (default
-    127.0.0.1:14540), as PX4 SITL's onboard link does. Never blocks except in
-    :meth:`wait_for_input`.
-    """
-
-    def __init__(self, params: Px4EmulatorParams | None = None, model: QuadrotorModel = DEFAULT_QUADROTOR,
-                 *, bind: tuple[str, int] = ("127.0.0.1", 14580),
-                 remote: tuple[str, int] = ("127.0.0.1", 14540)) -> None:
-        self.logic = Px4Logic(params, model)
-        p = self.logic.params
-        self.conn = MavlinkConnection(bind[0], bind[1], remote=remote, follow_sender=False,
-                                      system_id=p.system_id, component_id=p.component_id)
-        self._last_streams: list = []
-        """The telemetry streams of the latest poll that sent any."""
-
-    @property
-    def last_setpoint_time_boot_ms(self) -> int:
-        """``time_boot_ms`` of the latest accepted SET_ATTITUDE_TARGET (-1 if none yet)."""
-        return self.logic.last_setpoint_time_boot_ms
-
-    def wait_for_input(self, timeout_s: float) -> bool:
-        """Sleep in select() until a datagram is readable or ``timeout_s`` [s] passes."""
-        return self.conn.wait(timeout_s)
-
-    def observe(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None) -> None:
-        self.logic.observe(t, state, specific_force_body)
-
-    def poll(self, t: float) -> int:
-        """Read all pending MAVLink, send the replies and the streams due at ``t``; returns #sent."""
-        out: list = []
-        for m in self.conn.receive():
-            out += self.logic.handle_message(t, m)
-        due = self.logic.due_messages(t)
-        streams = [m for m in due if m.get_type() in _STREAM_IDS]
-        if streams:
-            self._last_streams = streams
-        return self.conn.send(out + due)
-
-    def repeat_streams(self) -> int:
-        """Send the latest telemetry streams again, behind a HEARTBEAT; returns #sent. The sim
-        plant does this when it repeats a tick it waits long for px4_link's setpoint at: a
-        px4_link started since (a restart) needs the autopilot's heartbeat and this tick's
-        telemetry to step the tick, as every other restarted process gets its inputs again."""
-        return self.conn.send([self.logic.heartbeat(), *self._last_streams])
-
-    def update(self, t: float, state: QuadrotorState | None = None,
-               specific_force_body: np.ndarray | None = None) -> tuple[float, np.ndarray]:
-        return self.logic.update(t, state, specific_force_body)
-
-    def step(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None
-             ) -> tuple[float, np.ndarray]:
-        """observe + poll + update (no lockstep waiting)."""
-        self.observe(t, state, specific_force_body)
-        self.poll(t)
-        return self.update(t)
-
-    def close(self) -> None:
-        self.conn.close()
-
-    def __enter__(self) -> Px4Emulator:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

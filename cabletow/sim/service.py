@@ -26,6 +26,7 @@ import lcm
 import numpy as np
 
 from cabletow import codec, msgs
+from cabletow.params import parse_pairs
 from cabletow.runtime import wire
 from cabletow.runtime.bus import Bus
 from cabletow.runtime.node import to_utime
@@ -33,7 +34,7 @@ from cabletow.runtime.profiling import profiled
 from cabletow.sim import scenarios as S
 from cabletow.sim.a1_emulator import A1Emulator
 from cabletow.sim.plant import GroundTruth, Plant, Push
-from cabletow.sim.px4_emulator import Px4Emulator
+from cabletow.sim.px4_emulator_udp import Px4Emulator
 from cabletow.unitree.protocol import LOCAL_PORT, ROBOT_PORT
 
 
@@ -422,7 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(str(exc))
     sc = S.scenario(args.scenario)
     if args.sets:
-        sc = S.apply_overrides(sc, dict(s.split("=", 1) for s in args.sets))
+        try:
+            sc = S.apply_overrides(sc, parse_pairs(args.sets))
+        except ValueError as exc:  # ParamError is one
+            ap.error(str(exc))
     if args.scenario_json:
         sc = S.apply_overrides(sc, {k: str(v) for k, v in json.loads(args.scenario_json).items()})
     duration = args.duration if args.duration is not None else (sc.duration_s if args.lockstep else math.inf)

@@ -9,6 +9,7 @@ import json
 import math
 from typing import Any
 
+from cabletow import params
 from cabletow.summary.values import finite
 
 PARAMS_METADATA = "cabletow.params"
@@ -17,16 +18,18 @@ SCENARIO_METADATA = "cabletow.scenario"
 
 
 def parse_bool(text: Any, default: bool | None = None) -> bool | None:
+    """A flag as a log's metadata holds it (a bool, or its text); ``default`` if absent or not
+    a flag ("" reads as false)."""
     if isinstance(text, bool):
         return text
     if text is None:
         return default
-    t = str(text).strip().lower()
-    if t in ("true", "1", "yes", "on"):
-        return True
-    if t in ("false", "0", "no", "off", ""):
+    if str(text).strip() == "":
         return False
-    return default
+    try:
+        return params.parse_bool(str(text))
+    except ValueError:
+        return default
 
 
 def json_or_text(text: str) -> Any:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from cabletow import verdict as V
+from cabletow.math import so3
 from cabletow.summary.load import LogData
 from cabletow.summary.values import by_time, finite, nearest, rms
 
@@ -100,19 +101,12 @@ def payload_goal_xy(d: LogData) -> np.ndarray | None:
 
 def tilt_deg(quat: np.ndarray) -> np.ndarray:
     """Angle between body z and world z of (N, 4) quaternions (w, x, y, z) [deg]."""
-    q = np.asarray(quat, dtype=float).reshape(-1, 4)
-    nrm = np.sum(q * q, axis=1)
-    r22 = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2) / np.where(nrm > 0, nrm, np.nan)
-    return np.degrees(np.arccos(np.clip(r22, -1.0, 1.0)))
+    return np.degrees(so3.tilt_rad(quat))
 
 
 def roll_pitch_deg(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Z-Y-X Euler roll and pitch of (N, 4) quaternions (w, x, y, z) [deg]."""
-    q = np.asarray(quat, dtype=float).reshape(-1, 4)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    roll, pitch = so3.roll_pitch_rad(quat)
     return np.degrees(roll), np.degrees(pitch)
 
 

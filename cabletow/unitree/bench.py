@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from cabletow import codec
+from cabletow.bench_timing import summarise
 from cabletow.codec import pack_datagrams
 from cabletow.models import a1
 from cabletow.nodes.unitree_link import LOW_CMD, RX, UnitreeLinkNode
@@ -32,6 +33,4 @@ def bench_unitree_link(n: int = 5_000) -> dict:
         t0 = time.perf_counter()
         node.step(t, inbox)
         times.append(time.perf_counter() - t0)
-    us = np.asarray(times[200:]) * 1e6
-    return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)), "unit": "us",
-            "samples": int(us.size), "rate_hz": 500}
+    return summarise(times, warmup=200, rate_hz=500)

@@ -6,9 +6,12 @@ import math
 import pytest
 
 from cabletow import nodes, params
+from cabletow.cli_params import sections
 from cabletow.params import reference
 
-PROCESSES = nodes.product_nodes()
+ROOTS = sections()
+"""Every process's parameters: each product node's, and the sim plant's (the scenario)."""
+PROCESSES = list(ROOTS)
 
 
 def _groups(group, prefix=""):
@@ -21,7 +24,7 @@ def _groups(group, prefix=""):
 
 
 def _defaults(name):
-    return nodes.REGISTRY[name].build().params
+    return ROOTS[name]
 
 
 @pytest.mark.parametrize("name", PROCESSES)
@@ -39,7 +42,8 @@ def test_every_leaf_has_a_unit_bounds_and_a_doc(name):
             missing.append(f"{path}: not declared with param()")
             continue
         numeric = isinstance(value, (int, float)) and not isinstance(value, bool) or (
-            isinstance(value, tuple) and all(isinstance(x, (int, float)) for x in value))
+            isinstance(value, tuple) and (value or f.metadata.get("variable_length"))
+            and all(isinstance(x, (int, float)) for x in value))
         if numeric and "bounds" not in f.metadata:
             missing.append(f"{path}: a number without bounds")
         if not reference.doc_of(root, path):
@@ -47,10 +51,11 @@ def test_every_leaf_has_a_unit_bounds_and_a_doc(name):
     assert not missing, f"{name}:\n  " + "\n  ".join(missing)
 
 
-@pytest.mark.parametrize("name", PROCESSES)
+@pytest.mark.parametrize("name", nodes.product_nodes())
 def test_no_group_copies_a_parameter_of_a_group_it_nests(name):
     """A node's parameters nest its algorithm's; a field of the same name beside the nested
-    group is a second declaration of the same thing."""
+    group is a second declaration of the same thing. (The scenario's groups are places, not
+    algorithms: its ``duration_s`` and ``push.duration_s`` are different things.)"""
     copies = []
     for prefix, group in _groups(_defaults(name)):
         own = {f.name for f in dataclasses.fields(group) if not dataclasses.is_dataclass(getattr(group, f.name))}

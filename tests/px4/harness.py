@@ -15,7 +15,8 @@ from pymavlink import mavutil  # noqa: E402
 from cabletow.quadrotor.px4_link import Px4LinkLogic  # noqa: E402
 from cabletow.quadrotor.px4_link_params import Px4LinkParams  # noqa: E402
 from cabletow.quadrotor.px4_protocol import MavlinkConnection  # noqa: E402
-from cabletow.sim.px4_emulator import Px4Emulator, Px4EmulatorParams  # noqa: E402
+from cabletow.sim.px4_emulator_params import Px4EmulatorParams  # noqa: E402
+from cabletow.sim.px4_emulator_udp import Px4Emulator  # noqa: E402
 
 from .rigid_body import RigidBody  # noqa: E402
 

@@ -11,7 +11,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT, GRAVITY_M_S2
 from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, decode_custom_mode
-from cabletow.sim.px4_emulator import Px4EmulatorParams, Px4Logic
+from cabletow.sim.px4_emulator import Px4Logic
+from cabletow.sim.px4_emulator_params import Px4EmulatorParams
 from cabletow.types import QuadrotorState
 
 from .harness import EmulatorRig

@@ -14,7 +14,7 @@ from cabletow.quadrotor.px4_link import Px4LinkLogic
 from cabletow.quadrotor.px4_link_bench import bench_px4_link_step
 from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.quadrotor.px4_protocol import MODE_LAND, encode_custom_mode
-from cabletow.sim.px4_emulator import Px4EmulatorParams
+from cabletow.sim.px4_emulator_params import Px4EmulatorParams
 from cabletow.types import QuadrotorCommand
 
 from .harness import LinkRig

@@ -3,7 +3,8 @@
 import numpy as np
 
 from cabletow.sim.plant import Plant
-from cabletow.sim.px4_emulator import Px4EmulatorParams, Px4Logic
+from cabletow.sim.px4_emulator import Px4Logic
+from cabletow.sim.px4_emulator_params import Px4EmulatorParams
 
 
 def climb_after(throttle: float, seconds: float = 1.0) -> float:

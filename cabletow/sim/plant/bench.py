@@ -10,6 +10,7 @@ import time as _wallclock
 import mujoco
 import numpy as np
 
+from cabletow.bench_timing import percentiles, summarise
 from cabletow.models import a1
 from cabletow.models.physics import GRAVITY_M_S2
 from cabletow.sim import world as W
@@ -31,16 +32,16 @@ def bench_sim_step(n_steps: int = 2000, seed: int = 0) -> dict:
     for i in range(n_steps):
         if i % 2 == 0:
             plant.apply_low_command(stand_hold_command(plant.time))
-        c0 = _wallclock.thread_time_ns()
-        t0 = _wallclock.perf_counter_ns()
+        c0 = _wallclock.thread_time()
+        t0 = _wallclock.perf_counter()
         plant.step(1)
-        times[i] = (_wallclock.perf_counter_ns() - t0) * 1e-3
-        cpu[i] = (_wallclock.thread_time_ns() - c0) * 1e-3
-    total_s = times.sum() * 1e-6
+        times[i] = _wallclock.perf_counter() - t0
+        cpu[i] = _wallclock.thread_time() - c0
+    total_s = times.sum()
+    cpu_p50, cpu_p99 = percentiles(cpu * 1e6)
     return {
-        "p50": float(np.percentile(times, 50)), "p99": float(np.percentile(times, 99)),
-        "unit": "us", "timestep_s": plant.timestep_s, "n_steps": n_steps,
-        "cpu_p50": float(np.percentile(cpu, 50)), "cpu_p99": float(np.percentile(cpu, 99)),
+        **summarise(times), "timestep_s": plant.timestep_s, "n_steps": n_steps,
+        "cpu_p50": cpu_p50, "cpu_p99": cpu_p99,
         "realtime_factor": float(n_steps * plant.timestep_s / total_s),
         "world": "A1 + quadrotor + payload + 2 cables + wall + blocks",
         "nv": int(plant.model.nv), "ngeom": int(plant.model.ngeom),
@@ -64,7 +65,7 @@ def mass_inertia_agreement() -> dict:
     M_mj = M[np.ix_(dofs, dofs)]
     mass_mj = float(m.body_subtreemass[idx.root_body])
 
-    pm = pin.buildModelFromUrdf(str(a1.urdf_path()), pin.JointModelFreeFlyer())
+    pm = a1.pinocchio_model()
     pd = pm.createData()
     q = pin.neutral(pm)
     q[2] = W.stand_trunk_height_m()
