@@ -153,13 +153,15 @@ class Bus:
         if not self.has_lanes:
             self.monitor.publish(channel, data)
             return
+        # The monitor first: the recorder then logs every message before any process can react
+        # to it, so a log's order is causal and replay gives each step the inputs it had.
+        self.monitor.publish(channel, data)
         self._lane(lane_offset(channel)).publish(channel, data)
         if channel == CLOCK:
             self._publish_clock_lanes(data)
         elif channel in channels.CLOCK_ORDERED:
             for offset in CLOCK_LANES.values():
                 self._lane(offset).publish(channel, data)
-        self.monitor.publish(channel, data)
 
     def _publish_clock_lanes(self, data: bytes) -> None:
         """A tick on each clock lane whose period divides it. A tick published again (the plant

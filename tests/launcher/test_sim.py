@@ -227,6 +227,12 @@ def test_full_stack_short_lockstep_run(tmp_path: pathlib.Path) -> None:
     assert "of sim time" in tools.format_info(info)
     s = summary(log)
     assert s["completed"] is True and s["mission.succeeded"] is False  # 3 s: not the mission
+    # every message is logged before anyone reacts to it: each node replays from the log
+    from cabletow.replay import replay
+    results = {r.node: r for r in replay(str(log))}
+    assert sorted(results) == sorted(nodes.CONTROL_PROCESSES)
+    for name, r in results.items():
+        assert r.ok and r.steps > 0, f"{name}: {r.mismatches[:1]}"
 
 
 @pytest.mark.netns
