@@ -1,12 +1,12 @@
-"""px4_link: the quadrotor's MAVLink link to PX4 over LCM (see cabletow/quadrotor/mavlink_udp.py)."""
+"""px4_link: the quadrotor's MAVLink link to PX4 over LCM (see cabletow/shells/px4_link.py)."""
 
 import sys
 
-from cabletow.quadrotor import mavlink_udp
+from cabletow.shells import px4_link as shell
 
 
 def main(argv: list[str] | None = None) -> int:
-    return mavlink_udp.main(argv)
+    return shell.main(argv)
 
 
 if __name__ == "__main__":

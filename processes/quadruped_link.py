@@ -1,12 +1,12 @@
-"""quadruped_link: the quadruped's end of the signed robot-to-robot link (see cabletow/robot_link/udp.py)."""
+"""quadruped_link: the quadruped's end of the signed robot-to-robot link (see cabletow/shells/robot_link.py)."""
 
 import sys
 
-from cabletow.robot_link import udp
+from cabletow.shells import robot_link as shell
 
 
 def main(argv: list[str] | None = None) -> int:
-    return udp.main("quadruped_link", argv)
+    return shell.main("quadruped_link", argv)
 
 
 if __name__ == "__main__":

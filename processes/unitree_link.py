@@ -1,12 +1,12 @@
-"""unitree_link: the A1's low-level UDP protocol to and from LCM (see cabletow/unitree/udp.py)."""
+"""unitree_link: the A1's low-level UDP protocol to and from LCM (see cabletow/shells/unitree_link.py)."""
 
 import sys
 
-from cabletow.unitree import udp
+from cabletow.shells import unitree_link as shell
 
 
 def main(argv: list[str] | None = None) -> int:
-    return udp.main(argv)
+    return shell.main(argv)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ robot sends (:mod:`cabletow.robot_link.exchange`) to the peer, one signed datagr
 (:mod:`cabletow.robot_link.datagram`), and republishes on its own bus what the peer's link sent.
 
 * In: the local exchange channels (every message, ``history``), and ``ROBOT_LINK_RX_<SIDE>``:
-  the datagrams the shell (:mod:`cabletow.robot_link.udp`) read from the UDP socket.
+  the datagrams the shell (:mod:`cabletow.shells.robot_link`) read from the UDP socket.
 * Out: ``ROBOT_LINK_TX_<SIDE>`` (the shell sends each datagram to the peer), the peer's
   messages on their own channels (the shell puts them on the local bus only), FAULT_EVENT.
 * Nothing is sent to a peer that has not yet proven it holds the key (a valid datagram heard):

@@ -1,6 +1,6 @@
 """unitree_link: the A1's motors through its own low-level protocol (legged SDK 3.2 over UDP).
 
-* In: ``UNITREE_UDP_RX``, the LowState datagrams the shell (:mod:`cabletow.unitree.udp`) read
+* In: ``UNITREE_UDP_RX``, the LowState datagrams the shell (:mod:`cabletow.shells.unitree_link`) read
   from the robot's motion controller since the last step; ``LOW_CMD`` from the WBC, the one of
   the WBC's previous tick (``lag``: the WBC computes it from the LOW_STATE this node publishes,
   so in lockstep each command leaves one tick after the state it answers, as it does on the

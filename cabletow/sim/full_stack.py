@@ -13,7 +13,7 @@ from typing import Iterable, Mapping
 
 from cabletow import nodes
 from cabletow.nodes.px4_link import MAVLINK_TX, Px4LinkNode
-from cabletow.quadrotor.mavlink_udp import MavlinkShell
+from cabletow.shells.px4_link import MavlinkShell
 from cabletow.quadrotor.px4_protocol import MavlinkConnection
 from cabletow.sim import scenarios as S
 from cabletow.sim.closed_loop import ClosedLoop

@@ -334,7 +334,7 @@ def test_install_link_key_makes_a_private_random_key_once(tmp_path: pathlib.Path
     text = key.read_text().strip()
     assert stat.S_IMODE(key.stat().st_mode) == 0o600
     assert len(bytes.fromhex(text)) == 32
-    from cabletow.robot_link.udp import load_key
+    from cabletow.shells.robot_link import load_key
     assert load_key(key) == bytes.fromhex(text)
     r = install(tmp_path, "--no-venv", "--link-key", "quadrotor")
     assert "keeping the existing" in r.stdout and key.read_text().strip() == text

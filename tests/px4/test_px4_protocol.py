@@ -7,7 +7,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from cabletow import msgs
 from cabletow.nodes.px4_link import MAVLINK_RX, MAVLINK_TX, Px4LinkNode
 from cabletow.quadrotor import px4_protocol as P
-from cabletow.quadrotor.mavlink_udp import MavlinkShell
+from cabletow.shells.px4_link import MavlinkShell
 from cabletow.runtime import wire
 from cabletow.runtime.node import Inbox
 

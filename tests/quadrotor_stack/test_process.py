@@ -1,4 +1,4 @@
-"""px4_link's process (the MAVLink shell, cabletow/quadrotor/mavlink_udp.py) and the stack as real processes."""
+"""px4_link's process (the MAVLink shell, cabletow/shells/px4_link.py) and the stack as real processes."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from cabletow.runtime import netns
-from cabletow.quadrotor import mavlink_udp as shell
+from cabletow.shells import px4_link as shell
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 

@@ -17,7 +17,7 @@ from cabletow.runtime.node import Inbox
 from cabletow.sim.a1_emulator import A1Emulator
 from cabletow.types import LowCommand, LowState
 from cabletow.unitree import protocol as P
-from cabletow.unitree.udp import UnitreeShell
+from cabletow.shells.unitree_link import UnitreeShell
 
 STAND = a1.STAND_JOINT_POSITIONS_RAD
 
