@@ -99,7 +99,7 @@ def _attach_optional() -> None:
     for module, attr in (("cabletow.cli_log", "log_group"), ("cabletow.cli_log", "play_command"),
                          ("cabletow.cli_sim", "sim_command"), ("cabletow.cli_report", "report_command"),
                          ("cabletow.cli_spy", "spy_command"), ("cabletow.cli_campaign", "campaign_command"),
-                         ("cabletow.cli_params", "params_command")):
+                         ("cabletow.cli_params", "params_command"), ("cabletow.cli_calibrate", "calibrate_group")):
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
