@@ -4,7 +4,7 @@
 the last step, the latest MPC command and the time ``t`` [s] into the MAVLink messages to send,
 the quadrotor state (world ENU / body FLU) and a status dict. It reads no clock or socket, so
 it replays from a log message for message. The node around it is
-:class:`cabletow.nodes.px4_link.Px4LinkNode`; the UDP shell :mod:`cabletow.quadrotor.mavlink_udp`;
+:class:`cabletow.nodes.px4_link.Px4LinkNode`; the UDP shell :mod:`cabletow.shells.px4_link`;
 the PX4 conventions it shares with the sim plant's emulator (modes, thrust curve, message
 builders, frame codec) :mod:`cabletow.quadrotor.px4_protocol`; its parameters
 :mod:`cabletow.quadrotor.px4_link_params`; the arm/mode requests and their retries
@@ -113,6 +113,9 @@ class Px4LinkLogic:
         self._stale = False
         self._stale_land_done = False
         self._last_calib_s: float | None = None
+        self._disturbance: np.ndarray | None = None
+        self.calibration_used_s = 0.0
+        """Time the hover-throttle estimate has been updated for, in IMU sample time [s]."""
         self.requests = Requests(p)
         """The pending arm/disarm and mode goals (:mod:`cabletow.quadrotor.px4_requests`)."""
         self._last_ack: dict[int, int] = {}
@@ -127,6 +130,7 @@ class Px4LinkLogic:
             "command_retries": 0,
             "command_denied": 0,
             "failed_requests": 0,
+            "calibration_paused": 0,
         }
 
     # ----------------------------------------------------------------- mission API
@@ -186,8 +190,18 @@ class Px4LinkLogic:
         )
 
     # ----------------------------------------------------------------- step
-    def step(self, t: float, inbound: list, command: QuadrotorCommand | None) -> LinkOutput:
-        """One cycle at time ``t`` [s]; see the class doc."""
+    def step(self, t: float, inbound: list, command: QuadrotorCommand | None,
+             disturbance_m_s2: np.ndarray | None = None) -> LinkOutput:
+        """One cycle at time ``t`` [s]; see the class doc. ``disturbance_m_s2``: the quadrotor
+        observer's latest tau_2^q (external force / mass, world ENU [m/s^2]) or None; the
+        hover-throttle calibration pauses while it shows a cable pulling (:meth:`_calibrate`)."""
+        self._disturbance = None
+        if disturbance_m_s2 is not None:
+            d = np.asarray(disturbance_m_s2, dtype=float)
+            if d.shape == (3,) and np.all(np.isfinite(d)):
+                self._disturbance = d
+            else:
+                self.counters["rejected"] += 1
         new_state = False
         for msg in inbound:
             new_state |= self._handle(t, msg)
@@ -218,6 +232,7 @@ class Px4LinkLogic:
             "landed": self._landed,
             "hover_throttle": self.hover_throttle,
             "calibrating": self.calibrating,
+            "calibration_used_s": self.calibration_used_s,
             "setpoint_source": self._setpoint_source,
             "last_throttle": self._last_sent_throttle,
             "pending": self.requests.pending(),
@@ -318,8 +333,20 @@ class Px4LinkLogic:
     def _calibrate(self, sample_s: float) -> None:
         """Hover-throttle estimate from the specific force along body z (HIGHRES_IMU).
 
-        Hovering at throttle u gives f_z = g s(u) / s(h), so h = s^-1(s(u) g / f_z); the estimate
-        follows it through a first-order low-pass with ``calibration_time_constant_s``.
+        Flying free at throttle u, the accelerometer reads the thrust alone: f_z = g s(u) / s(h)
+        (at any vertical acceleration), so h = s^-1(s(u) g / f_z); the estimate follows it
+        through a first-order low-pass with ``calibration_time_constant_s``.
+
+        A pulling cable adds its force to f_z, and nothing on board tells a pull along the
+        thrust axis from a thrust error (both are force per mass along body z). So the
+        calibration *pauses* (counted in ``calibration_paused``) while the quadrotor observer's
+        tau_2^q shows a pull: |tau_2^q| above ``calibration_max_disturbance_m_s2`` (room for the
+        thrust error the estimate is still correcting, which tau_2^q also carries), or its part
+        that is not a thrust-axis error, c = tau_2^q - (f_z - a(u)) R e_z with a(u) the thrust
+        acceleration the link assumes at u, above ``calibration_max_pull_m_s2`` (a cable pulls
+        at an angle; a thrust error cannot leave body z). Correcting f_z by tau_2^q instead
+        cannot work: the observer infers tau_2^q from the same thrust model, so the corrected
+        estimate would return the current one whatever the truth.
         """
         p = self.params
         tel = self._tel
@@ -335,14 +362,30 @@ class Px4LinkLogic:
                 or float(np.max(np.abs(tel.omega_flu))) > p.calibration_max_rate_rad_s
                 or f_z < 0.3 * p.gravity_m_s2):
             return
+        dt = min(max(sample_s - prev, 0.0), 0.1)
+        if self._pulled(f_z):
+            self.counters["calibration_paused"] += 1
+            return
         k = p.thrust_model_factor
         h_meas = normalized_thrust_inverse(
             normalized_thrust(self._last_sent_throttle, k) * p.gravity_m_s2 / f_z, k
         )
-        dt = min(max(sample_s - prev, 0.0), 0.1)
+        self.calibration_used_s += dt
         alpha = dt / (p.calibration_time_constant_s + dt)
         lo, hi = p.hover_throttle_bounds
         self.hover_throttle = float(np.clip(self.hover_throttle + alpha * (h_meas - self.hover_throttle), lo, hi))
+
+    def _pulled(self, f_z: float) -> bool:
+        """The observer's tau_2^q shows an external pull (see :meth:`_calibrate`)."""
+        tau = self._disturbance
+        if tau is None or self._tel.quat_enu_flu is None:
+            return False
+        p = self.params
+        z_body = so3.quat_to_rot(self._tel.quat_enu_flu)[:, 2]
+        thrust_axis_error = f_z - self.accel_for_throttle(self._last_sent_throttle)
+        pull = tau - thrust_axis_error * z_body
+        return bool(np.linalg.norm(tau) > p.calibration_max_disturbance_m_s2
+                    or np.linalg.norm(pull) > p.calibration_max_pull_m_s2)
 
     # ----------------------------------------------------------------- link
     def _update_link(self, t: float) -> None:

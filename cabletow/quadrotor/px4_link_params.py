@@ -54,14 +54,23 @@ class Px4LinkParams:
     """Largest retry delay."""
     max_attempts: int = param(8, UNITLESS, (1, 1000))
     """Attempts before a request is given up (counted in ``failed_requests``)."""
-    calibration_time_constant_s: float = param(2.0, "s", (0.01, 100.0))
-    """Low-pass time constant of the hover-throttle estimate."""
-    calibration_max_vz_m_s: float = param(0.3, "m/s", (0.0, 5.0))
-    """Calibrate only while |vertical velocity| is below this."""
+    calibration_time_constant_s: float = param(1.0, "s", (0.01, 100.0))
+    """Low-pass time constant of the hover-throttle estimate (the take-off leaves ~3 s of free
+    flight before the cable tightens)."""
+    calibration_max_vz_m_s: float = param(0.6, "m/s", (0.0, 5.0))
+    """Calibrate only while |vertical velocity| is below this (a climb or descent changes the
+    rotors' inflow, so the thrust at a throttle; the take-off climbs at 0.5 m/s)."""
     calibration_max_tilt_rad: float = param(0.2, "rad", (0.0, 1.5))
     """Calibrate only while the tilt is below this."""
     calibration_max_rate_rad_s: float = param(0.5, "rad/s", (0.0, 10.0))
     """Calibrate only while |body rate| is below this."""
+    calibration_max_disturbance_m_s2: float = param(3.0, "m/s^2", (0.0, 50.0))
+    """Pause the calibration while the quadrotor observer's |tau_2^q| exceeds this (a pull: the
+    towing cable's is ~8 m/s^2; it must exceed the thrust-model error tau_2^q also carries,
+    0.1 g for a 10 % error, or a large error would never be calibrated)."""
+    calibration_max_pull_m_s2: float = param(0.4, "m/s^2", (0.0, 50.0))
+    """Pause the calibration while tau_2^q's part off the thrust axis exceeds this (a cable
+    pulling at an angle)."""
     hover_throttle_bounds: tuple[float, float] = param((0.15, 0.85), UNITLESS, (0.0, 1.0))
     """(lowest, highest) hover-throttle estimate the calibration may reach."""
     max_quat_norm_error: float = param(0.1, UNITLESS, (1e-6, 1.0))

@@ -20,10 +20,22 @@ Sim-plant use per physics step (1 kHz) at time t, true state x, specific force f
             emu.poll(t)
     thrust_n, torque_body_nm = emu.update(t)     # apply along body +z / about body FLU axes
 
-Thrust curve (the physical truth the emulator applies; PX4's THR_MDL_FAC family):
-``thrust_n = 4 rotor_max_thrust_n (k u^2 + (1 - k) u)`` for throttle u in [0, 1], with k chosen
-so that ``u = hover_throttle`` (MPC_THR_HOVER) exactly hovers ``model.mass_kg``:
+Thrust curve (PX4's THR_MDL_FAC family, the one px4_link assumes):
+``curve(u) = 4 rotor_max_thrust_n (k u^2 + (1 - k) u)`` for throttle u in [0, 1], with k chosen
+so that ``u = hover_throttle`` (MPC_THR_HOVER) hovers ``model.mass_kg`` on it:
 k = (h - r) / (h - h^2), r = m g / (4 rotor_max). Defaults: h = 0.5, r = 0.401, k = 0.395.
+The motors deliver less (``thrust_error``, ``battery_sag_per_min``)::
+
+    thrust_n = (1 - thrust_error) battery(t) curve(u),  battery(t) = max(1 - battery_sag_per_min t / 60, 0.5)
+
+so the throttle that really hovers (:meth:`Px4Logic.true_hover_throttle`) is above h, and rises
+as the battery sags: what px4_link's hover-throttle calibration has to find.
+
+Telemetry: ATTITUDE_QUATERNION, ATTITUDE and LOCAL_POSITION_NED carry EKF2's estimate, the truth
+with the noise, drift and latency of ``params.estimator``
+(:mod:`cabletow.sim.px4_emulator_estimator`); HIGHRES_IMU the true specific force (the sim plant
+passes it to ``observe``) and the true body rates. The position controller (HOLD, LAND) flies
+on the estimate, as PX4's does.
 
 Default stream rates are PX4's for an onboard-mode link (``mavlink_main.cpp``,
 MAVLINK_MODE_ONBOARD): HIGHRES_IMU 50 Hz, ATTITUDE_QUATERNION 50 Hz, ATTITUDE 100 Hz,
@@ -51,7 +63,10 @@ from cabletow.sim.px4_emulator_params import (
     STREAM_IDS,
     SUPPORTED_MODES,
     Px4EmulatorParams,
+    thrust_factor,
+    true_hover_throttle,
 )
+from cabletow.sim.px4_emulator_estimator import TelemetryErrors
 from cabletow.types import QuadrotorState
 
 @dataclass
@@ -100,6 +115,8 @@ class Px4Logic:
         # vehicle
         self._state: QuadrotorState | None = None
         self._specific_force = np.array([0.0, 0.0, GRAVITY_M_S2])
+        self.telemetry = TelemetryErrors(p.estimator, np.random.default_rng(p.seed))
+        """The estimate the telemetry reports (EKF2's errors on the observed truth)."""
         # controllers
         self._t_prev: float | None = None
         self._rate_int = np.zeros(3)
@@ -121,8 +138,22 @@ class Px4Logic:
         return self.max_thrust_n * proto.normalized_thrust(throttle, self.thrust_model_factor)
 
     def thrust_n_to_throttle(self, thrust_n: float) -> float:
-        """Throttle [0..1] giving ``thrust_n`` [N] (clipped to the achievable range)."""
+        """Throttle [0..1] giving ``thrust_n`` [N] on the curve (clipped to the achievable range)."""
         return proto.normalized_thrust_inverse(thrust_n / self.max_thrust_n, self.thrust_model_factor)
+
+    def thrust_factor(self, t: float) -> float:
+        """Delivered thrust / the curve's at time ``t`` [s]: (1 - thrust_error) battery(t) [-]."""
+        return thrust_factor(t, self.params.thrust_error, self.params.battery_sag_per_min)
+
+    def motor_thrust_n(self, throttle: float, t: float) -> float:
+        """Collective thrust the motors deliver [N] at throttle u [0..1] and time ``t`` [s]."""
+        return self.thrust_factor(t) * self.throttle_to_thrust_n(throttle)
+
+    def true_hover_throttle(self, t: float) -> float:
+        """Throttle [0..1] whose delivered thrust holds ``model.mass_kg`` up at ``t`` [s]."""
+        p = self.params
+        return true_hover_throttle(t, p.thrust_error, p.battery_sag_per_min, p.hover_throttle,
+                                   self.thrust_model_factor)
 
     # ----------------------------------------------------------------- public state
     @property
@@ -149,8 +180,11 @@ class Px4Logic:
     def observe(self, t: float, state: QuadrotorState, specific_force_body: np.ndarray | None = None) -> None:
         """Store the true state and body specific force [m/s^2] sampled at ``t`` [s]."""
         self._state = state
+        self.telemetry.observe(t, state)
         if specific_force_body is not None:
-            self._specific_force = np.asarray(specific_force_body, dtype=float)
+            f = np.asarray(specific_force_body, dtype=float)
+            if f.shape == (3,) and np.all(np.isfinite(f)):
+                self._specific_force = f.copy()
 
     def update(self, t: float, state: QuadrotorState | None = None,
                specific_force_body: np.ndarray | None = None) -> tuple[float, np.ndarray]:
@@ -175,7 +209,8 @@ class Px4Logic:
         elif self.landed:
             throttle, rate_sp = p.idle_throttle, np.zeros(3)
         else:
-            throttle, rate_sp = self._position_control(x, dt, descend=self.mode == MODE_LAND)
+            est = self.telemetry.estimate(t) or x  # PX4 flies on its estimate
+            throttle, rate_sp = self._position_control(est, dt, descend=self.mode == MODE_LAND)
         thrust_n = self.throttle_to_thrust_n(throttle)
         self._land_detector(t, x, thrust_n, dt)
         self._auto_disarm(t)
@@ -186,8 +221,8 @@ class Px4Logic:
             self._torque = self._rate_control(x.omega_body, rate_sp, t - self._last_rate_run_s
                                               if math.isfinite(self._last_rate_run_s) else dt)
             self._last_rate_run_s = t
-        self._thrust_n = thrust_n
-        return thrust_n, self._torque.copy()
+        self._thrust_n = self.motor_thrust_n(throttle, t)
+        return self._thrust_n, self._torque.copy()
 
     # ----------------------------------------------------------------- controllers
     def _rate_control(self, omega: np.ndarray, rate_sp: np.ndarray, dt: float) -> np.ndarray:
@@ -464,7 +499,7 @@ class Px4Logic:
     def _build(self, name: str, t: float):
         if name == "HEARTBEAT":
             return self.heartbeat()
-        x = self._state
+        x = self.telemetry.estimate(t)
         if x is None:
             return None
         ms = int(round(t * 1e3)) & 0xFFFFFFFF
@@ -485,7 +520,8 @@ class Px4Logic:
             return mavlink.MAVLink_local_position_ned_message(ms, *map(float, pn), *map(float, vn))
         if name == "HIGHRES_IMU":
             a = frames.flu_to_frd(self._specific_force)
+            w_true = frames.flu_to_frd(self._state.omega_body)
             return mavlink.MAVLink_highres_imu_message(
-                int(round(t * 1e6)), *map(float, a), *map(float, w_frd),
+                int(round(t * 1e6)), *map(float, a), *map(float, w_true),
                 0.0, 0.0, 0.0, 1013.25, 0.0, 0.0, 20.0, 0b111111)
         return None

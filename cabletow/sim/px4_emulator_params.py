@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from cabletow.quadrotor import px4_protocol as proto
 from cabletow.quadrotor.px4_protocol import MODE_LAND, MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL
+from cabletow.sim.px4_emulator_estimator import EstimatorErrorParams
 
 DEFAULT_STREAMS_HZ = (
     ("HEARTBEAT", 1.0),
@@ -116,3 +118,36 @@ class Px4EmulatorParams:
     """Controller time steps are clamped to [0, max_dt_s] [s]."""
     stream_rates_hz: tuple[tuple[str, float], ...] = DEFAULT_STREAMS_HZ
     """Default telemetry streams (name, rate [Hz])."""
+    # the vehicle's imperfections (the defaults here: a perfect vehicle; the sim plant sets the
+    # scenario's ``px4.*``, see :func:`cabletow.sim.scenarios.px4_emulator_params`)
+    estimator: EstimatorErrorParams | None = None
+    """Errors of the reported state (EKF2's output; :mod:`cabletow.sim.px4_emulator_estimator`);
+    None: the plant's truth."""
+    thrust_error: float = 0.0
+    """The motors' thrust falls short of the thrust curve (the one ``hover_throttle`` fixes and
+    px4_link assumes) by this fraction [-]: thrust = (1 - thrust_error) battery(t) curve(u)."""
+    battery_sag_per_min: float = 0.0
+    """Thrust lost per minute since power-on as the battery voltage sags, a fraction of the
+    full-battery thrust [1/min]: battery(t) = 1 - battery_sag_per_min t / 60, at least 0.5."""
+    seed: int = 0
+    """Seed of the estimator's noise and drift."""
+
+
+BATTERY_FLOOR = 0.5
+"""The battery factor never drops below this [-]."""
+
+
+def thrust_factor(t: float, thrust_error: float, battery_sag_per_min: float) -> float:
+    """Delivered thrust / the thrust curve's at time ``t`` [s] since power-on:
+    (1 - thrust_error) battery(t), battery(t) = max(1 - battery_sag_per_min t / 60, 0.5) [-]."""
+    battery = max(1.0 - battery_sag_per_min * max(t, 0.0) / 60.0, BATTERY_FLOOR)
+    return (1.0 - thrust_error) * battery
+
+
+def true_hover_throttle(t: float, thrust_error: float, battery_sag_per_min: float,
+                        hover_throttle: float, thrust_model_factor: float) -> float:
+    """Throttle [0..1] that really hovers at ``t`` [s] when ``hover_throttle`` hovers on the
+    curve of shape ``thrust_model_factor``: s(u) = s(h) / thrust_factor(t)."""
+    s_h = proto.normalized_thrust(hover_throttle, thrust_model_factor)
+    return proto.normalized_thrust_inverse(s_h / thrust_factor(t, thrust_error, battery_sag_per_min),
+                                           thrust_model_factor)

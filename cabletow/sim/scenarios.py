@@ -23,10 +23,14 @@ import dataclasses
 import math
 from typing import Any
 
+import numpy as np
+
 from cabletow import params
 from cabletow.params import UNITLESS, param, parameters
 from cabletow.sim import plant as P
+from cabletow.sim import px4_emulator_estimator as E
 from cabletow.sim import world as W
+from cabletow.sim.px4_emulator_params import Px4EmulatorParams
 
 TRANSPORT_DISTANCE_M = 4.0
 """How far every scenario tows the payload along +x [m]."""
@@ -145,6 +149,26 @@ class TerrainSpec:
     """Seed of the block layout."""
 
 
+@parameters
+class Px4Spec:
+    estimator: str = param("ideal", UNITLESS, choices=E.ESTIMATORS)
+    """What the emulated PX4's telemetry carries: "ideal" (the plant's truth, the default until
+    every scenario is re-measured with errors), or EKF2's estimate with external "vision"
+    (motion capture / VIO, indoors) or "gps" (outdoors) errors (``px4.vision.*`` / ``px4.gps.*``)."""
+    vision: E.EstimatorErrorParams = E.VISION
+    """The errors of ``estimator=vision``."""
+    gps: E.EstimatorErrorParams = E.GPS
+    """The errors of ``estimator=gps``."""
+    thrust_error: float = param(0.0, UNITLESS, (-0.5, 0.5))
+    """The motors deliver (1 - thrust_error) of the thrust px4_link's curve assumes (propellers,
+    motor and ESC spread: the thrust coefficient is rarely known to better than ~10 %; 0.08 is a
+    realistic setting, 0 the default until every scenario is re-measured with it)."""
+    battery_sag_per_min: float = param(0.0, "1/min", (0.0, 0.5))
+    """Thrust lost per minute at a fixed throttle as the battery sags (a 4S LiPo falling from
+    ~16.4 V to ~14.8 V over a 10 min flight loses ~20 % of thrust, thrust ~ V^2; PX4 leaves it
+    uncompensated unless MPC_BAT_SCALE_EN is set)."""
+
+
 INTERFACES = ("lcm", "unitree_udp")
 
 
@@ -183,6 +207,8 @@ class Scenario:
     """The "blocks" terrain."""
     quadruped: QuadrupedSpec = QuadrupedSpec()
     """The A1's interface."""
+    px4: Px4Spec = Px4Spec()
+    """The emulated PX4: estimator errors and the motors' thrust."""
 
 
 SCENARIO_NAMES: tuple[str, ...] = ("indoor", "outdoor", "obstacle", "push", "terrain", "payload")
@@ -309,6 +335,19 @@ def plant_params(s: Scenario) -> P.PlantParams:
                                          added_mass_kg=s.payload.added_mass,
                                          added_at_s=s.payload.added_at),
     )
+
+
+def px4_emulator_params(s: Scenario) -> Px4EmulatorParams:
+    """The sim plant's PX4 emulator of scenario ``s``: its estimator errors, thrust error and
+    battery sag; the estimator's noise seeded from ``s.seed``."""
+    errors = {"vision": s.px4.vision, "gps": s.px4.gps, "ideal": None}[s.px4.estimator]
+    return Px4EmulatorParams(estimator=errors, thrust_error=s.px4.thrust_error,
+                             battery_sag_per_min=s.px4.battery_sag_per_min,
+                             seed=int(np.random.SeedSequence([s.seed, PX4_SEED_STREAM]).generate_state(1)[0]))
+
+
+PX4_SEED_STREAM = 19
+"""Mixed with the scenario's seed for the PX4 emulator's noise (the plant's own draws keep theirs)."""
 
 
 def obstacles(s: Scenario) -> list[tuple[tuple[float, float], tuple[float, float, float]]]:

@@ -88,7 +88,7 @@ class SimPlantService:
         self.lockstep = lockstep
         self.duration_s = scenario.duration_s if duration_s is None else duration_s
         self.plant = Plant(S.plant_params(scenario), seed=scenario.seed)
-        self.px4 = Px4Emulator(bind=px4_bind, remote=px4_remote)
+        self.px4 = Px4Emulator(S.px4_emulator_params(scenario), bind=px4_bind, remote=px4_remote)
         self.a1 = A1Emulator(a1_bind, a1_remote) if scenario.quadruped.interface == "unitree_udp" else None
         self.substeps = max(1, int(round(params.tick_s / self.plant.timestep_s)))
         self.stop_event = threading.Event()
@@ -212,7 +212,7 @@ class SimPlantService:
         t = plant.time
         utime = to_utime(t)
         truth = plant.quadrotor_truth()
-        self.px4.observe(t, truth)
+        self.px4.observe(t, truth, plant.quadrotor_specific_force())
         for f in self.faults:
             if f.t0 <= t + 1e-9 and f.spec not in self._announced:
                 self._announced.add(f.spec)
@@ -258,7 +258,7 @@ class SimPlantService:
             plant.apply_low_command(codec.low_cmd_from_msg(self.last_cmd), t)
         for k in range(self.substeps):
             ts = plant.time
-            thrust, torque = self.px4.update(ts, plant.quadrotor_truth())
+            thrust, torque = self.px4.update(ts, plant.quadrotor_truth(), plant.quadrotor_specific_force())
             plant.apply_quadrotor_wrench(thrust, torque)
             plant.step(1)
 

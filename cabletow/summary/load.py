@@ -32,6 +32,7 @@ from cabletow.summary.values import by_time, finite
 DECODED_CHANNELS = frozenset({
     "GROUND_TRUTH", "MISSION_GOAL", "QUADRUPED_PLAN", "QUADRUPED_OBSERVER",
     "QUADROTOR_OBSERVER", "FAULT_EVENT", "QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY",
+    "QUADROTOR_STATE",
 })
 """Channels decoded in full (plus every ``STATUS_*``)."""
 
@@ -73,6 +74,10 @@ class LogData:
     plans: dict[str, np.ndarray] = field(default_factory=dict)
     qp_obs: dict[str, np.ndarray] = field(default_factory=dict)
     qr_obs: dict[str, np.ndarray] = field(default_factory=dict)
+    qr_state: dict[str, np.ndarray] = field(default_factory=dict)
+    """QUADROTOR_STATE (px4_link's report of the autopilot's estimate): t, p, quat."""
+    px4_link: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+    """(t, values) of every STATUS_PX4_LINK report (hover_throttle, calibrating, ...)."""
     status: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     link_values: dict[str, dict[int, dict[str, float]]] = field(default_factory=dict)
     """Robot link process -> pid -> the values of its last STATUS report."""
@@ -261,6 +266,8 @@ class _Samples:
         self.plans: list[tuple] = []
         self.qp_obs: list[tuple] = []
         self.qr_obs: list[tuple] = []
+        self.qr_state: list[tuple] = []
+        self.px4_link: list[tuple[float, dict[str, float]]] = []
         self.status: dict[str, list[dict[str, Any]]] = defaultdict(list)
         self.link_values: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
         self.faults: list[dict[str, Any]] = []
@@ -281,6 +288,8 @@ class _Samples:
             self.qp_obs.append((t, list(msg.force_world), bool(msg.enabled), bool(msg.valid)))
         elif ch == "QUADROTOR_OBSERVER":
             self.qr_obs.append((t, list(msg.tau_2), bool(msg.enabled), bool(msg.valid)))
+        elif ch == "QUADROTOR_STATE":
+            self.qr_state.append((t, list(msg.p), list(msg.quat)))
         elif ch == "FAULT_EVENT":
             self.faults.append({"t": t, "spec": msg.spec, "kind": msg.kind, "process": msg.process,
                                 "detail": msg.detail})
@@ -294,6 +303,8 @@ class _Samples:
         if msg.process in (*nodes.LINK_PROCESSES.values(), *nodes.INTERFACE_PROCESSES.values()):
             # (cabletow.robot_link.summary, cabletow.unitree.summary)
             self.link_values[msg.process][int(msg.pid)] = dict(zip(msg.keys, msg.values))
+        if msg.process == "px4_link":  # (cabletow.summary.px4)
+            self.px4_link.append((t, dict(zip(msg.keys, msg.values))))
         self.status[ch].append({
             "t": t, "process": msg.process, "pid": int(msg.pid), "state": int(msg.state),
             "steps": int(msg.steps), "p50": msg.step_p50_ms, "p99": msg.step_p99_ms,
@@ -311,6 +322,8 @@ class _Samples:
         d.plans = _arrays(self.plans, ("t", "p_ref", "x0_p", "source"))
         d.qp_obs = _arrays(self.qp_obs, ("t", "force", "enabled", "valid"))
         d.qr_obs = _arrays(self.qr_obs, ("t", "tau_2", "enabled", "valid"))
+        d.qr_state = by_time(_arrays(self.qr_state, ("t", "p", "quat")))
+        d.px4_link = sorted(self.px4_link, key=lambda r: r[0])
         d.status = dict(self.status)
         d.link_values = dict(self.link_values)
         d.fault_events = self.faults

@@ -94,14 +94,18 @@ class LinkRig:
         self.out = None
         self.autopilot_alive = True
         self.log: list = []  # (t, inbound, command) for replay
+        self.thrust_n = 0.0
+        """The emulator's latest collective thrust [N]."""
 
     @property
     def t(self) -> float:
         return self.k * DT_S
 
-    def run(self, duration_s: float, controller=None, until=None) -> bool:
+    def run(self, duration_s: float, controller=None, until=None, disturbance=None) -> bool:
         """Step for ``duration_s``; ``controller(rig) -> QuadrotorCommand | None`` at link ticks.
-        Stops early (returning True) when ``until(rig)`` holds after a link tick."""
+        Stops early (returning True) when ``until(rig)`` holds after a link tick.
+        ``disturbance(rig) -> tau_2 [m/s^2] | None``: what the quadrotor observer would tell
+        the link at its ticks."""
         for _ in range(int(round(duration_s / DT_S))):
             t = self.t
             self.emu.observe(t, self.body.state(t), self.body.specific_force)
@@ -111,7 +115,8 @@ class LinkRig:
                 inbound = self.conn.receive()
                 cmd = controller(self) if controller is not None else None
                 self.log.append((t, inbound, cmd))
-                self.out = self.link.step(t, inbound, cmd)
+                tau = disturbance(self) if disturbance is not None else None
+                self.out = self.link.step(t, inbound, cmd, tau)
                 self.conn.send(self.out.messages)
                 if self.out.state is not None:
                     self.state = self.out.state
@@ -119,6 +124,7 @@ class LinkRig:
                     self.k += 1
                     return True
             thrust, torque = self.emu.update(t)
+            self.thrust_n = thrust
             self.body.step(DT_S, thrust, torque)
             self.k += 1
         return False

@@ -25,6 +25,8 @@ class RigidBody:
         self.q = so3.euler_zyx_to_quat((0.0, 0.0, yaw_rad))
         self.w = np.zeros(3)
         self.specific_force = np.array([0.0, 0.0, GRAVITY_M_S2])
+        self.external_force_world = np.zeros(3)
+        """A pull on the body (a cable), world [N]; the accelerometer feels it."""
 
     def state(self, t: float) -> QuadrotorState:
         return QuadrotorState(t=t, p_world=self.p.copy(), v_world=self.v.copy(),
@@ -32,7 +34,7 @@ class RigidBody:
 
     def step(self, dt: float, thrust_n: float, torque_nm: np.ndarray) -> None:
         r = so3.quat_to_rot(self.q)
-        a = r[:, 2] * thrust_n / self.mass - np.array([0.0, 0.0, GRAVITY_M_S2])
+        a = (r[:, 2] * thrust_n + self.external_force_world) / self.mass - np.array([0.0, 0.0, GRAVITY_M_S2])
         on_floor = self.p[2] <= 0.0 and a[2] <= 0.0
         if on_floor:
             a = np.zeros(3)

@@ -257,7 +257,7 @@ def test_the_setpoint_is_the_last_frame_of_a_step_that_also_sends_a_command():
 def test_link_parameters_are_checked_and_set_by_path():
     from cabletow import params
     from cabletow.nodes.px4_link import Px4LinkNodeParams
-    from cabletow.quadrotor.mavlink_udp import AUTOPILOT_TIME, clock_sets
+    from cabletow.shells.px4_link import AUTOPILOT_TIME, clock_sets
 
     root = Px4LinkNodeParams()
     assert root.link.setpoint_min_rate_hz == 1.0 / root.period_s  # a setpoint at every step

@@ -62,11 +62,18 @@ class SyntheticQuadruped(Node):
         return {}
 
 
+IDEAL_PX4 = {"px4.estimator": "ideal", "px4.thrust_error": 0.0, "px4.battery_sag_per_min": 0.0}
+"""The emulated PX4 before issue 19 (its telemetry the truth, its thrust px4_link's curve): these
+tests measure the stack's own exactness, so they fly it unless their overrides say otherwise."""
+REAL_PX4 = {"px4.estimator": "vision", "px4.thrust_error": 0.08, "px4.battery_sag_per_min": 0.02}
+"""The scenario's default PX4 (EKF2 with vision, motors 8 % short, battery sag)."""
+
+
 @dataclass
 class StackConfig:
     overrides: dict = field(default_factory=dict)
-    """Scenario overrides (apply_overrides keys)."""
-    link: Px4LinkNodeParams = field(default_factory=Px4LinkNodeParams)
+    """Scenario overrides (apply_overrides keys), over :data:`IDEAL_PX4`."""
+    link: Px4LinkNodeParams = field(default_factory=lambda: Px4LinkNodeParams(calibrate=False))
     observer: QuadrotorObserverNodeParams = field(default_factory=QuadrotorObserverNodeParams)
     mpc: QuadrotorMpcNodeParams = field(default_factory=QuadrotorMpcNodeParams)
     extra_nodes: tuple = ()
@@ -80,7 +87,7 @@ class StackConfig:
 class QuadrotorRun:
     def __init__(self, cfg: StackConfig | None = None) -> None:
         cfg = cfg or StackConfig()
-        sc = S.apply_overrides(S.scenario("indoor"), {k: str(v) for k, v in cfg.overrides.items()})
+        sc = S.apply_overrides(S.scenario("indoor"), {k: str(v) for k, v in {**IDEAL_PX4, **cfg.overrides}.items()})
         self.scenario = sc
         self.conn = MavlinkConnection("127.0.0.1", 0)
         self.link = Px4LinkNode(cfg.link)

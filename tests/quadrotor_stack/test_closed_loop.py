@@ -17,8 +17,8 @@ from cabletow.nodes.quadrotor_observer import QuadrotorObserverNodeParams
 from cabletow.quadrotor.observer import QuadrotorObserverParams
 from cabletow.sim import scenarios as S
 
-from .stack import (QuadrotorRun, StackConfig, SyntheticQuadruped, initial_truth, offset_override, rms,
-                    taut_hover_target)
+from .stack import (REAL_PX4, QuadrotorRun, StackConfig, SyntheticQuadruped, initial_truth, offset_override,
+                    rms, taut_hover_target)
 
 pytestmark = pytest.mark.parallel  # in-process (memq://, ephemeral ports): runs beside the rest
 
@@ -176,15 +176,16 @@ def test_follows_a_moving_quadruped_in_formation():
 
 @pytest.mark.slow  # 15-20 s of closed loop: in `make test`, not the quick subset
 def test_hover_throttle_calibration_then_stale_command_hover_and_land():
-    """px4_link starts with a wrong hover throttle (0.45, the emulator's truth is 0.5) and
+    """px4_link starts with a wrong hover throttle (0.45; the scenario's PX4 really hovers at
+    ~0.535: motors 8 % short of the curve, the battery sagging, EKF2-like telemetry) and
     calibrates it in the first seconds of flight; then the MPC goes silent: hover setpoint at the
     calibrated throttle, AUTO.LAND after 2 s, landed and disarmed."""
-    link = Px4LinkNodeParams(calibrate=True, calibration_duration_s=8.0,
+    link = Px4LinkNodeParams(calibrate=True, calibration_duration_s=4.0,
                              link=dataclasses.replace(Px4LinkNodeParams().link, hover_throttle=0.45))
-    run = QuadrotorRun(StackConfig(overrides=FREE_CABLE, link=link))
+    run = QuadrotorRun(StackConfig(overrides={**FREE_CABLE, **REAL_PX4}, link=link))
     try:
         run.run(13.0)
-        true_hover = run.loop.service.px4.logic.params.hover_throttle
+        true_hover = run.loop.service.px4.logic.true_hover_throttle(run.t)
         h = run.link.logic.hover_throttle
         print(f"\ncalibration: hover throttle 0.450 -> {h:.4f} (truth {true_hover:.3f}) after "
               f"{run.link.calibrated_s:.1f} s of flight; calibrating={run.link.logic.calibrating}")
@@ -200,9 +201,14 @@ def test_hover_throttle_calibration_then_stale_command_hover_and_land():
         assert run.link.fallback == "hover_setpoint"
         st = run.link.last_output.status
         assert st["setpoint_source"] == "hover" and st["last_throttle"] == pytest.approx(h)
+        vz0 = run.loop.plant.quadrotor_truth().v_world[2]
         run.run(1.6)
         z1 = run.loop.plant.quadrotor_truth().p_world[2]
-        assert st["land_requests"] == 0 and abs(z1 - z0) < 0.3  # the calibrated hover held it
+        vz1 = run.loop.plant.quadrotor_truth().v_world[2]
+        # the calibrated hover throttle holds it: its vertical speed (what the last, noisy, MPC
+        # command left) changes by < 0.25 m/s in 1.6 s, a thrust error < 1.5 % with the tilt
+        # the zero-rate hover drifts into (uncalibrated, 0.45: ~3 m/s); it sinks < 0.6 m
+        assert st["land_requests"] == 0 and abs(vz1 - vz0) < 0.25 and abs(z1 - z0) < 0.6
         landed = run.run_until(lambda r: not r.link.last_output.status["armed"], 12.0)
         assert landed, run.link.last_output.status
         events = [(e.utime / 1e6, e.kind, e.detail) for e in run.loop.log["FAULT_EVENT"] if e.process == "px4_link"]

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from cabletow import codec, msgs, nodes
 from cabletow.models.quadrotor import GRAVITY_M_S2
-from cabletow.nodes.px4_link import Px4LinkNode
+from cabletow.nodes.px4_link import Px4LinkNode, Px4LinkNodeParams
 from cabletow.nodes.quadrotor_mpc import QuadrotorMpcNode, QuadrotorMpcNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNode, QuadrotorObserverNodeParams
 from cabletow.quadrotor.observer import QuadrotorObserverParams
@@ -380,7 +380,8 @@ def test_px4_link_maps_requests_to_commands():
 
 
 def test_px4_link_calibrate_is_tunable_live():
-    dut = Px4LinkNode()
+    assert not Px4LinkNode().logic.calibrating  # off by default while the sim's PX4 is exact
+    dut = Px4LinkNode(Px4LinkNodeParams(calibrate=False))
     assert not dut.logic.calibrating
     dut.set_param("calibrate", 1.0)
     assert dut.params.calibrate is True and dut.logic.calibrating

@@ -43,8 +43,9 @@ def test_a_one_line_controller_change_fails_with_a_readable_diff(monkeypatch) ->
 
 @pytest.mark.parametrize("change,channel,field", [
     # telemetry NED/FRD -> ENU/FLU: omega is ~1e-12 rad/s on the ground, within tolerance; the
-    # first difference beyond it is the rate setpoint computed from the flipped attitude
-    ("frames", "PX4_MAVLINK_TX", "body_pitch_rate"),
+    # first difference beyond it is the IMU's specific force (the plant's true one since issue
+    # 19: ~1e-9 m/s^2 sideways on the ground), flipped in the published state
+    ("frames", "QUADROTOR_STATE", "accel[1]"),
     ("throttle", "PX4_MAVLINK_TX", "SET_ATTITUDE_TARGET"),  # setpoint a^q -> normalised thrust
 ])
 def test_a_changed_px4_link_conversion_fails_the_replay(monkeypatch, change, channel, field) -> None:

@@ -32,6 +32,7 @@ import math
 import mujoco
 import numpy as np
 
+from cabletow.math.so3 import quat_to_rot as so3_rot
 from cabletow.sim import world as W
 from cabletow.sim.plant import actuators as A
 from cabletow.sim.plant import sensors as S
@@ -72,6 +73,8 @@ class Plant:
         self.crashed = False
         """The quadrotor has crashed (latched)."""
         self._kin_time = -1.0
+        self._quadrotor_accel = np.zeros(3)
+        """The quadrotor's acceleration over the last physics step, world [m/s^2]."""
         self._m_payload0 = float(self.model.body_mass[self.idx.payload_body])
         self._cable_window = T.CableForceWindow(params.truth.cable_force_window_s,
                                                 self.timestep_s)
@@ -106,7 +109,9 @@ class Plant:
                 self._motor_mode, self._cmd, q, dq, self.params.low_level)
             self._disturbances.apply(m, d, idx, t)
             A.damp_taut_cables(m, d, self._cable_damping)
+            v_before = d.qvel[idx.dof_quadrotor:idx.dof_quadrotor + 3].copy()
             mujoco.mj_step(m, d)
+            self._quadrotor_accel = (d.qvel[idx.dof_quadrotor:idx.dof_quadrotor + 3] - v_before) / m.opt.timestep
             self._cable_window.record(m, d, idx)
             self._disturbances.advance_gust(self.timestep_s)
             self.fell, self.crashed = T.latch_failures(d, idx, self.params.failure, self.fell,
@@ -163,6 +168,14 @@ class Plant:
         return QuadrotorState(t=self.time, p_world=b.p_world, v_world=b.v_world,
                               quat_wxyz=b.quat_wxyz, omega_body=b.omega_body,
                               landed=self._quadrotor_landed())
+
+    def quadrotor_specific_force(self) -> np.ndarray:
+        """What the quadrotor's accelerometer reads, body FLU [m/s^2]: R^T (a - g), a its
+        acceleration over the last physics step (velocity change / timestep: thrust, cable, wind,
+        contact, everything MuJoCo applied), g = (0, 0, -9.81). At rest: (0, 0, +9.81)."""
+        b = T.body_truth(self.data, self.idx.qpos_quadrotor, self.idx.dof_quadrotor)
+        r = so3_rot(b.quat_wxyz)
+        return r.T @ (self._quadrotor_accel - np.asarray(self.model.opt.gravity, dtype=float))
 
     def _quadrotor_landed(self) -> bool:
         """In contact with anything, or its box's underside within ``world.LANDED_DISTANCE_M``
