@@ -70,7 +70,8 @@ class Recorder:
         flush_clock_s: the clock ``maybe_flush`` runs on [s]; ``time.monotonic`` by default.
 
     Counters: ``received`` (handler calls), ``written``, ``dropped`` (writes that failed; the
-    message is lost, the loop goes on), ``errors`` (last error text in ``last_error``).
+    message is lost, the loop goes on), ``retransmissions`` (a message byte-identical to the
+    previous one on its channel: not written again), ``errors`` (last error text in ``last_error``).
     """
 
     def __init__(
@@ -93,6 +94,11 @@ class Recorder:
         self.received = 0
         self.written = 0
         self.dropped = 0
+        self.retransmissions = 0
+        """Messages byte-identical to the previous one on their channel, not written again: the
+        plant repeats a tick it waits long for and every process then says its newest outputs
+        again (same bytes, same ``seq``), which would make a log depend on the machine's load."""
+        self._last: dict[str, bytes] = {}
         self.last_error = ""
         self.interrupts = 0
         self._sub = lc.subscribe(".*", self._on_message)
@@ -103,6 +109,10 @@ class Recorder:
         if channel == LCM_SELF_TEST:
             return  # liblcm's own start-up probe on udpm, not a message of the system
         self.received += 1
+        if self._last.get(channel) == data:
+            self.retransmissions += 1
+            return
+        self._last[channel] = data
         if self.sim_log_time and channel == SIM_CLOCK:
             utime = wire.stamp_of(data, msgs.sim_clock_t)
             if utime is not None:
@@ -152,6 +162,7 @@ class Recorder:
             "received": self.received,
             "written": self.written,
             "dropped": self.dropped,
+            "retransmissions": self.retransmissions,
             "unknown_type": self.writer.unknown_type,
             "flushes": self.writer.flushes,
         }
@@ -358,11 +369,12 @@ def bench_recorder_memq(n: int = 100_000) -> dict:
     from cabletow import msgs
 
     lc = lcm.LCM("memq://")
-    data = wire.encode(msgs.base_state_t())
+    m = msgs.base_state_t()
     with tempfile.TemporaryDirectory() as d:
         rec = Recorder(lc, McapLcmWriter(os.path.join(d, "m.mcap")), queue_capacity=n + 10)
-        for _ in range(n):
-            lc.publish("BASE_STATE", data)
+        for k in range(n):
+            m.seq = k  # distinct messages (a repeated one is a retransmission, not written)
+            lc.publish("BASE_STATE", wire.encode(m))
         t0 = time.perf_counter()
         while rec.received < n:
             rec.poll(0)

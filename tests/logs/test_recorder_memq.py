@@ -67,6 +67,24 @@ def test_recorder_memq_counts_and_records_everything(tmp_path):
         helpers.payload(i) for i in range(500)]
 
 
+def test_a_retransmission_is_counted_not_written_again(tmp_path):
+    """A repeated tick makes every process say its newest message again, byte for byte: the log
+    keeps one copy, so it does not depend on how often the plant had to repeat (the load)."""
+    lc = lcm.LCM("memq://")
+    rec = Recorder(lc, McapLcmWriter(tmp_path / "r.mcap", {}), clock_ns=iter(range(10**6)).__next__)
+    a, b = helpers.payload(1), helpers.payload(2)
+    sent = [a, a, b, a, a, a]  # a again after b is a new message on a's channel if b shares it
+    for channel, data in sent:
+        lc.publish(channel, data)
+    while rec.received < len(sent):
+        rec.poll(0)
+    path = rec.close()
+    logged = [(m.channel, m.data) for m in iter_lcm_messages(path)]
+    expected = [a, b, a] if a[0] == b[0] else [a, b]
+    assert logged == expected
+    assert rec.counts()["retransmissions"] == len(sent) - len(expected) and rec.dropped == 0
+
+
 def test_recorder_survives_a_failing_write(tmp_path):
     class Flaky(McapLcmWriter):
         def write(self, channel, data, t, log_time=None):
@@ -93,12 +111,12 @@ def test_a_simulated_run_is_logged_on_the_sim_clock(tmp_path):
     lc = lcm.LCM("memq://")
     rec = Recorder(lc, McapLcmWriter(tmp_path / "s.mcap", {}), clock_ns=lambda: 1_700_000_000_000_000_000,
                    sim_log_time=True)
-    lc.publish(*helpers.payload(1))  # BASE_STATE before any tick
+    lc.publish(*helpers.payload(0))  # BASE_STATE before any tick
     for k in range(1, 4):
         clock = msgs.sim_clock_t()
         clock.utime = 2000 * k
         lc.publish("SIM_CLOCK", wire.encode(clock))
-        lc.publish(*helpers.payload(1))
+        lc.publish(*helpers.payload(5 * k))  # the same channel, a new message
     while rec.received < 7:
         rec.poll(0)
     path = rec.close()
