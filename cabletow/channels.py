@@ -45,7 +45,7 @@ CHANNELS: dict[str, type] = {
     "FAULT_EVENT": msgs.fault_event_t,
 }
 
-CLOCK_ORDERED = frozenset({"QUADRUPED_ODOM", "QUADRUPED_CLOUD", "MISSION_GOAL", "OBSTACLES"})
+CLOCK_ORDERED = frozenset({"QUADRUPED_ODOM", "QUADRUPED_CLOUD", "MISSION_GOAL", "OBSTACLES", "QUADROTOR_OBSERVER"})
 """The channels some control process reads without a lockstep wait (an input with no period):
 whether its step at a tick has the message depends on the message arriving before the tick.
 They travel on the clock's lanes, in one queue with the ticks (``cabletow/runtime/bus.py``), so

@@ -96,6 +96,8 @@ class SimPlantService:
         self.pending: list[tuple[float, str, object]] = []  # (publish_at, channel, message)
         self._tick_low_state: bytes | None = None
         """This tick's LOW_STATE as sent (lockstep), for repeating the tick."""
+        self._tick_clock = b""
+        """This tick's SIM_CLOCK as sent, for repeating the tick byte for byte."""
         self.last_cmd: msgs.low_cmd_t | None = None
         self.cmd_utime = -1
         self.dead: set[str] = set()
@@ -237,7 +239,7 @@ class SimPlantService:
         self._publish_sensors(t)
         if not self.lockstep:
             self._send_low_state(utime)
-        self.publish("SIM_CLOCK", clock)
+        self._tick_clock = self.publish("SIM_CLOCK", clock)
         if self.lockstep:
             self._tick_low_state = self._send_low_state(utime)
         if self.controllers is not None:
@@ -316,9 +318,8 @@ class SimPlantService:
                 # hears it and the others repeat their outputs of it (see LcmRunner._on_clock);
                 # the plant too repeats what it said at the tick: a restarted estimator waits
                 # for this tick's LOW_STATE, a restarted px4_link for its telemetry.
-                clock = msgs.sim_clock_t()
-                clock.utime, clock.tick_us, clock.lockstep = utime, to_utime(self.params.tick_s), True
-                self.publish("SIM_CLOCK", clock)
+                if self._tick_clock:
+                    self.lc.publish("SIM_CLOCK", self._tick_clock)  # the same message again, byte for byte
                 self._repeat_low_state()
                 if need_px4:
                     self.px4.repeat_streams()  # a restarted px4_link waits for the tick's telemetry
