@@ -7,8 +7,6 @@ from __future__ import annotations
 import os
 import time
 
-import numpy as np
-
 from cabletow import msgs
 from cabletow.bench_timing import summarise
 from cabletow.robot_link import datagram as D
