@@ -96,10 +96,10 @@ class Px4LinkNodeParams:
     """The driver hides older commands; the logic's ``command_timeout_s`` decides hover."""
     stamp_setpoints_with_step_time: bool = param(True, UNITLESS)
     """SET_ATTITUDE_TARGET.time_boot_ms = the step's time (else the command's stamp)."""
-    calibrate: bool = param(False, UNITLESS, tunable=True)
-    """Run the in-flight hover-throttle calibration (see module doc); set live to start a run.
-    Off by default while the sim's PX4 is exact by default (``px4.thrust_error``); on, it reaches
-    the true hover throttle within 0.3 % in ``indoor`` with ``px4.thrust_error=0.08``."""
+    calibrate: bool = param(True, UNITLESS, tunable=True)
+    """Run the in-flight hover-throttle calibration (see module doc); set live to restart it.
+    The thrust px4_link's curve assumes is rarely within 10 % of the motors' (``px4.thrust_error``
+    in the sim); the calibration reaches the true hover throttle within 0.3 % in ``indoor``."""
     calibration_duration_s: float = param(5.0, "s", (0.0, 600.0), tunable=True)
     """Length of a calibration run, counted in commanded airborne OFFBOARD flight the estimate
     was updated in (not while paused by a pull)."""

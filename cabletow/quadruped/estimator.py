@@ -105,13 +105,12 @@ class EstimatorParams:
     """Consecutive samples needed to declare lift-off."""
     contact_height_tol_m: float = param(0.08, "m", (0.0, 1.0))
     """A touching-down foot must be this close to the ground estimate."""
-    rolling_radius_m: float = param(0.0077, "m", (0.0, 0.05))
+    rolling_radius_m: float = param(0.0061, "m", (0.0, 0.05))
     """Effective rolling radius of a stance foot: the point this far below the foot centre
     (world z), moving with the calf, is the one at rest (0: the foot centre; the foot sphere's
     radius, 0.02 m: pure rolling). Calibrated with `cabletow calibrate rolling-radius` (sim,
     indoor, towing alone at 0.3 m/s, 4-14 s, creep state frozen, against ground truth):
-    0.0061 m (forward-velocity bias -7.1 mm/s at 0, +16.1 mm/s at 0.02); the default stays
-    0.0077 until the scenarios are re-measured."""
+    0.0061 m (forward-velocity bias -7.1 mm/s at 0, +16.1 mm/s at 0.02)."""
     touchdown_settle_samples: int = param(10, UNITLESS, (0, 10000))
     """Samples after a touchdown during which the foot's velocity is barely trusted."""
     touchdown_inflation: float = param(100.0, UNITLESS, (1.0, 1e9))

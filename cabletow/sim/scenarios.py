@@ -151,19 +151,19 @@ class TerrainSpec:
 
 @parameters
 class Px4Spec:
-    estimator: str = param("ideal", UNITLESS, choices=E.ESTIMATORS)
-    """What the emulated PX4's telemetry carries: "ideal" (the plant's truth, the default until
-    every scenario is re-measured with errors), or EKF2's estimate with external "vision"
-    (motion capture / VIO, indoors) or "gps" (outdoors) errors (``px4.vision.*`` / ``px4.gps.*``)."""
+    estimator: str = param("vision", UNITLESS, choices=E.ESTIMATORS)
+    """What the emulated PX4's telemetry carries: EKF2's estimate fusing external odometry
+    ("vision", EKF2_EV_*: the paper's quadrotor flies on Fast-LIO2 lidar odometry indoors and
+    outdoors, without GNSS), fusing a GNSS receiver ("gps", to study an outdoor flight on GPS),
+    or the plant's truth ("ideal"); errors ``px4.vision.*`` / ``px4.gps.*``."""
     vision: E.EstimatorErrorParams = E.VISION
     """The errors of ``estimator=vision``."""
     gps: E.EstimatorErrorParams = E.GPS
     """The errors of ``estimator=gps``."""
-    thrust_error: float = param(0.0, UNITLESS, (-0.5, 0.5))
+    thrust_error: float = param(0.08, UNITLESS, (-0.5, 0.5))
     """The motors deliver (1 - thrust_error) of the thrust px4_link's curve assumes (propellers,
-    motor and ESC spread: the thrust coefficient is rarely known to better than ~10 %; 0.08 is a
-    realistic setting, 0 the default until every scenario is re-measured with it)."""
-    battery_sag_per_min: float = param(0.0, "1/min", (0.0, 0.5))
+    motor and ESC spread: the thrust coefficient is rarely known to better than ~10 %)."""
+    battery_sag_per_min: float = param(0.02, "1/min", (0.0, 0.5))
     """Thrust lost per minute at a fixed throttle as the battery sags (a 4S LiPo falling from
     ~16.4 V to ~14.8 V over a 10 min flight loses ~20 % of thrust, thrust ~ V^2; PX4 leaves it
     uncompensated unless MPC_BAT_SCALE_EN is set)."""

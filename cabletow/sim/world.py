@@ -126,9 +126,10 @@ class CableParams:
     """Length L of the quadruped's cable (taut at L) [m]."""
     quadrotor_length_m: float = 1.5
     """Length L^q of the quadrotor's cable [m]."""
-    model: str = "rigid"
-    """"rigid": each cable a tendon length limit (a stiff constraint, ``solref_*``); "elastic":
-    a tension-only spring with a dead band up to L, damped only while taut."""
+    model: str = "elastic"
+    """"elastic": a tension-only spring with a dead band up to L, damped only while taut (a
+    monofilament line); "rigid": each cable a tendon length limit (a stiff constraint,
+    ``solref_*``)."""
     quadruped_stiffness_n_m: float = 2400.0
     """Elastic: the quadruped cable's stiffness beyond L [N/m] (EA / L)."""
     quadruped_damping_n_s_m: float = 10.0
