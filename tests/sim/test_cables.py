@@ -106,3 +106,20 @@ def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
     np.testing.assert_allclose(c.tension_n, np.mean(per_step[-5:]), rtol=1e-12)   # ...its mean
     u = (c.payload_end_world_m - c.robot_end_world_m) / c.length_m
     np.testing.assert_allclose(c.force_on_robot_world_n, c.tension_n * u, atol=1e-9)
+
+
+def test_ground_truth_window_follows_the_cable_model():
+    """By default an elastic cable's truth is the last step's spring tension (it has no solver
+    ringing to remove, and a window's lag would be an error of its own); a rigid cable's is the
+    10 ms mean of its ringing constraint force."""
+    for model, window_steps in (("elastic", 1), ("rigid", 10)):
+        dut = P.Plant(P.PlantParams(world=W.WorldParams(cable=W.CableParams(model=model))), seed=0)
+        p0 = dut.ground_truth().payload.p_world
+        dut.set_payload_pose(p0 + np.array([-0.12, 0.0, 0.0]))
+        per_step = []
+        for _ in range(12):
+            dut.step(1)
+            per_step.append(P.cable_tension(dut.model, dut.data, dut.idx, W.CABLE_QUADRUPED))
+        assert np.ptp(per_step[-window_steps - 1:]) > 0.01, model   # the tension moves...
+        np.testing.assert_allclose(dut.ground_truth().cable_quadruped.tension_n,
+                                   np.mean(per_step[-window_steps:]), rtol=1e-12)

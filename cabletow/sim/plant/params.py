@@ -129,12 +129,26 @@ class FailureParams:
 class TruthParams:
     """How ground truth is measured."""
 
-    cable_force_window_s: float = 0.01
+    cable_force_window_s: float | None = None
     """The cables' tension and force in ground truth are their means over this last stretch of
-    physics steps [s] (the impulse over it divided by it). On a sliding payload the limit
-    constraint's force rings at 70-200 Hz (MuJoCo's contact solver at 1 ms steps; it does not
-    move the 12 kg robot measurably), and a single step's value aliases that ringing into the
-    100 Hz ground truth as if it were a real force. 0: the last step's value."""
+    physics steps [s] (the impulse over it divided by it); 0: the last step's value. None: by
+    the cable model (:data:`CABLE_FORCE_WINDOW_BY_MODEL_S`)."""
+
+    def cable_force_window_for(self, cable_model: str) -> float:
+        """The window [s] ground truth uses with cables of ``cable_model``."""
+        if self.cable_force_window_s is not None:
+            return self.cable_force_window_s
+        return CABLE_FORCE_WINDOW_BY_MODEL_S[cable_model]
+
+
+CABLE_FORCE_WINDOW_BY_MODEL_S: dict[str, float] = {"rigid": 0.01, "elastic": 0.0}
+"""Ground truth's tension window per cable model [s]: the one closest to the tension band-limited
+to the 100 Hz truth's 50 Hz Nyquist, at the truth's own stamp (an in-process quadruped tow,
+``indoor``, 1 kHz tension over 6-14 s, against its ideal zero-phase 50 Hz low-pass sampled at
+100 Hz). Rigid: a limit constraint's force rings at 50-500 Hz (4.2 N RMS there), which a single
+step aliases into the truth; the 10 ms mean (zeros at every multiple of 100 Hz) removes it.
+Elastic: a spring's force has 0.08 N RMS above 50 Hz; the last step is 0.05 N RMS from the
+band-limited tension, a 10 ms mean 0.75 N (its 4.5 ms lag on the trot's 5 N at 3-6 Hz)."""
 
 
 @dataclass(frozen=True)

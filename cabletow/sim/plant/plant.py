@@ -76,8 +76,8 @@ class Plant:
         self._quadrotor_accel = np.zeros(3)
         """The quadrotor's acceleration over the last physics step, world [m/s^2]."""
         self._m_payload0 = float(self.model.body_mass[self.idx.payload_body])
-        self._cable_window = T.CableForceWindow(params.truth.cable_force_window_s,
-                                                self.timestep_s)
+        self._cable_window = T.CableForceWindow(
+            params.truth.cable_force_window_for(params.world.cable.model), self.timestep_s)
         self._cable_damping = A.taut_damping(params.world.cable, self.idx)
         self.set_rotor_thrusts(np.zeros(4))
 
