@@ -145,8 +145,9 @@ CABLE_FORCE_WINDOW_BY_MODEL_S: dict[str, float] = {"rigid": 0.01, "elastic": 0.0
 """Ground truth's tension window per cable model [s]: the one closest to the tension band-limited
 to the 100 Hz truth's 50 Hz Nyquist, at the truth's own stamp (an in-process quadruped tow,
 ``indoor``, 1 kHz tension over 6-14 s, against its ideal zero-phase 50 Hz low-pass sampled at
-100 Hz). Rigid: a limit constraint's force rings at 50-500 Hz (4.2 N RMS there), which a single
-step aliases into the truth; the 10 ms mean (zeros at every multiple of 100 Hz) removes it.
+100 Hz). Rigid: a limit constraint's force rings at 50-500 Hz (7.8 N RMS there, on a 21.6 N
+mean), which a single step aliases into the truth (7.8 N RMS from the band-limited tension); the
+10 ms mean (zeros at every multiple of 100 Hz) leaves 2.5 N.
 Elastic: a spring's force has 0.08 N RMS above 50 Hz; the last step is 0.05 N RMS from the
 band-limited tension, a 10 ms mean 0.75 N (its 4.5 ms lag on the trot's 5 N at 3-6 Hz)."""
 
