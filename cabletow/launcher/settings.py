@@ -9,12 +9,14 @@ Routing of ``--set KEY=VALUE`` (first rule that applies):
 
 1. ``link.delay_ms``, ``link.jitter_ms``, ``link.loss``, ``link.backend`` — the emulated Wi-Fi
    link of ``--split`` (:class:`LinkSettings`).
-2. An alias (``observer.epsilon``, ``observer.enabled``; :data:`cabletow.params.aliases.ALIASES`)
-   — the parameter it names in each launched process.
+2. An alias (``observer.epsilon``, ``observer.enabled``, ``cable.quadruped.length``;
+   :data:`cabletow.params.aliases.ALIASES`) — each key it stands for, by rules 3 and 4 (a key
+   that is no alias stands for itself); a key given explicitly wins over an alias's, whatever
+   their order.
 3. A key the scenario knows (``payload.mass``, ``goal.x``, …,
    :func:`cabletow.sim.scenarios.override_keys`) — the sim plant's scenario.
 4. ``NODE.PATH`` with NODE a registered node (``quadruped_mpc.mpc.horizon_n=12``) — parameter
-   PATH of that node.
+   PATH of that node, if it is launched.
 Anything else is an error naming the forms. Every process is handed its parameters checked and
 complete (``--params-json``), exactly as the log records them.
 """
@@ -31,7 +33,7 @@ from typing import Any
 
 from cabletow import nodes, params
 from cabletow.params import UNITLESS, param, parameters
-from cabletow.params.aliases import ALIASES
+from cabletow.params.aliases import ALIASES, expand
 from cabletow.runtime import faults as F
 
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -295,22 +297,25 @@ def _route(pairs: dict[str, str], sc: Any, names: tuple[str, ...],
     scenario_keys = set(S.override_keys(sc))
     scenario_sets: dict[str, str] = {}
     node_sets: dict[str, dict[str, str]] = {n: {} for n in names}
-    for key, value in pairs.items():
-        if key.startswith("link."):
-            continue
-        if key in scenario_keys and key not in ALIASES:
-            scenario_sets[key] = value
-            continue
-        targets = ALIASES.get(key, (key,))
-        launched = [t for t in targets if t.partition(".")[0] in names]
-        for target in targets:
+    # the aliases first (a stable sort keeps the command line's order within each kind), so
+    # that a target given explicitly overwrites what an alias set
+    ordered = sorted(((k, v) for k, v in pairs.items() if not k.startswith("link.")),
+                     key=lambda kv: kv[0] not in ALIASES)
+    for key, value in ordered:
+        applied = False
+        for target in expand(key):
+            if target in scenario_keys:  # the sim plant's, which every run starts
+                scenario_sets[target] = value
+                applied = True
+                continue
             node, dot, path = target.partition(".")
             if not dot or node not in nodes.REGISTRY:
                 raise _unknown_key(key, sc, names)
             if node in names:
                 node_sets[node][path] = value
-        if not launched:
-            warnings.append(f"--set {key}: {', '.join(t.partition('.')[0] for t in targets)} not launched; ignored")
+                applied = True
+        if not applied:
+            warnings.append(f"--set {key}: {', '.join(t.partition('.')[0] for t in expand(key))} not launched; ignored")
     return scenario_sets, node_sets
 
 
@@ -349,7 +354,8 @@ def valid_keys(sc: Any = None, processes: tuple[str, ...] | None = None) -> list
     node by its full path (``quadruped_mpc.mpc.horizon_n``), and the link's; test fixtures are
     not listed."""
     from cabletow.sim import scenarios as S
-    keys = list(S.override_keys(sc)) + list(ALIASES)
+    keys = list(S.override_keys(sc))
+    keys += [a for a in ALIASES if a not in keys]  # cable.quadruped.length is both
     for name in processes or nodes.product_nodes():
         if name in nodes.product_nodes():
             keys += [f"{name}.{p}" for p in params.paths(nodes.REGISTRY[name].params_type()())]

@@ -1,4 +1,4 @@
-"""The Unitree A1: URDF location, leg/joint ordering and motor limits.
+"""The Unitree A1: URDF location, leg/joint ordering, motor limits and the tow cable's attachment.
 
 One source for the quadruped's description: pinocchio (controllers) and MuJoCo (sim plant) both
 load the URDF returned by :func:`urdf_path`, shipped by the ``example-robot-data`` package.
@@ -40,6 +40,10 @@ FOOT_RADIUS_M = 0.02
 
 STAND_JOINT_POSITIONS_RAD = np.tile([0.0, 0.8, -1.6], 4)
 """Nominal standing posture, Unitree order [rad] (hip, thigh, calf per leg)."""
+
+TOW_SITE_TRUNK_M: tuple[float, float, float] = (-0.1335, 0.0, 0.057)
+"""Where the tow cable is attached: the trunk's rear top edge, trunk frame [m] (the sim plant
+builds its cable's end there; the tow mission's standoff starts from it)."""
 
 # Pinocchio's joint order (alphabetical by leg) as indices into the Unitree order.
 _PIN_LEGS = ("FL", "FR", "RL", "RR")

@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from cabletow import codec
+from cabletow.models import a1
 from cabletow.nodes.events import FAULT_EVENT, FallbackEvents
 from cabletow.params import UNITLESS, param, parameters
 from cabletow.quadruped.mission import TowMission, TowMissionParams
@@ -39,7 +40,7 @@ class QuadrupedMpcNodeParams:
     mpc: QuadrupedMpcParams = QuadrupedMpcParams()
     """The MPC (9); its knot spacing ``mpc.dt_s`` is the solve period."""
     mission: TowMissionParams = TowMissionParams()
-    """The tow mission: formation wait and the reference CoM path."""
+    """The tow mission: formation wait, the tether and the reference CoM path."""
     state_max_age_s: float = param(0.05, "s", (1e-3, 1.0))
     """Older base state: shifted plan, then stand. A younger one that is late is carried
     forward to the solve time at its velocities (latency compensation)."""
@@ -84,7 +85,11 @@ class QuadrupedMpcNode(Node):
             Input(GOAL, 1e9),
         )
         self.mpc = QuadrupedMpc(params.mpc)
-        self.mission = TowMission(params.mission)
+        # the standoff's geometry: the tow site seen from the CoM of the stand posture, which the
+        # MPC holds at com_height_m above the ground
+        stand_com_b = self.mpc.model.kinematics(a1.STAND_JOINT_POSITIONS_RAD).com_b
+        self.mission = TowMission(params.mission, np.asarray(a1.TOW_SITE_TRUNK_M) - stand_com_b,
+                                  params.mpc.com_height_m)
         self.events = FallbackEvents(self.name)
         self.last_status = ""
         self.solve_ms = 0.0

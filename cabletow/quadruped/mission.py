@@ -1,8 +1,10 @@
 """The quadruped's side of the mission: when to tow, and the reference CoM path x^d of (9a).
 
-The quadruped knows the payload's goal (MISSION_GOAL), its own position and its own tether
-(length, so how far behind it the payload trails when the cable is taut), but not the payload:
-it walks its CoM to ``payload_goal + standoff * direction``. The reference is a point (the
+The quadruped knows the payload's goal (MISSION_GOAL), its own position and its own tether (its
+length, and where it is tied on the trunk), but not the payload: it walks its CoM to
+``payload_goal + standoff * direction``, the standoff (:func:`payload_standoff_m`) being how far
+behind the CoM the payload's centre trails with the tether taut, from the tether's length, the
+stance's geometry and a declared guess of where the payload's hook is. The reference is a point (the
 "carrot") that moves along a path at the commanded speed, ramped by an acceleration limit, so
 the MPC tracks a time-parameterised position, which is what ``track_rms_m`` measures.
 
@@ -29,9 +31,18 @@ from cabletow.types import Obstacle, PredictedTrajectory
 class TowMissionParams:
     """When to tow, and how the reference point moves."""
 
-    payload_standoff_m: float = param(1.2, "m", (0.0, 10.0))
-    """Horizontal CoM-to-payload distance with the tether taut (tether length 1.0 m plus the
-    attachment's offset behind the CoM)."""
+    tether_length_m: float = param(1.0, "m", (0.3, 10.0))
+    """Length L of the tether the quadruped tows with (taut at L); the sim's cable is this long
+    by default, and ``--set cable.quadruped.length`` sets both."""
+    payload_hook_height_m: float = param(0.10, "m", (0.0, 2.0))
+    """Height of the payload's hook (where the tether is tied) above the ground; the payload is
+    unknown, so a guess: the standoff moves by dz / sqrt(L^2 - dz^2) (≈ 0.27 at L = 1 m, 0.22
+    at 1.2 m) per metre of error, dz the tow site's height above the hook. Default: the sim's
+    payload, hook at mid-height of its 0.20 m box (``sim.world.PayloadParams``)."""
+    payload_hook_ahead_m: float = param(0.15, "m", (0.0, 2.0))
+    """Horizontal distance from the payload's centre (the point MISSION_GOAL places) forward to
+    its hook; an error here moves the payload's end point one for one. Default: the sim's
+    payload, hook on the front face of its 0.30 m box (``sim.world.PayloadParams``)."""
     formation_tolerance_m: float = param(0.05, "m", (0.0, 5.0))
     """The quadrotor counts as formed up within this distance of p - p^d (towing while it
     still closes in puts its approach into the formation error: 0.3 m at 0.35)."""
@@ -54,6 +65,28 @@ class TowMissionParams:
     (9d) plus room for the trailing payload cutting the corners)."""
 
 
+def payload_standoff_m(params: TowMissionParams, tow_site_from_com_m: np.ndarray,
+                       com_height_m: float) -> float:
+    """Horizontal distance [m] from the CoM to the payload's centre with the tether taut and
+    straight behind the robot, the trunk level and facing the tow direction:
+
+        standoff = -x_s + sqrt(L^2 - dz^2) + payload_hook_ahead_m,
+        dz = com_height_m + z_s - payload_hook_height_m,
+
+    (x_s, z_s) the tow site relative to the CoM, body frame [m] (x_s < 0: behind the CoM),
+    ``com_height_m`` the stance's CoM height above the ground [m]. The tether's stretch under
+    the pull is left out: about 1 mm under the ~2.5 N mean pull of the ``indoor`` tow, where the
+    quadrotor carries most of the payload. ValueError if the tether cannot reach the hook's
+    height (L <= |dz|)."""
+    site = np.asarray(tow_site_from_com_m, float)
+    L = params.tether_length_m
+    dz = com_height_m + float(site[2]) - params.payload_hook_height_m
+    if not abs(dz) < L:
+        raise ValueError(f"mission.tether_length_m = {L:g} m cannot reach a payload hook {dz:.3f} m "
+                         "below the tow site (mission.payload_hook_height_m)")
+    return -float(site[0]) + math.sqrt(L * L - dz * dz) + params.payload_hook_ahead_m
+
+
 @dataclass(frozen=True)
 class Reference:
     p_xy: np.ndarray
@@ -68,8 +101,15 @@ STATES = ("wait", "form_up", "tow", "arrived")
 
 
 class TowMission:
-    def __init__(self, params: TowMissionParams = TowMissionParams()) -> None:
+    """The mission of one quadruped. ``tow_site_from_com_m``: the tether's attachment relative
+    to the CoM standing, body frame [m] (3,); ``com_height_m``: the stance's CoM height [m];
+    with the (not tunable) tether parameters they fix :attr:`standoff_m` once."""
+
+    def __init__(self, params: TowMissionParams, tow_site_from_com_m: np.ndarray,
+                 com_height_m: float) -> None:
         self.params = params
+        self.standoff_m = payload_standoff_m(params, tow_site_from_com_m, com_height_m)
+        """Horizontal CoM-to-payload-centre distance at the goal [m] (:func:`payload_standoff_m`)."""
         self.state = "wait"
         self._form_up_since: float | None = None
         self._path: np.ndarray | None = None
@@ -85,7 +125,7 @@ class TowMission:
         d = payload_goal_xy - start_xy
         dist = float(np.linalg.norm(d))
         direction = d / dist if dist > 1e-6 else np.array([1.0, 0.0])
-        return payload_goal_xy + self.params.payload_standoff_m * direction
+        return payload_goal_xy + self.standoff_m * direction
 
     def plan_path(self, start_xy: np.ndarray, target_xy: np.ndarray,
                   obstacles: list[Obstacle] | tuple[Obstacle, ...]) -> np.ndarray:

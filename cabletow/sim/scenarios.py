@@ -77,7 +77,8 @@ class CableLength:
 @parameters
 class CableSpec:
     quadruped: CableLength = CableLength()
-    """The quadruped's cable."""
+    """The quadruped's cable (``--set cable.quadruped.length`` also sets the tether length its
+    mission plans with, through the launcher's alias table)."""
     quadrotor: CableLength = CableLength(_WORLD.cable.quadrotor_length_m,
                                          stiffness=_WORLD.cable.quadrotor_stiffness_n_m,
                                          damping=_WORLD.cable.quadrotor_damping_n_s_m)

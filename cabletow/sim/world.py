@@ -36,6 +36,7 @@ import numpy as np
 
 from cabletow.models import a1
 from cabletow.models.quadrotor import GRAVITY_M_S2, QuadrotorModel
+from cabletow.quadruped.mission import TowMissionParams
 
 # ------------------------------------------------------------------------------- names
 ROOT_BODY = "base"
@@ -122,8 +123,9 @@ class PayloadParams:
 
 @dataclass(frozen=True)
 class CableParams:
-    quadruped_length_m: float = 1.0
-    """Length L of the quadruped's cable (taut at L) [m]."""
+    quadruped_length_m: float = TowMissionParams().tether_length_m
+    """Length L of the quadruped's cable (taut at L) [m]; by default the tether the quadruped's
+    mission declares it carries."""
     quadrotor_length_m: float = 1.5
     """Length L^q of the quadrotor's cable [m]."""
     model: str = "elastic"
@@ -170,8 +172,8 @@ class WorldParams:
     quadrotor: QuadrotorModel = field(default_factory=QuadrotorModel)
     quadrotor_start_offset_m: tuple[float, float] = (0.0, -0.6)
     """Landed quadrotor's x-y position relative to the payload's start [m]."""
-    trunk_tow_site_m: tuple[float, float, float] = (-0.1335, 0.0, 0.057)
-    """Cable attachment on the trunk (rear top edge), trunk frame [m]."""
+    trunk_tow_site_m: tuple[float, float, float] = a1.TOW_SITE_TRUNK_M
+    """Cable attachment on the trunk (rear top edge), trunk frame [m]: the A1's."""
     quadruped_lidar_site_m: tuple[float, float, float] = (0.10, 0.0, 0.09)
     """Lidar on the trunk, trunk frame [m]."""
     quadrotor_lidar_site_m: tuple[float, float, float] = (0.0, 0.0, 0.05)

@@ -176,6 +176,28 @@ def test_observer_aliases_reach_both_observers_and_each_process_gets_its_checked
     assert alone.warnings and "not launched" in alone.warnings[0]
 
 
+def test_the_quadruped_cable_length_sets_the_sims_cable_and_the_tether_the_robot_knows() -> None:
+    def lengths(c) -> tuple[float, float]:
+        """(the sim's cable, the quadruped mission's tether) [m], as the log records them."""
+        tether = json.loads(c.node_params["quadruped_mpc"])["mission"]["tether_length_m"]
+        return c.scenario_dict["cable"]["quadruped"]["length"], tether
+
+    both = cfg(processes="quadruped_mpc", sets=["cable.quadruped.length=1.2"])
+    assert both.scenario_sets == {"cable.quadruped.length": "1.2"}
+    assert both.node_sets == {"quadruped_mpc": {"mission.tether_length_m": "1.2"}}
+    assert lengths(both) == (1.2, 1.2) and not both.warnings
+    assert lengths(cfg(processes="quadruped_mpc")) == (1.0, 1.0)
+    robot = cfg(processes="quadruped_mpc", sets=["quadruped_mpc.mission.tether_length_m=1.1"])
+    assert robot.scenario_sets == {} and lengths(robot) == (1.0, 1.1)  # a misconfigured robot
+    explicit = ["quadruped_mpc.mission.tether_length_m=1.0", "cable.quadruped.length=1.2"]
+    for sets in (explicit, explicit[::-1]):  # the explicit key wins, whatever the order
+        assert lengths(cfg(processes="quadruped_mpc", sets=sets)) == (1.2, 1.0)
+    plant_only = cfg(sets=["cable.quadruped.length=1.2"])  # no quadruped_mpc: the sim's cable still
+    assert plant_only.scenario_sets == {"cable.quadruped.length": "1.2"} and not plant_only.warnings
+    with pytest.raises(ConfigError, match="out of range"):
+        cfg(processes="quadruped_mpc", sets=["cable.quadruped.length=0.1"])
+
+
 def test_cpu_of_a_process_from_proc_and_per_computer() -> None:
     import os
     from cabletow.launcher.run_summary import cpu_summary

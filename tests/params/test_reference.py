@@ -6,7 +6,8 @@ from click.testing import CliRunner
 
 from cabletow import params
 from cabletow.cli import main
-from cabletow.cli_params import reference_markdown, sections
+from cabletow.cli_params import SIM_PLANT, reference_markdown, sections
+from cabletow.sim.scenarios import override_keys
 from cabletow.params.aliases import ALIASES
 
 DOC = pathlib.Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
@@ -30,10 +31,11 @@ def test_cli_prints_the_reference_and_one_process():
 
 def test_every_alias_names_existing_parameters_of_one_kind():
     groups = sections()
+    scenario_keys = set(override_keys())
     for alias, targets in ALIASES.items():
         kinds = set()
         for target in targets:
-            process, _, path = target.partition(".")
+            process, _, path = (SIM_PLANT, "", target) if target in scenario_keys else target.partition(".")
             field = params.field_of(groups[process], path)
             kinds.add((type(params.get(groups[process], path)), field.metadata["unit"]))
         assert len(kinds) == 1, f"{alias} sets parameters of different kinds: {kinds}"
