@@ -57,6 +57,6 @@ def test_the_quadrotor_accelerometer_reads_the_true_specific_force() -> None:
         plant.step(1)
     pull = plant.ground_truth().cable_quadrotor.tension_n
     assert pull > 0.0 and plant.quadrotor_specific_force()[2] < thrust / DEFAULT.mass_kg - 0.1  # the cable holds it back
-    assert S.px4_emulator_params(S.scenario("indoor")).thrust_error == 0.0  # exact until re-measured
-    short = S.apply_overrides(S.scenario("indoor"), {"px4.thrust_error": "0.08"})
-    assert S.px4_emulator_params(short).thrust_error == 0.08
+    assert S.px4_emulator_params(S.scenario("indoor")).thrust_error == 0.08  # motors 8 % short by default
+    exact = S.apply_overrides(S.scenario("indoor"), {"px4.thrust_error": "0"})
+    assert S.px4_emulator_params(exact).thrust_error == 0.0
