@@ -110,12 +110,14 @@ def quadrotor_state_to_msg(v: T.QuadrotorState, accel_body=(0.0, 0.0, 0.0),
     m.p, m.v, m.quat, m.omega, m.accel = map(_l, (v.p_world, v.v_world, v.quat_wxyz, v.omega_body, accel_body))
     m.armed, m.offboard, m.landed = bool(v.armed), bool(v.offboard), bool(v.landed)
     m.px4_main_mode, m.px4_sub_mode = int(main_mode), int(sub_mode)
+    m.command_utime = to_utime(v.command_t) if v.command_t is not None else 0  # 0 = none
     return m
 
 
 def quadrotor_state_from_msg(m: msgs.quadrotor_state_t) -> T.QuadrotorState:
     return T.QuadrotorState(from_utime(m.utime), _a(m.p), _a(m.v), _a(m.quat), _a(m.omega),
-                            bool(m.armed), bool(m.offboard), bool(m.landed))
+                            bool(m.armed), bool(m.offboard), bool(m.landed),
+                            from_utime(m.command_utime) if m.command_utime else None)
 
 
 def quadrotor_command_to_msg(v: T.QuadrotorCommand, request: int = 0, source: int = 0) -> msgs.quadrotor_command_t:

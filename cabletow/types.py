@@ -140,6 +140,9 @@ class QuadrotorState:
     armed: bool = False
     offboard: bool = False
     landed: bool = True
+    command_t: float | None = None
+    """Stamp [s] of the MPC command (:attr:`QuadrotorCommand.t`) whose setpoint the autopilot held
+    over (previous sample, t], as px4_link forwarded it; None: a hover or idle setpoint, or not known."""
 
 
 @dataclass(frozen=True)

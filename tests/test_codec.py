@@ -47,8 +47,11 @@ def test_plan() -> None:
 
 def test_quadrotor_state_command_and_trajectory() -> None:
     qs = T.QuadrotorState(3.0, rng.normal(size=3), rng.normal(size=3), rng.normal(size=4), rng.normal(size=3),
-                          True, True, False)
+                          True, True, False, 2.98)
     assert_same(qs, codec.quadrotor_state_from_msg(through_wire(codec.quadrotor_state_to_msg(qs))))
+    hover = dataclasses.replace(qs, command_t=None)  # a hover setpoint: no command, 0 on the wire
+    assert codec.quadrotor_state_to_msg(hover).command_utime == 0
+    assert codec.quadrotor_state_from_msg(through_wire(codec.quadrotor_state_to_msg(hover))).command_t is None
     qc = T.QuadrotorCommand(3.0, 9.5, rng.normal(size=3))
     assert_same(qc, codec.quadrotor_command_from_msg(through_wire(codec.quadrotor_command_to_msg(qc))))
     tr = T.PredictedTrajectory(1.0, 0.05, rng.normal(size=(21, 3)), rng.normal(size=(21, 3)))

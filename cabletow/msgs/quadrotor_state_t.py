@@ -13,11 +13,11 @@ class quadrotor_state_t(object):
     telemetry converted from NED/FRD). 
     """
 
-    __slots__ = ["utime", "seq", "p", "v", "quat", "omega", "accel", "armed", "offboard", "landed", "px4_main_mode", "px4_sub_mode", "crc"]
+    __slots__ = ["utime", "seq", "p", "v", "quat", "omega", "accel", "armed", "offboard", "landed", "px4_main_mode", "px4_sub_mode", "command_utime", "crc"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "boolean", "boolean", "boolean", "int32_t", "int32_t", "int32_t"]
+    __typenames__ = ["int64_t", "int64_t", "double", "double", "double", "double", "double", "boolean", "boolean", "boolean", "int32_t", "int32_t", "int64_t", "int32_t"]
 
-    __dimensions__ = [None, None, [3], [3], [4], [3], [3], None, None, None, None, None, None]
+    __dimensions__ = [None, None, [3], [3], [4], [3], [3], None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -88,9 +88,16 @@ class quadrotor_state_t(object):
         LCM Type: int32_t
         """
 
-        self.crc = 0
+        self.command_utime = 0
         """
         PX4 custom sub mode (AUTO: 3 = LOITER, 6 = LAND) [-]
+        LCM Type: int64_t
+        """
+
+        self.crc = 0
+        """
+        QUADROTOR_COMMAND.utime of the command the autopilot held over (previous
+        sample, this one], utime's clock [us]; 0 = none (hover or idle setpoint)
         LCM Type: int32_t
         """
 
@@ -108,7 +115,7 @@ class quadrotor_state_t(object):
         buf.write(struct.pack('>4d', *self.quat[:4]))
         buf.write(struct.pack('>3d', *self.omega[:3]))
         buf.write(struct.pack('>3d', *self.accel[:3]))
-        buf.write(struct.pack(">bbbiii", self.armed, self.offboard, self.landed, self.px4_main_mode, self.px4_sub_mode, self.crc))
+        buf.write(struct.pack(">bbbiiqi", self.armed, self.offboard, self.landed, self.px4_main_mode, self.px4_sub_mode, self.command_utime, self.crc))
 
     @staticmethod
     def decode(data: bytes):
@@ -132,13 +139,13 @@ class quadrotor_state_t(object):
         self.armed = bool(struct.unpack('b', buf.read(1))[0])
         self.offboard = bool(struct.unpack('b', buf.read(1))[0])
         self.landed = bool(struct.unpack('b', buf.read(1))[0])
-        self.px4_main_mode, self.px4_sub_mode, self.crc = struct.unpack(">iii", buf.read(12))
+        self.px4_main_mode, self.px4_sub_mode, self.command_utime, self.crc = struct.unpack(">iiqi", buf.read(20))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if quadrotor_state_t in parents: return 0
-        tmphash = (0xa8a605f5d6490c7f) & 0xffffffffffffffff
+        tmphash = (0x53089f1cb31c973c) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -23,7 +23,9 @@ Inputs:
   garbage) are counted (``bad_frames``) and dropped.
 Outputs:
   QUADROTOR_STATE (world ENU / body FLU, stamped with the autopilot's sample time) whenever
-  new telemetry arrived; PX4_MAVLINK_TX, the frames to the autopilot: HEARTBEAT, SET_MESSAGE_INTERVAL requests,
+  new telemetry arrived, with ``command_utime`` the stamp of the command whose setpoint the
+  autopilot held since the previous sample (0: hover or idle; see
+  :mod:`cabletow.quadrotor.px4_link`); PX4_MAVLINK_TX, the frames to the autopilot: HEARTBEAT, SET_MESSAGE_INTERVAL requests,
   COMMAND_LONG arm / set-mode (retried until the HEARTBEAT shows them; COMMAND_ACK results
   recorded, denials counted) and SET_ATTITUDE_TARGET (type_mask 128, thrust + FRD rates) at
   every step, stamped ``time_boot_ms`` = the step's time in ms (what the lockstep sim plant

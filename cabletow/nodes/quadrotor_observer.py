@@ -1,12 +1,17 @@
 """quadrotor_observer: tau_1^q-hat by (6a)/(7a) and tau_2^q-hat by the same structure on (2b).
 
 Inputs:
-  QUADROTOR_STATE (px4_link, 100 Hz, lockstep on this tick): p^q, v^q, R^q at the sample time.
+  QUADROTOR_STATE (px4_link, 100 Hz, lockstep on this tick): p^q, v^q, R^q at the sample time t,
+  and ``command_utime``, the stamp of the MPC command whose setpoint px4_link had forwarded and
+  the autopilot held over (previous sample, t] (0: a hover or idle setpoint).
   QUADROTOR_COMMAND (quadrotor_mpc, ``lag``, ``history``): the thrust accelerations a^q the MPC
-  sent. px4_link forwards the MPC's command one of its ticks later (it steps before the MPC in
-  every tick), so the command stamped u is applied by the autopilot over [u + L, u + L + T]
-  with L = ``command_latency_s``; for the interval ending at the state's time t the observer
-  takes the newest command stamped at or before t - dt/2 - L (the one held at mid-interval).
+  sent. For the interval ending at t the observer takes the command the state names (its stamp
+  looked up exactly in the history), so a^q is the one applied whatever the delay from the MPC
+  to the autopilot: one tick in lockstep (px4_link steps before the MPC in every tick and
+  forwards its previous command), longer and varying in real time and on hardware. A state
+  naming none (or a command the history lacks, counted in ``unmatched_command_stamps``) falls
+  back to a fixed delay L = ``command_latency_s``: the newest command stamped at or before
+  t - dt/2 - L, the one held at mid-interval if the autopilot applies a command L after its stamp.
 Output:
   QUADROTOR_OBSERVER: tau_1 [m/s], tau_2 [m/s^2] (cable pull / mass), p_hat, v_hat, world ENU;
   ``enabled`` and ``valid``; stamped with the state's time.
@@ -51,7 +56,8 @@ class QuadrotorObserverNodeParams:
     command_max_age_s: float = param(0.2, "s", (1e-3, 5.0))
     """No command newer than this: assume the hover thrust (px4_link's fallback)."""
     command_latency_s: float = param(0.01, "s", (0.0, 0.5))
-    """Delay from a command's stamp to the autopilot applying it (px4_link's lag)."""
+    """Fallback for a state that names no command: the delay assumed from a command's stamp to the
+    autopilot applying it (lockstep: px4_link's one tick)."""
     hover_thrust_accel_m_s2: float = param(GRAVITY_M_S2, "m/s^2", (1.0, 30.0))
     """Thrust acceleration assumed without a command (px4_link's hover setpoint)."""
     reset_on_ground: bool = param(True, UNITLESS)
@@ -76,6 +82,10 @@ class QuadrotorObserverNode(Node):
         self._cmd_thrust: list[float] = []
         self.last: ObserverEstimate | None = None
         self.applied_thrust = float("nan")
+        self.stamped_command = False
+        """The last a^q came from the command the state named (not from ``command_latency_s``)."""
+        self.unmatched_command_stamps = 0
+        """States naming a command the history lacks (the latency rule stood in) [-]."""
         self.in_air = False
 
     def on_params_changed(self) -> None:
@@ -94,11 +104,24 @@ class QuadrotorObserverNode(Node):
         if len(self._cmd_utimes) > keep:
             del self._cmd_utimes[:-keep], self._cmd_thrust[:-keep]
 
-    def applied_thrust_accel(self, t: float, dt: float) -> float | None:
-        """a^q applied over the interval (t - dt, t], or None if no usable command is known."""
+    def _index_of(self, command_t: float) -> int | None:
+        """Index of the command stamped ``command_t`` [s] in the history, None if it is not there."""
+        u = to_utime(command_t)
+        i = bisect.bisect_left(self._cmd_utimes, u)
+        return i if i < len(self._cmd_utimes) and self._cmd_utimes[i] == u else None
+
+    def applied_thrust_accel(self, t: float, dt: float, command_t: float | None = None) -> float | None:
+        """a^q applied over the interval (t - dt, t], or None if no usable command is known.
+
+        ``command_t`` [s]: the stamp of the command the autopilot held (the state's report), else
+        None; without it, or if the history lacks it, the ``command_latency_s`` rule picks one."""
         prm = self.params
-        at = to_utime(t - 0.5 * dt - prm.command_latency_s)
-        i = bisect.bisect_right(self._cmd_utimes, at) - 1
+        i = self._index_of(command_t) if command_t is not None else None
+        if command_t is not None and i is None:
+            self.unmatched_command_stamps += 1
+        self.stamped_command = i is not None
+        if i is None:
+            i = bisect.bisect_right(self._cmd_utimes, to_utime(t - 0.5 * dt - prm.command_latency_s)) - 1
         if i < 0:
             return None
         if t - from_utime(self._cmd_utimes[i]) > prm.command_max_age_s + prm.command_latency_s + dt:
@@ -124,7 +147,7 @@ class QuadrotorObserverNode(Node):
             self.fallback = ""
             return self._outputs(t, est)
         dt = self.params.period_s
-        a = self.applied_thrust_accel(state.t, dt)
+        a = self.applied_thrust_accel(state.t, dt, state.command_t)
         fallback, detail = "", ""
         if a is None:
             a, fallback, detail = self.params.hover_thrust_accel_m_s2, "no_command", "assuming hover thrust"
@@ -165,6 +188,7 @@ class QuadrotorObserverNode(Node):
         return {
             "tau_2_x_m_s2": float(e.tau_2[0]), "tau_2_y_m_s2": float(e.tau_2[1]),
             "tau_2_z_m_s2": float(e.tau_2[2]), "tau_1_norm_m_s": float(np.linalg.norm(e.tau_1)),
-            "applied_thrust_m_s2": self.applied_thrust, "in_air": float(self.in_air),
+            "applied_thrust_m_s2": self.applied_thrust, "stamped_command": float(self.stamped_command),
+            "unmatched_command_stamps": float(self.unmatched_command_stamps), "in_air": float(self.in_air),
             "rejected_samples": float(self.observer.rejected_count),
         }

@@ -14,6 +14,13 @@ Clock: ``t`` must be on the clock of ``QuadrotorCommand.t``. With
 ``use_autopilot_time`` (default, simulation/lockstep) the published state is stamped with the
 autopilot's sample time (``time_boot_ms``), commands carry that stamp back, and the shell should
 pass ``t = max(host/sim clock, link.autopilot_time_s)`` on the same time base.
+
+Command in force: the setpoint a step sends after receiving a sample (or, if it sends none, the
+one still in force) is what the autopilot holds until its next sample, so the next state carries
+that setpoint's command stamp (``QuadrotorState.command_t``, None for a hover or idle setpoint):
+the quadrotor observer reads the thrust over (previous sample, sample] from it. The previous
+state's time minus that stamp is the command's latency, stamp to forwarding, on the state's clock
+(one tick in lockstep: the MPC's command reaches px4_link in the next tick).
 """
 
 from __future__ import annotations
@@ -50,7 +57,8 @@ class LinkOutput:
     messages: list
     """pymavlink message objects to send to the autopilot, in order."""
     state: QuadrotorState | None
-    """Quadrotor state if new telemetry (attitude or position) arrived in this step, else None."""
+    """Quadrotor state if new telemetry (attitude or position) arrived in this step, else None;
+    its ``command_t`` is the command held since the previous state (see the module doc)."""
     status: dict
     """Internals for the status message and the log (see :meth:`Px4LinkLogic.status`)."""
 
@@ -108,6 +116,11 @@ class Px4LinkLogic:
         self._last_setpoint_s = -math.inf
         self._stream_start_s: float | None = None
         self._last_command_t: float | None = None
+        self._sent_command_t: float | None = None
+        """Stamp of the command in the last setpoint sent [s]; None: a hover or idle setpoint."""
+        self._held_command_t: float | None = None
+        """The command of the setpoint in force after the step that published the last state: the
+        autopilot holds it until its next sample, whose state reports it (:meth:`step`)."""
         self._last_sent_throttle = 0.0
         self._setpoint_source = "none"
         self._stale = False
@@ -219,7 +232,11 @@ class Px4LinkLogic:
             # end of this step's frames, so a command sent with it is read at the same tick
             self._setpoint(t, command, out)
         self.counters["sent"] += len(out)
-        state = self._state(t) if new_state else None
+        state = self._state(t, self._held_command_t) if new_state else None
+        if state is not None:
+            # This step's setpoint (or the one still in force) is what the autopilot holds from
+            # this sample to its next: the next state reports its command.
+            self._held_command_t = self._sent_command_t
         return LinkOutput(out, state, self.status())
 
     def status(self) -> dict:
@@ -441,12 +458,14 @@ class Px4LinkLogic:
             throttle = self.throttle_for_accel(command.thrust_accel)
             rates_frd = frames.flu_to_frd(command.body_rates)
             stamp_s = command.t
+            self._sent_command_t = command.t
             self._setpoint_source = "command"
         else:
             hover = self._last_command_t is not None and not self._landed
             throttle = self.hover_throttle if hover else p.idle_throttle
             rates_frd = np.zeros(3)
             stamp_s = self._tel.sample_time_s if p.use_autopilot_time else t
+            self._sent_command_t = None
             self._setpoint_source = "hover" if hover else "idle"
         if self._stream_start_s is None:
             self._stream_start_s = t
@@ -455,7 +474,7 @@ class Px4LinkLogic:
         out.append(proto.rates_thrust_setpoint(round(max(stamp_s, 0.0) * 1000.0), self._target, rates_frd, throttle))
 
     # ----------------------------------------------------------------- state
-    def _state(self, t: float) -> QuadrotorState | None:
+    def _state(self, t: float, command_t: float | None) -> QuadrotorState | None:
         tel = self._tel
         if tel.quat_enu_flu is None or tel.p_enu is None:
             return None
@@ -463,4 +482,4 @@ class Px4LinkLogic:
             t=tel.sample_time_s if self.params.use_autopilot_time else t,
             p_world=tel.p_enu.copy(), v_world=tel.v_enu.copy(), quat_wxyz=tel.quat_enu_flu.copy(),
             omega_body=tel.omega_flu.copy(), armed=self._armed,
-            offboard=self._main_mode == PX4_MAIN_MODE_OFFBOARD, landed=self._landed)
+            offboard=self._main_mode == PX4_MAIN_MODE_OFFBOARD, landed=self._landed, command_t=command_t)

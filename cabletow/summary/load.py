@@ -75,7 +75,8 @@ class LogData:
     qp_obs: dict[str, np.ndarray] = field(default_factory=dict)
     qr_obs: dict[str, np.ndarray] = field(default_factory=dict)
     qr_state: dict[str, np.ndarray] = field(default_factory=dict)
-    """QUADROTOR_STATE (px4_link's report of the autopilot's estimate): t, p, quat."""
+    """QUADROTOR_STATE (px4_link's report of the autopilot's estimate): t, p, quat, seq and
+    command_utime (the stamp of the command held since the previous sample, 0 = none)."""
     px4_link: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     """(t, values) of every STATUS_PX4_LINK report (hover_throttle, calibrating, ...)."""
     status: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
@@ -289,7 +290,7 @@ class _Samples:
         elif ch == "QUADROTOR_OBSERVER":
             self.qr_obs.append((t, list(msg.tau_2), bool(msg.enabled), bool(msg.valid)))
         elif ch == "QUADROTOR_STATE":
-            self.qr_state.append((t, list(msg.p), list(msg.quat)))
+            self.qr_state.append((t, list(msg.p), list(msg.quat), msg.seq, msg.command_utime))
         elif ch == "FAULT_EVENT":
             self.faults.append({"t": t, "spec": msg.spec, "kind": msg.kind, "process": msg.process,
                                 "detail": msg.detail})
@@ -322,7 +323,7 @@ class _Samples:
         d.plans = _arrays(self.plans, ("t", "p_ref", "x0_p", "source"))
         d.qp_obs = _arrays(self.qp_obs, ("t", "force", "enabled", "valid"))
         d.qr_obs = _arrays(self.qr_obs, ("t", "tau_2", "enabled", "valid"))
-        d.qr_state = by_time(_arrays(self.qr_state, ("t", "p", "quat")))
+        d.qr_state = by_time(_arrays(self.qr_state, ("t", "p", "quat", "seq", "command_utime")))
         d.px4_link = sorted(self.px4_link, key=lambda r: r[0])
         d.status = dict(self.status)
         d.link_values = dict(self.link_values)

@@ -1,5 +1,5 @@
-"""The emulated PX4 and px4_link: the estimator's errors as the stack saw them, and how close the
-hover-throttle calibration came to the throttle that really hovers.
+"""The emulated PX4 and px4_link: the estimator's errors as the stack saw them, how close the
+hover-throttle calibration came to the throttle that really hovers, and the commands' latency.
 
 ``px4.hover_throttle_estimated`` is px4_link's hover throttle where its calibration ended (the
 first STATUS_PX4_LINK with ``calibrating`` off after one with it on; the last report if it never
@@ -8,6 +8,14 @@ ended); ``px4.hover_throttle_true`` the emulator's at that time, from the scenar
 (:func:`cabletow.sim.px4_emulator_params.true_hover_throttle`, the default quadrotor's curve).
 The estimator errors compare QUADROTOR_STATE (stamped with the autopilot's sample time) with
 GROUND_TRUTH at the same time, over the samples with the quadrotor airborne (above 5 cm).
+
+``quadrotor.command_latency_s`` (p50) and ``quadrotor.command_latency_p99_s``: the time from an
+MPC command's stamp to px4_link forwarding it to the autopilot, from px4_link's own record. A
+QUADROTOR_STATE names the command whose setpoint the autopilot held since the previous sample
+(``command_utime``), which px4_link forwarded in the step that received that previous sample; so
+L = previous state's ``utime`` - ``command_utime``, on the states' clock (the autopilot's in
+simulation), over pairs of consecutive states (``seq`` + 1: none lost between them, no restart)
+whose later one names a command.
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ def calibration_end(rows: list[tuple[float, dict[str, float]]]) -> tuple[float, 
 
 
 def px4_figures(d: LogData) -> dict[str, Any]:
-    """``px4.*``: the PX4 side of the quadrotor (see docs/summary.md)."""
+    """``px4.*`` and ``quadrotor.command_latency*``: the PX4 side of the quadrotor (see docs/summary.md)."""
     spec = px4_spec(d)
     s: dict[str, Any] = {
         "px4.estimator": spec["estimator"],
@@ -72,7 +80,26 @@ def px4_figures(d: LogData) -> dict[str, Any]:
             "px4.calibration_paused": finite(v.get("calibration_paused")),
         })
     s.update(estimate_errors(d))
+    s.update(command_latency(d))
     return s
+
+
+def command_latency(d: LogData) -> dict[str, Any]:
+    """p50 and p99 of the command latency L [s] (see the module doc) and the pairs counted."""
+    out: dict[str, Any] = {"quadrotor.command_latency_s": None, "quadrotor.command_latency_p99_s": None,
+                           "quadrotor.command_latency_samples": 0}
+    st = d.qr_state
+    if not st or st["t"].size < 2:
+        return out
+    stamp_us = st["command_utime"][1:]
+    ok = (stamp_us > 0) & (np.diff(st["seq"]) == 1)
+    if not ok.any():
+        return out
+    latency_us = (np.rint(st["t"][:-1] * 1e6) - stamp_us)[ok]  # in µs: the stamps are exact there
+    out.update({"quadrotor.command_latency_s": float(np.percentile(latency_us, 50)) / 1e6,
+                "quadrotor.command_latency_p99_s": float(np.percentile(latency_us, 99)) / 1e6,
+                "quadrotor.command_latency_samples": int(ok.sum())})
+    return out
 
 
 def estimate_errors(d: LogData) -> dict[str, Any]:

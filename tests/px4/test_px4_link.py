@@ -254,6 +254,39 @@ def test_the_setpoint_is_the_last_frame_of_a_step_that_also_sends_a_command():
     assert types.count("SET_ATTITUDE_TARGET") == 1
 
 
+def telemetry(ms: int) -> list:
+    """One sample stamped ``ms`` (time_boot_ms): attitude and position, level at 1.5 m."""
+    return [from_autopilot(mavlink.MAVLink_attitude_quaternion_message(ms, 1.0, 0, 0, 0, 0, 0, 0)),
+            from_autopilot(mavlink.MAVLink_local_position_ned_message(ms, 0, 0, -1.5, 0, 0, 0))]
+
+
+def test_the_state_names_the_command_the_autopilot_held_since_the_previous_sample():
+    """A state reports the command of the setpoint sent in the step that received the previous
+    sample (what the autopilot held over (previous sample, this one]); hover and idle name none."""
+    dut = Px4LinkLogic()
+    dut.step(0.0, [heartbeat()], None)
+
+    def state(t, command_t=None, sample=True):
+        cmd = QuadrotorCommand(command_t, G, np.zeros(3)) if command_t is not None else None
+        out = dut.step(t, telemetry(round(t * 1000)) if sample else [], cmd)
+        return out.state
+
+    assert state(0.01).command_t is None  # nothing sent before the first sample
+    assert state(0.02, 0.01).command_t is None  # (0.01, 0.02]: the idle setpoint of step 0.01
+    assert state(0.03, 0.02).command_t == 0.01
+    assert state(0.04, 0.03).command_t == 0.02
+    assert state(0.05, 0.04, sample=False) is None  # the sample of 0.05 is late
+    s = state(0.06, 0.05)
+    assert s.t == 0.06 and s.command_t == 0.03  # the one sent after the sample of 0.04
+    assert state(0.07, 0.05).command_t == 0.05
+    assert state(0.08, 0.05).command_t == 0.05  # the same command resent: still the one held
+    assert state(0.5, 0.05).command_t == 0.05  # now stale: this step sends the hover setpoint
+    assert dut.status()["setpoint_source"] != "command"
+    assert state(0.51, 0.05).command_t is None
+    assert state(0.52, 0.51).command_t is None  # the MPC is back: held from this sample on
+    assert state(0.53, 0.52).command_t == 0.51
+
+
 def test_link_parameters_are_checked_and_set_by_path():
     from cabletow import params
     from cabletow.nodes.px4_link import Px4LinkNodeParams

@@ -111,8 +111,8 @@ def test_gps_errors_are_an_order_above_vision_and_runs_repeat_with_the_seed():
     b, _ = errors_over(GPS, 5.0, seed=11)
     c, _ = errors_over(GPS, 5.0, seed=12)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
-    assert S.px4_emulator_params(S.scenario("indoor")).estimator is None  # exact until re-measured
-    for name, errors in (("gps", GPS), ("vision", VISION)):
+    assert S.px4_emulator_params(S.scenario("indoor")).estimator == VISION  # the paper's lidar odometry
+    for name, errors in (("gps", GPS), ("vision", VISION), ("ideal", None)):
         indoor = S.apply_overrides(S.scenario("indoor"), {"px4.estimator": name})
         assert S.px4_emulator_params(indoor).estimator == errors
 

@@ -6,6 +6,7 @@ plant's PX4 emulator, the quadruped standing uncontrolled. Figures are printed (
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 
 import numpy as np
@@ -15,6 +16,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from cabletow.nodes.px4_link import Px4LinkNodeParams
 from cabletow.nodes.quadrotor_observer import QuadrotorObserverNodeParams
 from cabletow.quadrotor.observer import QuadrotorObserverParams
+from cabletow.runtime.node import to_utime
 from cabletow.sim import scenarios as S
 
 from .stack import (REAL_PX4, QuadrotorRun, StackConfig, SyntheticQuadruped, initial_truth, offset_override,
@@ -91,6 +93,22 @@ def test_observer_sees_no_disturbance_in_free_hover(hover_run):
     assert all(o.valid and o.enabled for o in est)
     print(f"\nfree hover: |tau_2| max = {np.max(np.linalg.norm(tau_2, axis=1)):.4f} m/s^2")
     assert np.max(np.linalg.norm(tau_2, axis=1)) < 1e-3  # measured < 5e-5 m/s^2 (noise-free telemetry)
+
+
+def test_the_state_names_the_command_the_one_tick_rule_picks_in_lockstep(hover_run):
+    """px4_link's record of the command the autopilot held over each state's interval is, in
+    lockstep, exactly the one the observer's ``command_latency_s`` rule picks: taking it changes
+    no output. Its latency (previous state's time - stamp) is one 10 ms tick throughout."""
+    run = hover_run
+    cmds = sorted(c.utime for c in run.loop.log["QUADROTOR_COMMAND"])
+    prm = run.observer.params
+    back = to_utime(0.5 * prm.period_s + prm.command_latency_s)
+    states = run.loop.log["QUADROTOR_STATE"]
+    pairs = [(a, b) for a, b in zip(states, states[1:]) if b.command_utime and b.seq == a.seq + 1]
+    rule = [cmds[bisect.bisect_right(cmds, b.utime - back) - 1] for _, b in pairs]
+    assert len(pairs) > 1000 and [b.command_utime for _, b in pairs] == rule
+    assert {a.utime - b.command_utime for a, b in pairs} == {10_000}
+    assert run.observer.stamped_command and run.observer.unmatched_command_stamps == 0
 
 
 def test_taut_cable_hover_observer_matches_cable_pull():

@@ -25,9 +25,9 @@ G = GRAVITY_M_S2
 LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def state_msg(t, p=(0.0, 0.0, 1.5), v=(0.0, 0.0, 0.0), armed=True, offboard=True, landed=False):
+def state_msg(t, p=(0.0, 0.0, 1.5), v=(0.0, 0.0, 0.0), armed=True, offboard=True, landed=False, command_t=None):
     return codec.quadrotor_state_to_msg(QuadrotorState(t, np.array(p, float), np.array(v, float), LEVEL,
-                                                       np.zeros(3), armed, offboard, landed))
+                                                       np.zeros(3), armed, offboard, landed, command_t))
 
 
 def command_msg(t, a=G, rates=(0.0, 0.0, 0.0), request=1, source=0):
@@ -114,12 +114,30 @@ def test_observer_without_a_command_assumes_hover_thrust_and_says_so():
 
 
 def test_observer_uses_the_command_the_autopilot_applied():
-    """px4_link forwards a command one tick late: for the interval ending at t the thrust is
-    the command stamped t - 20 ms."""
+    """Without px4_link's record (the fallback rule): px4_link forwards a command one tick late,
+    so for the interval ending at t the thrust is the command stamped t - 20 ms."""
     dut = QuadrotorObserverNode()
     dut._remember_commands(Inbox({}, {}, {"QUADROTOR_COMMAND": [command_msg(0.01 * k, a=10.0 + k) for k in range(5)]}))
     assert dut.applied_thrust_accel(0.04, 0.01) == 12.0  # stamped 0.02
     assert dut.applied_thrust_accel(0.01, 0.01) is None
+
+
+def test_observer_takes_the_command_the_state_names():
+    """The state's stamp (the command px4_link forwarded and the autopilot held) decides a^q,
+    whatever the delay; a state naming none falls back to the ``command_latency_s`` rule, and so
+    does one naming a command the history lacks (counted)."""
+    dut = QuadrotorObserverNode()
+    dut._remember_commands(Inbox({}, {}, {"QUADROTOR_COMMAND": [command_msg(0.01 * k, a=10.0 + k) for k in range(10)]}))
+    dut.step(0.10, inbox(QUADROTOR_STATE=state_msg(0.10, command_t=0.05), QUADROTOR_COMMAND=None))
+    assert dut.applied_thrust == 15.0 and dut.stamped_command  # the rule would take 0.08's 18
+    assert dut.fallback == ""
+    dut.step(0.11, inbox(QUADROTOR_STATE=state_msg(0.11), QUADROTOR_COMMAND=None))
+    assert dut.applied_thrust == 19.0 and not dut.stamped_command  # 0.09 <= 0.11 - 5 ms - 10 ms
+    dut.step(0.12, inbox(QUADROTOR_STATE=state_msg(0.12, command_t=0.055), QUADROTOR_COMMAND=None))
+    assert dut.applied_thrust == 19.0 and not dut.stamped_command
+    values = dut.status_values()
+    assert values["unmatched_command_stamps"] == 1.0 and values["stamped_command"] == 0.0
+    assert dut.applied_thrust_accel(0.5, 0.01, 0.09) is None  # named, but older than command_max_age_s
 
 
 def test_observer_is_reset_on_the_ground_and_disabled_holds_zero():
@@ -365,6 +383,22 @@ def test_px4_link_stale_command_hover_then_land_request_then_link_loss():
     assert dut.fallback == "link_lost" and ("fallback", "link_lost") in events
 
 
+def test_px4_link_state_carries_the_stamp_of_the_command_it_forwarded():
+    """QUADROTOR_STATE.command_utime: the command px4_link forwarded after the previous sample
+    (in lockstep the MPC's command of two ticks before); 0 before any command and on hover."""
+    dut = Px4LinkNode()
+    stamps = []
+    for k in range(6):
+        t = round(1.0 + 0.01 * k, 6)
+        out, _ = link_step(dut, t, command_msg(t - 0.01) if k else None, autopilot(t))
+        stamps.append(out["QUADROTOR_STATE"].command_utime)
+    assert stamps == [0, 0] + [to_utime(1.0 + 0.01 * k) for k in range(4)]
+    out, _ = link_step(dut, 1.5, command_msg(1.04), autopilot(1.5))  # stale: the hover setpoint
+    assert dut.fallback == "hover_setpoint" and out["QUADROTOR_STATE"].command_utime == to_utime(1.04)
+    out, _ = link_step(dut, 1.51, command_msg(1.04), autopilot(1.51))
+    assert out["QUADROTOR_STATE"].command_utime == 0
+
+
 def test_px4_link_maps_requests_to_commands():
     dut = Px4LinkNode()
     _, tx = link_step(dut, 0.0, command_msg(0.0, request=1), autopilot(0.0, armed=False, mode=(3, 0), in_air=False))
@@ -380,7 +414,7 @@ def test_px4_link_maps_requests_to_commands():
 
 
 def test_px4_link_calibrate_is_tunable_live():
-    assert not Px4LinkNode().logic.calibrating  # off by default while the sim's PX4 is exact
+    assert Px4LinkNode().logic.calibrating  # on by default: no thrust curve is exact
     dut = Px4LinkNode(Px4LinkNodeParams(calibrate=False))
     assert not dut.logic.calibrating
     dut.set_param("calibrate", 1.0)

@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from cabletow import msgs
 from cabletow import summary as S
+from cabletow.runtime import wire
 from tests.report import synth
 
 approx = pytest.approx
@@ -185,6 +187,25 @@ def test_towing_fallbacks(tmp_path):
     assert s3["towing.source"] == "first_plan"
     assert s3["towing.start_s"] == 0.0 and s3["towing.end_s"] == approx(10.0)
     assert s3["quadruped.track_rms_m"] == approx(0.5, abs=1e-9)
+
+
+def test_command_latency_from_px4_links_record(tmp_path, s):
+    """``quadrotor.command_latency_*``: the previous state's utime minus the command the state
+    names, over consecutive states (seq + 1) naming one; a lost state breaks its two pairs."""
+    assert s["quadrotor.command_latency_s"] is None and s["quadrotor.command_latency_samples"] == 0
+    evs = []
+    for k in range(200):
+        if k == 100:
+            continue  # lost: the pairs (99, 100) and (100, 101) cannot be formed
+        m = msgs.quadrotor_state_t()
+        m.utime, m.seq, m.quat = synth.us(1.0 + 0.01 * k), k, [1.0, 0.0, 0.0, 0.0]
+        latency_s = 0.025 if k % 20 == 0 else 0.01
+        m.command_utime = 0 if k % 50 == 7 else synth.us(1.0 + 0.01 * (k - 1) - latency_s)  # 0: a hover setpoint
+        evs.append((m.utime, "QUADROTOR_STATE", wire.encode(m)))
+    s2 = S.summarize(synth.write_log(tmp_path / "latency.mcap", meta={}, evs=evs))
+    # 199 pairs, less the two around the lost state and the 4 hover setpoints; 8 of them at 25 ms
+    assert s2["quadrotor.command_latency_samples"] == 193
+    assert s2["quadrotor.command_latency_s"] == 0.01 and s2["quadrotor.command_latency_p99_s"] == 0.025
 
 
 def test_truncated_log(tmp_path, log):
