@@ -38,9 +38,11 @@ class QuadrupedObserverParams:
 
     enabled: bool = param(True, UNITLESS)
     """False: both estimates held at zero (the ablation; ``--set observer.enabled``)."""
-    epsilon: float = param(0.05, "s", (1e-3, 1.0), tunable=True)
+    epsilon: float = param(0.1, "s", (1e-3, 1.0), tunable=True)
     """High-gain time scale eps of (6b)-(7c): error poles at about -1/eps; the steady error
-    bound (8) scales with it (``--set observer.epsilon``)."""
+    bound (8) scales with it (``--set observer.epsilon`` sets both robots'). 0.1, not the
+    quadrotor's 0.05: the estimated velocity's noise at the trot's 3-15 Hz already dominates at
+    0.05 (implementation error 0.54 in ``indoor``, 0.22 at 0.1; docs/observers.md)."""
     beta_1: float = param(1.0, UNITLESS, (1e-3, 100.0), tunable=True)
     """(6b) gain on omega - omega_hat. With beta_2 = 2 beta_1 = 2: a double pole at -1/eps."""
     beta_2: float = param(2.0, UNITLESS, (1e-3, 100.0), tunable=True)

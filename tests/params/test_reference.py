@@ -24,7 +24,7 @@ def test_cli_prints_the_reference_and_one_process():
     assert page.exit_code == 0 and page.output == reference_markdown()
     one = runner.invoke(main, ["params", "quadruped_observer"])
     assert one.exit_code == 0
-    assert "observer.epsilon = 0.05 s  [0.001, 1] (tunable)" in one.output
+    assert "observer.epsilon = 0.1 s  [0.001, 1] (tunable)" in one.output
     bad = runner.invoke(main, ["params", "no_such_process"])
     assert bad.exit_code == 2 and "unknown process" in bad.output
 
