@@ -60,13 +60,26 @@ MISSION_CHECKS: tuple[Criterion, ...] = (
     _check("observer.quadrotor_relative_error", "<=", 0.35),
     _check("messages.dropped", "==", 0),
 )
-"""The acceptance figures every scenario is held to: the report's verdict table."""
-OBSTACLE_CHECKS: tuple[Criterion, ...] = (_check("min_obstacle_clearance_m", ">=", 0.0),)
-"""Added where the scenario has obstacles: nobody touched one."""
+"""The acceptance figures every scenario is held to (the ``indoor`` scenario's: the report's
+verdict table), unless :data:`SCENARIO_BOUNDS` says otherwise."""
+SCENARIO_BOUNDS: dict[str, dict[str, float]] = {
+    "outdoor": {"quadruped.track_rms_m": 0.15, "quadrotor.formation_rms_m": 0.35},
+    "push": {"quadruped.max_tilt_deg": 25.0},
+    "terrain": {"quadruped.max_tilt_deg": 15.0},
+    "payload": {"quadruped.track_rms_m": 0.15},
+}
+"""Where a scenario is held to other bounds than ``indoor`` (the acceptance of the six scenarios:
+wind and friction patches outdoors, the pushes, the blocks, the added mass)."""
+OBSTACLE_CHECKS: tuple[Criterion, ...] = (_check("min_obstacle_clearance_m", ">=", 0.05),)
+"""Added where the scenario has obstacles: both robots kept 5 cm from every one."""
 
 
 def scenario_checks(summary: dict[str, Any]) -> tuple[Criterion, ...]:
-    return MISSION_CHECKS + (OBSTACLE_CHECKS if summary.get("obstacles") else ())
+    """The thresholds of the summary's scenario (``scenario``; :data:`MISSION_CHECKS` with its
+    :data:`SCENARIO_BOUNDS`, plus :data:`OBSTACLE_CHECKS` where it has obstacles)."""
+    bounds = SCENARIO_BOUNDS.get(str(summary.get("scenario")), {})
+    checks = tuple(_check(c.key, c.op, bounds[c.key]) if c.key in bounds else c for c in MISSION_CHECKS)
+    return checks + (OBSTACLE_CHECKS if summary.get("obstacles") else ())
 
 
 def _fmt(v: Any) -> str:

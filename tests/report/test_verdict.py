@@ -76,3 +76,23 @@ def test_one_spike_does_not_set_the_axis() -> None:
     lo, hi = ax.get_ylim()
     plt.close(fig)
     assert -4.5 < lo < -3.0 and 3.0 < hi < 4.5
+
+
+def test_each_scenario_is_held_to_its_own_bounds() -> None:
+    def bounds(summary: dict) -> dict:
+        return {c.key: c.value for c in V.scenario_checks(summary)}
+
+    indoor = bounds({"scenario": "indoor", "obstacles": 0})
+    assert indoor["quadrotor.formation_rms_m"] == 0.25 and indoor["quadruped.max_tilt_deg"] == 10.0
+    assert "min_obstacle_clearance_m" not in indoor
+    outdoor = bounds({"scenario": "outdoor", "obstacles": 0})
+    assert outdoor["quadrotor.formation_rms_m"] == 0.35 and outdoor["quadruped.track_rms_m"] == 0.15
+    assert bounds({"scenario": "push"})["quadruped.max_tilt_deg"] == 25.0
+    assert bounds({"scenario": "terrain"})["quadruped.max_tilt_deg"] == 15.0
+    assert bounds({"scenario": "payload"})["quadruped.track_rms_m"] == 0.15
+    obstacle = bounds({"scenario": "obstacle", "obstacles": 1})
+    assert obstacle["min_obstacle_clearance_m"] == 0.05 and obstacle["quadrotor.formation_rms_m"] == 0.25
+    for scenario, passes in (("push", True), ("indoor", False)):
+        tilted = {"scenario": scenario, "quadruped.max_tilt_deg": 12.0}
+        check = next(c for c in V.scenario_checks(tilted) if c.key == "quadruped.max_tilt_deg")
+        assert check.holds(tilted)[0] is passes, scenario
