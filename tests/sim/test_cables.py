@@ -90,17 +90,23 @@ def test_an_elastic_cable_stretches_by_weight_over_stiffness_and_pushes_nothing_
     assert np.all(slack.model.tendon_damping == 0.0)  # slack: no damper either
 
 
-def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
-    """Ground truth reports the tension averaged over TruthParams.cable_force_window_s of
-    physics steps (a single step's constraint force rings on a sliding payload)."""
-    params = P.PlantParams(truth=P.TruthParams(cable_force_window_s=0.005))
+def _pulled_tensions(params: P.PlantParams, steps: int = 12) -> tuple[P.Plant, list[float]]:
+    """A plant whose payload starts 12 cm back (the quadruped's cable pulled past its length),
+    and its quadruped cable's tension at each of the next ``steps`` physics steps [N]."""
     dut = P.Plant(params, seed=0)
     p0 = dut.ground_truth().payload.p_world
     dut.set_payload_pose(p0 + np.array([-0.12, 0.0, 0.0]))
     per_step = []
-    for _ in range(12):
+    for _ in range(steps):
         dut.step(1)
         per_step.append(P.cable_tension(dut.model, dut.data, dut.idx, W.CABLE_QUADRUPED))
+    return dut, per_step
+
+
+def test_ground_truth_tension_is_the_mean_over_its_window_of_steps():
+    """Ground truth reports the tension averaged over TruthParams.cable_force_window_s of
+    physics steps (a single step's constraint force rings on a sliding payload)."""
+    dut, per_step = _pulled_tensions(P.PlantParams(truth=P.TruthParams(cable_force_window_s=0.005)))
     c = dut.ground_truth().cable_quadruped
     assert np.ptp(per_step[-5:]) > 0.1   # the tension moves over the window...
     np.testing.assert_allclose(c.tension_n, np.mean(per_step[-5:]), rtol=1e-12)   # ...its mean
@@ -113,13 +119,7 @@ def test_ground_truth_window_follows_the_cable_model():
     ringing to remove, and a window's lag would be an error of its own); a rigid cable's is the
     10 ms mean of its ringing constraint force."""
     for model, window_steps in (("elastic", 1), ("rigid", 10)):
-        dut = P.Plant(P.PlantParams(world=W.WorldParams(cable=W.CableParams(model=model))), seed=0)
-        p0 = dut.ground_truth().payload.p_world
-        dut.set_payload_pose(p0 + np.array([-0.12, 0.0, 0.0]))
-        per_step = []
-        for _ in range(12):
-            dut.step(1)
-            per_step.append(P.cable_tension(dut.model, dut.data, dut.idx, W.CABLE_QUADRUPED))
+        dut, per_step = _pulled_tensions(P.PlantParams(world=W.WorldParams(cable=W.CableParams(model=model))))
         assert np.ptp(per_step[-window_steps - 1:]) > 0.01, model   # the tension moves...
         np.testing.assert_allclose(dut.ground_truth().cable_quadruped.tension_n,
                                    np.mean(per_step[-window_steps:]), rtol=1e-12)
