@@ -4,7 +4,7 @@ namespace. Each threshold sits near the figure measured for that run (the figure
 or margin, in the comment beside it), so that a 2x regression, or an observer switched off,
 fails here and not first in the field.
 
-Figures: AMD EPYC (AVX2), 2 cores, 2026-12-18. Lockstep runs are deterministic, so the same
+Figures: AMD EPYC (AVX2), 2 cores, 2026-12-21 (elastic cables, the emulated PX4's errors on). Lockstep runs are deterministic, so the same
 code gives the same figures on a loaded machine; across CPUs they agree to rounding.
 """
 
@@ -64,18 +64,18 @@ def test_payload_tow_holds_the_measured_figures(payload_runs) -> None:
     assert s["completed"] and s["launcher.reason"] == "completed"
     assert s["sim_time_s"] == pytest.approx(PAYLOAD_S, abs=0.05)
     assert not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["towing.end_s"] - s["towing.start_s"] >= 12.0     # measured 14.4 s: it really towed
-    assert s["quadruped.track_rms_m"] <= 0.030                   # measured 0.0157
-    assert s["quadrotor.formation_rms_m"] <= 0.040               # measured 0.0198
-    assert s["quadruped.max_tilt_deg"] <= 1.1                    # measured 0.55
-    assert s["payload.final_error_m"] <= 0.09                    # measured 0.044
-    assert s["min_separation_m"] >= 1.2                          # measured 1.303 (margin 0.1 m)
-    assert s["observer.quadrotor_relative_error"] <= 0.18        # measured 0.088
-    assert s["observer.quadruped_relative_error"] <= 0.75        # measured 0.50 (1.0 = an observer reading 0)
+    assert s["towing.end_s"] - s["towing.start_s"] >= 12.0     # measured 14.5 s: it really towed
+    assert s["quadruped.track_rms_m"] <= 0.030                   # measured 0.0148
+    assert s["quadrotor.formation_rms_m"] <= 0.045               # measured 0.0236
+    assert s["quadruped.max_tilt_deg"] <= 1.2                    # measured 0.60
+    assert s["payload.final_error_m"] <= 0.03                    # measured 0.0056
+    assert s["min_separation_m"] >= 1.2                          # measured 1.288 (margin 0.09 m)
+    assert s["observer.quadrotor_relative_error"] <= 0.33        # measured 0.165
+    assert s["observer.quadruped_relative_error"] <= 0.9         # measured 0.63 (1.0 = an observer reading 0)
     # against each observer's own filter run on the true force (cabletow/observers/figures.py)
-    assert s["observer.quadruped_implementation_error"] <= 0.58  # measured 0.288
-    assert s["observer.quadruped_bias_n"] <= 1.1                 # measured 0.53 N
-    assert s["observer.quadrotor_implementation_error"] <= 0.03  # measured 0.014 (the emulated PX4 is exact)
+    assert s["observer.quadruped_implementation_error"] <= 0.17  # measured 0.084 (issue 19: <= 0.25)
+    assert s["observer.quadruped_bias_n"] <= 0.6                 # measured 0.32 N (issue 19: <= 0.5 N here)
+    assert s["observer.quadrotor_implementation_error"] <= 0.23  # measured 0.116 (the 2 kg landing at 15 s; noisy telemetry)
     assert s["messages.decode_errors"] == 0
     assert_nothing_lost(s)
     for ch in ("QUADRUPED_TRAJECTORY", "QUADROTOR_TRAJECTORY"):  # the robots heard each other throughout
@@ -91,8 +91,8 @@ def test_the_observers_earn_their_place(payload_runs) -> None:
     track = off["quadruped.track_rms_m"] / on["quadruped.track_rms_m"]
     formation = off["quadrotor.formation_rms_m"] / on["quadrotor.formation_rms_m"]
     print(f"observers off / on: track {track:.2f}x, formation {formation:.2f}x")
-    assert track >= 1.5       # measured 0.0283 / 0.0157 = 1.80
-    assert formation >= 1.3   # measured 0.0349 / 0.0198 = 1.76
+    assert track >= 1.5       # measured 0.0326 / 0.0148 = 2.20
+    assert formation >= 1.3   # measured 0.0399 / 0.0236 = 1.69
 
 
 def test_message_faults_on_every_channel_of_the_real_stack(runs) -> None:
@@ -101,11 +101,11 @@ def test_message_faults_on_every_channel_of_the_real_stack(runs) -> None:
     counted, nobody crashes, and the robots keep tracking."""
     s = runs["faults"]
     assert s["completed"] and not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["messages.decode_errors"] >= 300                   # measured 621 (half: a rejection stopped counting)
-    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0178
-    assert s["quadrotor.formation_rms_m"] <= 0.031              # measured 0.0154
-    assert s["quadruped.max_tilt_deg"] <= 3.7                   # measured 1.85
-    assert s["min_separation_m"] >= 1.2                         # measured 1.303
+    assert s["messages.decode_errors"] >= 360                   # measured 722 (half: a rejection stopped counting)
+    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0175
+    assert s["quadrotor.formation_rms_m"] <= 0.051              # measured 0.0255
+    assert s["quadruped.max_tilt_deg"] <= 4.9                   # measured 2.47
+    assert s["min_separation_m"] >= 1.2                         # measured 1.288
     assert s["messages.dropped"] == 0
     injected = {f["spec"] for f in s["faults"] if f.get("injected_at_s") is not None}
     assert injected == set(FAULTS)
@@ -120,9 +120,9 @@ def test_split_robots_over_a_bad_wifi_with_an_intruder(runs) -> None:
     replays captured trajectories for 2 s. (A silent peer: tests/launcher/test_sim.py.)"""
     s = runs["split"]
     assert s["completed"] and not s["quadruped.fell"] and not s["quadrotor.crashed"]
-    assert s["quadrotor.formation_rms_m"] <= 0.03               # measured 0.0180
-    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0187
-    assert s["min_separation_m"] >= 1.2                         # measured 1.303
+    assert s["quadrotor.formation_rms_m"] <= 0.055              # measured 0.0277
+    assert s["quadruped.track_rms_m"] <= 0.035                  # measured 0.0179
+    assert s["min_separation_m"] >= 1.2                         # measured 1.288
     # every forgery and every replay refused and counted; the multicast ones reached no bus
     assert s["link.intruder.forged_unicast"] >= 150 and s["link.intruder.replayed"] >= 55   # measured 204, 74
     assert s["link.rejected.forged"] == s["link.intruder.forged_unicast"]

@@ -40,9 +40,9 @@ def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> Non
     assert s["payload.final_error_m"] <= 0.3 and s["min_separation_m"] >= 0.5
     assert s["quadruped.track_rms_m"] <= 0.10 and s["quadrotor.formation_rms_m"] <= 0.25
     assert s["quadruped.max_tilt_deg"] <= 10.0
-    assert s["quadruped.track_rms_m"] <= 0.035                   # measured 0.0171 (0.017)
-    assert s["quadrotor.formation_rms_m"] <= 0.03                # measured 0.0138 (0.014)
-    assert s["payload.final_error_m"] <= 0.10                    # measured 0.053 at 24 s (0.039 at 40 s; LCM 0.040)
+    assert s["quadruped.track_rms_m"] <= 0.035                   # measured 0.0164 (LCM 0.0163)
+    assert s["quadrotor.formation_rms_m"] <= 0.05                # measured 0.0248 (LCM 0.025)
+    assert s["payload.final_error_m"] <= 0.05                    # measured 0.020 at 24 s (LCM 0.007 at 40 s)
     assert s["messages.dropped"] == 0 and s["launcher.restarts"] == 0
     for p in ("unitree_link", "quadruped_wbc", "quadruped_estimator"):
         assert s[f"timing.{p}.lockstep_timeouts"] == 0 and s[f"timing.{p}.exceptions"] == 0, p
@@ -51,7 +51,7 @@ def test_indoor_through_the_a1_protocol_meets_the_indoor_thresholds(runs) -> Non
     assert s["unitree_link.rejected_implausible"] == 0 and s["unitree_link.rx_datagrams"] >= 11_500
     tx = list(iter_lcm_messages(s["log"], ["UNITREE_UDP_TX"]))
     assert len(tx) == pytest.approx(INDOOR_S / 0.002, abs=2)    # one LowCmd per 500 Hz tick
-    assert s["quadruped.max_tilt_deg"] <= 0.9                    # measured 0.44 (0.40)
+    assert s["quadruped.max_tilt_deg"] <= 1.2                    # measured 0.63 (LCM 0.56)
 
 
 def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -> None:
@@ -75,5 +75,5 @@ def test_a_killed_wbc_is_damped_in_time_and_the_restarted_one_takes_over(runs) -
         batch = msgs.link_datagrams_t.decode(m.data)
         if damp.utime <= batch.utime < back.utime:
             assert P.LowCmd.unpack(split_datagrams(batch)[0]).kp.max() == 0.0
-    assert s["quadruped.max_tilt_deg"] <= 6.0                    # measured 2.9 and 3.0 (1.3 with the kill at 8 s)
-    assert s["quadruped.track_rms_m"] <= 0.065                   # measured 0.033 and 0.034 (the tow begins at 7.4 s)
+    assert s["quadruped.max_tilt_deg"] <= 6.0                    # measured 3.5
+    assert s["quadruped.track_rms_m"] <= 0.065                   # measured 0.041 (the tow begins at 7.2 s)
