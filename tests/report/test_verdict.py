@@ -29,7 +29,7 @@ def test_a_run_cut_short_at_take_off_is_no_success(takeoff) -> None:
     assert s["mission.succeeded"] is False
     assert "payload not within 0.3 m of its goal" in s["mission.failures"]
     assert "the quadrotor had not landed" in s["mission.failures"]
-    assert s["mission.phases"]["takeoff"]["start_s"] == pytest.approx(2.18, abs=0.02)
+    assert s["mission.phases"]["takeoff"]["start_s"] == pytest.approx(2.21, abs=0.02)  # motors 8 % short: lift-off later
     assert s["mission.phases"]["landing"] == {"start_s": None, "end_s": None}
 
 
