@@ -53,8 +53,8 @@ from cabletow.params import param, parameters
 from cabletow.types import QuadrotorState
 
 ESTIMATORS = ("vision", "gps", "ideal")
-"""``px4.estimator`` choices: EKF2 with external vision (indoors), with GPS (outdoors), or the
-plant's truth (no estimator error: the emulator before issue 19)."""
+"""``px4.estimator`` choices: EKF2 fusing external odometry (motion capture, VIO or lidar odometry:
+the default), fusing GNSS, or the plant's truth (no estimator error)."""
 
 
 @parameters
@@ -82,8 +82,8 @@ class EstimatorErrorParams:
 
 
 VISION = EstimatorErrorParams()
-"""EKF2 fusing motion capture / VIO indoors (EKF2_EV_CTRL): centimetre position, a slow heading
-drift, a 10 ms residual lag."""
+"""EKF2 fusing external odometry (EKF2_EV_CTRL: motion capture, VIO, or lidar odometry such as the
+paper's Fast-LIO2): centimetre position, a slow heading drift, a 10 ms residual lag."""
 GPS = EstimatorErrorParams(
     position_noise_m=(0.03, 0.03, 0.05), velocity_noise_m_s=(0.05, 0.05, 0.05),
     attitude_noise_rad=(0.005, 0.005, 0.01), noise_time_constant_s=0.5,
