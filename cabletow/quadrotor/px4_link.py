@@ -358,7 +358,8 @@ class Px4LinkLogic:
         thrust axis from a thrust error (both are force per mass along body z). So the
         calibration *pauses* (counted in ``calibration_paused``) while the quadrotor observer's
         tau_2^q shows a pull: |tau_2^q| above ``calibration_max_disturbance_m_s2`` (room for the
-        thrust error the estimate is still correcting, which tau_2^q also carries), or its part
+        thrust error the estimate is still correcting, which tau_2^q also carries; once settled,
+        ``calibration_settled_max_disturbance_m_s2``), or its part
         that is not a thrust-axis error, c = tau_2^q - (f_z - a(u)) R e_z with a(u) the thrust
         acceleration the link assumes at u, above ``calibration_max_pull_m_s2`` (a cable pulls
         at an angle; a thrust error cannot leave body z). Correcting f_z by tau_2^q instead
@@ -401,7 +402,10 @@ class Px4LinkLogic:
         z_body = so3.quat_to_rot(self._tel.quat_enu_flu)[:, 2]
         thrust_axis_error = f_z - self.accel_for_throttle(self._last_sent_throttle)
         pull = tau - thrust_axis_error * z_body
-        return bool(np.linalg.norm(tau) > p.calibration_max_disturbance_m_s2
+        settled = self.calibration_used_s >= 3.0 * p.calibration_time_constant_s
+        max_disturbance = (p.calibration_settled_max_disturbance_m_s2 if settled
+                           else p.calibration_max_disturbance_m_s2)
+        return bool(np.linalg.norm(tau) > max_disturbance
                     or np.linalg.norm(pull) > p.calibration_max_pull_m_s2)
 
     # ----------------------------------------------------------------- link

@@ -68,6 +68,12 @@ class Px4LinkParams:
     """Pause the calibration while the quadrotor observer's |tau_2^q| exceeds this (a pull: the
     towing cable's is ~8 m/s^2; it must exceed the thrust-model error tau_2^q also carries,
     0.1 g for a 10 % error, or a large error would never be calibrated)."""
+    calibration_settled_max_disturbance_m_s2: float = param(0.5, "m/s^2", (0.0, 50.0))
+    """The same gate once the estimate has settled (updated for 3 ``calibration_time_constant_s``:
+    within 5 % of a step): the thrust error left in tau_2^q is then small, and a pull along the
+    thrust axis under the first gate would be learned as a thrust error (a cable hanging almost
+    straight down pulls ~3 m/s^2). Free flight in ``indoor`` shows |tau_2^q| <= 0.28 m/s^2 once
+    settled."""
     calibration_max_pull_m_s2: float = param(0.4, "m/s^2", (0.0, 50.0))
     """Pause the calibration while tau_2^q's part off the thrust axis exceeds this (a cable
     pulling at an angle)."""

@@ -17,6 +17,7 @@ from cabletow.math import so3
 from cabletow.models.quadrotor import DEFAULT as QUADROTOR
 from cabletow.models.quadrotor import GRAVITY_M_S2
 from cabletow.quadrotor.px4_link import Px4LinkLogic
+from cabletow.quadrotor.px4_link_params import Px4LinkParams
 from cabletow.sim import scenarios as S
 from cabletow.sim.px4_emulator_estimator import GPS, VISION, EstimatorErrorParams, TelemetryErrors
 from cabletow.sim.px4_emulator_params import Px4EmulatorParams
@@ -219,6 +220,44 @@ def test_calibration_gate_ignores_a_thrust_error_but_not_an_angled_pull():
     assert link._pulled(a - 0.9)
     link._disturbance = np.array([0.0, 0.0, -3.5])  # more than a 30 % thrust error: a pull
     assert link._pulled(a - 3.5)
+
+
+def test_a_settled_calibration_pauses_for_a_pull_along_the_thrust_axis():
+    link = Px4LinkLogic()
+    link._tel.quat_enu_flu = np.array([1.0, 0.0, 0.0, 0.0])
+    link._last_sent_throttle = 0.55
+    a = link.accel_for_throttle(0.55)
+    link._disturbance = np.array([0.0, 0.0, -2.0])  # a cable hanging straight down, or a 20 % error
+    assert not link._pulled(a - 2.0)  # still settling: taken for a thrust error
+    link.calibration_used_s = 3.0 * link.params.calibration_time_constant_s
+    assert link._pulled(a - 2.0)      # settled: a thrust error that large is gone, so a pull
+    link._disturbance = np.array([0.0, 0.0, -0.3])
+    assert not link._pulled(a - 0.3)  # what is left of a thrust error, battery sag: still learned
+
+
+def _settled_then_pulled_down(link_params: Px4LinkParams | None) -> tuple[float, float, int]:
+    """Calibrate 4 s in free flight, then 4 s with a 4 N (2.2 m/s^2) pull straight down;
+    (estimate when settled, estimate at the end, paused)."""
+    rig = LinkRig(emu_params=IMPERFECT, link_params=link_params)
+    try:
+        fly(rig, duration=8.0, z_tol=1.0)
+        rig.link.request("calibrate_start")
+        rig.run(4.0, altitude_hold(1.5), disturbance=observer_tau)
+        settled = rig.link.hover_throttle
+        assert settled == pytest.approx(true_hover(rig), rel=0.03)
+        rig.body.external_force_world[:] = [0.0, 0.0, -4.0]
+        rig.run(4.0, altitude_hold(1.5), disturbance=observer_tau)
+        return settled, rig.link.hover_throttle, rig.status["calibration_paused"]
+    finally:
+        rig.close()
+
+
+def test_a_vertical_pull_after_settling_leaves_the_estimate_alone():
+    settled, end, paused = _settled_then_pulled_down(None)
+    assert end == pytest.approx(settled, rel=0.01) and paused > 100
+    # with the settling gate as wide as the first one, the pull is learned as a thrust error
+    settled, end, paused = _settled_then_pulled_down(Px4LinkParams(calibration_settled_max_disturbance_m_s2=3.0))
+    assert end > 1.05 * settled and paused == 0
 
 
 def test_the_summary_compares_the_calibrated_hover_throttle_with_the_true_one():
