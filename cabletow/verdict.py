@@ -61,7 +61,8 @@ MISSION_CHECKS: tuple[Criterion, ...] = (
     _check("messages.dropped", "==", 0),
 )
 """The acceptance figures every scenario is held to (the ``indoor`` scenario's: the report's
-verdict table), unless :data:`SCENARIO_BOUNDS` says otherwise."""
+verdict table), unless :data:`SCENARIO_BOUNDS` says otherwise (and with obstacles, on the
+figures of :data:`OBSTACLE_KEYS`)."""
 SCENARIO_BOUNDS: dict[str, dict[str, float]] = {
     "outdoor": {"quadruped.track_rms_m": 0.15, "quadrotor.formation_rms_m": 0.35},
     "push": {"quadruped.max_tilt_deg": 25.0},
@@ -72,13 +73,20 @@ SCENARIO_BOUNDS: dict[str, dict[str, float]] = {
 wind and friction patches outdoors, the pushes, the blocks, the added mass)."""
 OBSTACLE_CHECKS: tuple[Criterion, ...] = (_check("min_obstacle_clearance_m", ">=", 0.05),)
 """Added where the scenario has obstacles: both robots kept 5 cm from every one."""
+OBSTACLE_KEYS: dict[str, str] = {"quadrotor.formation_rms_m": "quadrotor.formation_reachable_rms_m"}
+"""Where the scenario has obstacles, the figure a check of :data:`MISSION_CHECKS` is made on
+instead (same bound): the formation error only over the tow's samples whose formation point
+p − p^d is clear of every obstacle by r_2, where (10d) lets the quadrotor be."""
 
 
 def scenario_checks(summary: dict[str, Any]) -> tuple[Criterion, ...]:
     """The thresholds of the summary's scenario (``scenario``; :data:`MISSION_CHECKS` with its
-    :data:`SCENARIO_BOUNDS`, plus :data:`OBSTACLE_CHECKS` where it has obstacles)."""
+    :data:`SCENARIO_BOUNDS`; where it has obstacles, on the figures of :data:`OBSTACLE_KEYS`,
+    plus :data:`OBSTACLE_CHECKS`)."""
     bounds = SCENARIO_BOUNDS.get(str(summary.get("scenario")), {})
-    checks = tuple(_check(c.key, c.op, bounds[c.key]) if c.key in bounds else c for c in MISSION_CHECKS)
+    keys = OBSTACLE_KEYS if summary.get("obstacles") else {}
+    checks = tuple(_check(keys.get(c.key, c.key), c.op, bounds.get(c.key, c.value))
+                   if c.key in bounds or c.key in keys else c for c in MISSION_CHECKS)
     return checks + (OBSTACLE_CHECKS if summary.get("obstacles") else ())
 
 

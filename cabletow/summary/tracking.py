@@ -1,5 +1,7 @@
 """How well the robots did what they were asked: the towing phase, the payload's final error,
-the quadruped's tracking of its plan and its tilt, the quadrotor's formation error to p^d.
+the quadruped's tracking of its plan and its tilt, the quadrotor's formation error to p^d, also
+over only the samples where its formation point was reachable (clear of every obstacle by the
+r_2 of (10d)).
 
 Towing phase: from the first QUADRUPED_PLAN whose ``p_ref`` moved (> :data:`TOW_MOTION_M` from
 the previous plan's) to the last such plan; if ``p_ref`` never moves, from the first plan to the
@@ -16,7 +18,9 @@ import numpy as np
 
 from cabletow import verdict as V
 from cabletow.math import so3
+from cabletow.summary.cables import box_clearance_xy
 from cabletow.summary.load import LogData
+from cabletow.summary.scenario import PARAMS_METADATA, json_or_text
 from cabletow.summary.values import by_time, finite, nearest, rms
 
 TOW_MOTION_M = 1e-3
@@ -166,28 +170,80 @@ def _plan_tracking(d: LogData, tow: Tow) -> tuple[float | None, int]:
 
 def quadrotor_figures(d: LogData, tow: Tow) -> dict[str, Any]:
     """Crash, the mass used for the observer figures, and the RMS error to p^d during the tow
-    (formation) and after it while the mission holds the formation (hover)."""
-    form, hover = _formation_errors(d, tow)
+    (formation; also over only the samples whose formation point (10d) lets the quadrotor reach,
+    and the tow time it did not) and after it while the mission holds the formation (hover)."""
+    form = reachable = unreachable_s = hover = None
+    f = _formation(d)
+    if f is not None:
+        err, point = f
+        inside = (within_obstacle_margin(point[:, :2], d.obstacles, obstacle_r2_m(d)) if d.obstacles
+                  else np.zeros(err.size, dtype=bool)) & tow.mask
+        if tow.mask.any():
+            form, reachable = rms(err[tow.mask]), rms(err[tow.mask & ~inside])
+            unreachable_s = float(np.count_nonzero(inside) * _sample_interval_s(d.gt["t"]))
+        hover = _hover_rms(d, tow, err)
     return {
         "quadrotor.crashed": crashed(d),
         "quadrotor.mass_kg": d.quadrotor_mass_kg,
         "quadrotor.mass_source": d.quadrotor_mass_source,
         "quadrotor.formation_rms_m": form,
+        "quadrotor.formation_reachable_rms_m": reachable,
+        "quadrotor.formation_unreachable_s": unreachable_s,
         "quadrotor.hover_rms_m": hover,
     }
 
 
-def _formation_errors(d: LogData, tow: Tow) -> tuple[float | None, float | None]:
+def _formation(d: LogData) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per GROUND_TRUTH sample: the formation error |p − p^q − p^d| of (10a) [m] and the
+    formation point p − p^d (N, 3) [m], p the quadruped's CoM; None without truth or p^d."""
     gt = d.gt
-    if not gt:
-        return None, None
-    off = offset_at(d, gt["t"])
+    off = offset_at(d, gt["t"]) if gt else None
     if off is None:
-        return None, None
-    ferr = np.linalg.norm(gt["quadruped_com.p"] - gt["quadrotor.p"] - off, axis=1)
-    form = rms(ferr[tow.mask]) if tow.mask.any() else None
-    ph = phase_at(d, gt["t"])
-    after = (gt["t"] > tow.end_s + 1e-9) if tow.end_s is not None else np.zeros_like(tow.mask)
+        return None
+    point = gt["quadruped_com.p"] - off
+    return np.linalg.norm(point - gt["quadrotor.p"], axis=1), point
+
+
+def _hover_rms(d: LogData, tow: Tow, err: np.ndarray) -> float | None:
+    """RMS of the formation error after the tow while the mission still asks for formation."""
+    t = d.gt["t"]
+    after = (t > tow.end_s + 1e-9) if tow.end_s is not None else np.zeros_like(tow.mask)
+    ph = phase_at(d, t)
     if ph is not None:
         after &= ph == 1
-    return form, (rms(ferr[after]) if after.any() else None)
+    return rms(err[after]) if after.any() else None
+
+
+def within_obstacle_margin(xy: np.ndarray, obstacles: list[dict[str, Any]], r2_m: float) -> np.ndarray:
+    """Per point (N, 2) world x-y [m]: closer than ``r2_m`` to an obstacle's footprint, where
+    (10d) keeps the quadrotor out [bool (N,)].
+
+    (10d) holds the quadrotor ``r2_m`` beyond each obstacle's edge in x-y at any height (a
+    vertical cylinder), so the distance here is horizontal too and the obstacle's height plays no
+    part. It is taken to the scenario's true boxes (``LogData.obstacles``): the MPC's circles
+    are the obstacle map's, each enclosing the points it was built from plus a margin, so they
+    reach beyond the box and a point counted reachable here may still be one the MPC kept the
+    quadrotor from (the strict side for the figure over the reachable samples)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    inside = np.zeros(xy.shape[0], dtype=bool)
+    for ob in obstacles:
+        inside |= box_clearance_xy(xy, ob["center"], ob["size"]) < r2_m
+    return inside
+
+
+def obstacle_r2_m(d: LogData) -> float:
+    """r_2 of (10d) [m] as the run's quadrotor MPC had it (``quadrotor_mpc`` → ``mpc`` →
+    ``obstacle_r2_m`` in the log's cabletow.params), else the parameter's default."""
+    node = json_or_text((d.metadata.get(PARAMS_METADATA) or {}).get("quadrotor_mpc", ""))
+    mpc = node.get("mpc") if isinstance(node, dict) else None
+    r2 = finite(mpc.get("obstacle_r2_m")) if isinstance(mpc, dict) else None
+    if r2 is not None:
+        return r2
+    from cabletow.quadrotor.mpc import QuadrotorMpcParams  # imports the QP solver: only when needed
+    return QuadrotorMpcParams().obstacle_r2_m
+
+
+def _sample_interval_s(t: np.ndarray) -> float:
+    """The median interval of sample times ``t`` [s], the time one sample stands for (0 for
+    fewer than two)."""
+    return float(np.median(np.diff(t))) if np.size(t) > 1 else 0.0

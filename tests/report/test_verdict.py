@@ -91,8 +91,27 @@ def test_each_scenario_is_held_to_its_own_bounds() -> None:
     assert bounds({"scenario": "terrain"})["quadruped.max_tilt_deg"] == 15.0
     assert bounds({"scenario": "payload"})["quadruped.track_rms_m"] == 0.15
     obstacle = bounds({"scenario": "obstacle", "obstacles": 1})
-    assert obstacle["min_obstacle_clearance_m"] == 0.05 and obstacle["quadrotor.formation_rms_m"] == 0.25
+    assert obstacle["min_obstacle_clearance_m"] == 0.05 and obstacle["quadrotor.formation_reachable_rms_m"] == 0.25
     for scenario, passes in (("push", True), ("indoor", False)):
         tilted = {"scenario": scenario, "quadruped.max_tilt_deg": 12.0}
         check = next(c for c in V.scenario_checks(tilted) if c.key == "quadruped.max_tilt_deg")
         assert check.holds(tilted)[0] is passes, scenario
+
+
+def test_with_obstacles_the_formation_line_holds_where_the_point_is_reachable() -> None:
+    """obstacle's formation point runs through the wall's r_2 margin, where (10d) keeps the
+    quadrotor out: the formation line is on the RMS over the other samples, the same bound."""
+    summary = {"scenario": "obstacle", "obstacles": 1, "quadrotor.formation_rms_m": 0.254,
+               "quadrotor.formation_reachable_rms_m": 0.133}
+    checks = {c.key: c for c in V.scenario_checks(summary)}
+    assert "quadrotor.formation_rms_m" not in checks
+    assert checks["quadrotor.formation_reachable_rms_m"].holds(summary) == (True, "")
+    assert not checks["quadrotor.formation_reachable_rms_m"].holds(
+        {**summary, "quadrotor.formation_reachable_rms_m": 0.26})[0]
+    # a scenario's own bound carries over to the reachable figure; no obstacles, no change
+    outdoor = {c.key: c.value for c in V.scenario_checks({"scenario": "outdoor", "obstacles": 2})}
+    assert outdoor["quadrotor.formation_reachable_rms_m"] == 0.35 and "quadrotor.formation_rms_m" not in outdoor
+    indoor = {"scenario": "indoor", "obstacles": 0, "quadrotor.formation_rms_m": 0.254,
+              "quadrotor.formation_reachable_rms_m": 0.133}
+    check = next(c for c in V.scenario_checks(indoor) if c.key.startswith("quadrotor.formation"))
+    assert check.key == "quadrotor.formation_rms_m" and not check.holds(indoor)[0]
