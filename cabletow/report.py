@@ -22,6 +22,9 @@ from matplotlib.patches import Rectangle  # noqa: E402
 
 from cabletow import summary as S  # noqa: E402
 from cabletow.summary.load import CABLES  # noqa: E402
+from cabletow.summary.observers import (  # noqa: E402
+    ANGULAR_GAINS, VELOCITY_GAINS, quadruped_moment_estimate, quadruped_moments,
+)
 from cabletow.summary.stack import last_per_pid  # noqa: E402
 from cabletow.summary.table import format_value  # noqa: E402
 from cabletow.summary.values import by_time  # noqa: E402
@@ -249,55 +252,56 @@ def plot_observers(d: S.LogData, path: pathlib.Path) -> str:
     _need(bool(d.gt), "no GROUND_TRUTH messages (no truth to compare with)")
     _need(bool(d.qp_obs) or bool(d.qr_obs), "no QUADRUPED_OBSERVER or QUADROTOR_OBSERVER messages")
     t = d.gt["t"]
-    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True)
+    fig, axes = plt.subplots(3, 3, figsize=(12, 9), sharex=True)
     missing = []
+    cable_moment, total_moment = quadruped_moments(d.gt)
     # what each observer's own filter makes of the true disturbance (cabletow.observers.figures)
-    ideal = {robot: observer_figures.ideal_estimate(t, total, *S.observer_gains(d, f"{robot}_observer"))
-             for robot, total in (("quadruped", d.gt["cable.quadruped.force"] + d.gt["push_force"]),
-                                  ("quadrotor", (d.gt["cable.quadrotor.force"] + d.gt["wind_force"])
-                                   / d.quadrotor_mass_kg))}
-    for k, lab in enumerate("xyz"):
-        ax = axes[0, k]
-        _phase_spans(ax, d, label=False)
-        truth = d.gt["cable.quadruped.force"][:, k]
-        ax.plot(t, truth, color="k", lw=1, label="true cable force")
-        ax.plot(t, ideal["quadruped"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
-        estimate = np.zeros(0)
-        if d.qp_obs:
-            o = by_time(d.qp_obs)
-            estimate = o["force"][:, k]
-            ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
-                    label="estimate m R tau_2")
-        _robust_ylim(ax, truth, estimate)
-        ax.set_title(f"quadruped force {lab} [N]", fontsize=9)
-        ax.grid(True, alpha=0.3)
-        ax = axes[1, k]
-        _phase_spans(ax, d, label=False)
-        truth = d.gt["cable.quadrotor.force"][:, k] / d.quadrotor_mass_kg
-        ax.plot(t, truth, color="k", lw=1, label="true cable force / m")
-        ax.plot(t, ideal["quadrotor"][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
-        estimate = np.zeros(0)
-        if d.qr_obs:
-            o = by_time(d.qr_obs)
-            estimate = o["tau_2"][:, k]
-            ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8,
-                    label="estimate tau_2^q")
-        _robust_ylim(ax, truth, estimate)
-        ax.set_title(f"quadrotor tau_2 {lab} [m/s^2]", fontsize=9)
-        ax.grid(True, alpha=0.3)
+    ideal = {name: observer_figures.ideal_estimate(t, total, *S.observer_gains(d, node, gains))
+             for name, node, gains, total in (
+                 ("quadruped", "quadruped_observer", VELOCITY_GAINS,
+                  d.gt["cable.quadruped.force"] + d.gt["push_force"]),
+                 ("quadruped_moment", "quadruped_observer", ANGULAR_GAINS, total_moment),
+                 ("quadrotor", "quadrotor_observer", VELOCITY_GAINS,
+                  (d.gt["cable.quadrotor.force"] + d.gt["wind_force"]) / d.quadrotor_mass_kg))}
+    # per row: (its key in ideal, truth, its label, estimate samples, their column, its label, title)
+    rows = (("quadruped", d.gt["cable.quadruped.force"], "true cable force", d.qp_obs, "force",
+             "estimate m R tau_2", "quadruped force {} [N]"),
+            ("quadruped_moment", cable_moment, "true cable moment about the CoM",
+             quadruped_moment_estimate(d.qp_obs), "moment", "estimate I tau_1",
+             "quadruped moment {} (body) [N m]"),
+            ("quadrotor", d.gt["cable.quadrotor.force"] / d.quadrotor_mass_kg, "true cable force / m",
+             d.qr_obs, "tau_2", "estimate tau_2^q", "quadrotor tau_2 {} [m/s^2]"))
+    for row, (name, truth_rows, truth_label, obs, key, estimate_label, title) in enumerate(rows):
+        for k, lab in enumerate("xyz"):
+            ax = axes[row, k]
+            _phase_spans(ax, d, label=False)
+            truth = truth_rows[:, k]
+            ax.plot(t, truth, color="k", lw=1, label=truth_label)
+            ax.plot(t, ideal[name][:, k], color="tab:blue", lw=1, ls="--", label="H_eps F (ideal observer)")
+            estimate = np.zeros(0)
+            if obs:
+                o = by_time(obs)
+                estimate = o[key][:, k]
+                ax.plot(o["t"], estimate, color="tab:orange", lw=1, alpha=0.8, label=estimate_label)
+            _robust_ylim(ax, truth, estimate)
+            ax.set_title(title.format(lab), fontsize=9)
+            ax.grid(True, alpha=0.3)
+        axes[row, 0].legend(fontsize=7)
+    for ax in axes[-1]:
         ax.set_xlabel("sim time [s]")
     if not d.qp_obs:
         missing.append("QUADRUPED_OBSERVER")
     if not d.qr_obs:
         missing.append("QUADROTOR_OBSERVER")
-    axes[0, 0].legend(fontsize=7)
-    axes[1, 0].legend(fontsize=7)
     fig.suptitle("Disturbance observers: estimate vs truth")
     _save(fig, path)
     return ("Observer estimates vs ground truth: top, the quadruped's estimated external force "
-            "(force_world = m R tau_2) vs the quadruped cable's force_on_robot; bottom, the "
+            "(force_world = m R tau_2) vs the quadruped cable's force_on_robot; middle, its estimated "
+            "moment I tau_1 (I the composite inertia at the stand posture) vs the cable's moment about "
+            "the CoM, both in body axes; bottom, the "
             f"quadrotor's tau_2 vs its cable's force_on_robot / {d.quadrotor_mass_kg:g} kg. Dashed: the "
-            "same observer run on the true disturbance alone (H_eps F), what a perfect implementation "
+            "same observer run on the true disturbance alone (H_eps F; with the push on the quadruped, "
+            "the wind on the quadrotor), what a perfect implementation "
             "would estimate (observer.*_implementation_error)."
             + (f" Missing: {', '.join(missing)}." if missing else ""))
 

@@ -73,6 +73,7 @@ class LogData:
     goals: dict[str, np.ndarray] = field(default_factory=dict)
     plans: dict[str, np.ndarray] = field(default_factory=dict)
     qp_obs: dict[str, np.ndarray] = field(default_factory=dict)
+    """QUADRUPED_OBSERVER: t, force (force_world, world [N]), tau_1 (body [rad/s^2]), enabled, valid."""
     qr_obs: dict[str, np.ndarray] = field(default_factory=dict)
     qr_state: dict[str, np.ndarray] = field(default_factory=dict)
     """QUADROTOR_STATE (px4_link's report of the autopilot's estimate): t, p, quat, seq and
@@ -286,7 +287,7 @@ class _Samples:
             t0 = msg.t0_utime if msg.t0_utime else msg.utime
             self.plans.append((t0 * 1e-6, list(msg.p_ref), x0, int(msg.source)))
         elif ch == "QUADRUPED_OBSERVER":
-            self.qp_obs.append((t, list(msg.force_world), bool(msg.enabled), bool(msg.valid)))
+            self.qp_obs.append((t, list(msg.force_world), list(msg.tau_1), bool(msg.enabled), bool(msg.valid)))
         elif ch == "QUADROTOR_OBSERVER":
             self.qr_obs.append((t, list(msg.tau_2), bool(msg.enabled), bool(msg.valid)))
         elif ch == "QUADROTOR_STATE":
@@ -321,7 +322,7 @@ class _Samples:
         d.gt = _truth_arrays(self.gt)
         d.goals = _arrays(self.goals, ("t", "goal", "speed", "offset", "height", "phase"))
         d.plans = _arrays(self.plans, ("t", "p_ref", "x0_p", "source"))
-        d.qp_obs = _arrays(self.qp_obs, ("t", "force", "enabled", "valid"))
+        d.qp_obs = _arrays(self.qp_obs, ("t", "force", "tau_1", "enabled", "valid"))
         d.qr_obs = _arrays(self.qr_obs, ("t", "tau_2", "enabled", "valid"))
         d.qr_state = by_time(_arrays(self.qr_state, ("t", "p", "quat", "seq", "command_utime")))
         d.px4_link = sorted(self.px4_link, key=lambda r: r[0])
