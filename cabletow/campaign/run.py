@@ -27,7 +27,7 @@ from cabletow.campaign.spec import CampaignSpec, RunPlan
 RAY_CPUS_PER_RUN = 2
 """CPUs a Ray task asks for: a lockstep mission keeps about two cores busy (nine processes)."""
 
-TIMING_KEYS_PREFIXES = ("timing.",)
+TIMING_KEYS_PREFIXES = ("timing.", "plant.")
 TIMING_KEYS = ("wall_time_s", "realtime_factor", "wall_s", "launcher.wall_time_s")
 """What differs between two runs of the same mission: wall-clock figures (lockstep makes the rest equal)."""
 

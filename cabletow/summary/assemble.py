@@ -15,7 +15,9 @@ from cabletow.summary.cables import cable_figures, clearance_figures
 from cabletow.summary.load import LogData, collect
 from cabletow.summary.observers import observer_summary
 from cabletow.summary.px4 import px4_figures
-from cabletow.summary.stack import TIMING_FIELDS, exchange_figures, fault_summary, message_figures, timing_figures
+from cabletow.summary.stack import (
+    TIMING_FIELDS, exchange_figures, fault_summary, message_figures, plant_lag_figures, timing_figures,
+)
 from cabletow.summary.tracking import (
     crashed, fell, payload_figures, quadrotor_figures, quadruped_figures, tow_window, towing_figures,
 )
@@ -48,6 +50,7 @@ def compute(d: LogData) -> dict[str, Any]:
     s.update(observer_summary(d, tow))
     s.update(px4_figures(d))
     s.update(timing_figures(d))
+    s.update(plant_lag_figures(d))
     s.update(message_figures(d))
     s.update(exchange_figures(d))
     s.update(link_summary(d.link_values))

@@ -3,8 +3,9 @@ report use, plus counters of every message.
 
 Only the channels in :data:`DECODED_CHANNELS` (and every ``STATUS_*``) are decoded; every other
 payload is checked cheaply (fingerprint, fixed encoded size) and only its ``utime``/``seq``
-header read. The log is read in file (= recording) order with
-:class:`cabletow.mcaplog.reader.Scan`, so an unfinished or truncated log gives what is intact.
+header read (SIM_CLOCK's ``utime`` is kept with its recorder stamp: the plant's lag). The log
+is read in file (= recording) order with :class:`cabletow.mcaplog.reader.Scan`, so an
+unfinished or truncated log gives what is intact.
 Times are sim time [s] (message ``utime``); ``*_log_ns`` is the recorder's wall clock (MCAP
 ``publish_time``; ``log_time`` is the sim clock in a simulated run).
 """
@@ -41,6 +42,8 @@ NO_SEQ_CHANNELS = frozenset({"PARAM_REQUEST", "PARAM_RESPONSE"})
 """Channels whose ``seq`` is a request id, not a per-publisher counter (not gap-counted)."""
 SIM_TIME_CHANNELS = frozenset({"SIM_CLOCK", "GROUND_TRUTH"})
 """Channels stamped by the sim plant; their largest utime is the run's sim time."""
+CLOCK_CHANNEL = "SIM_CLOCK"
+"""The sim plant's tick, whose (utime, recorder stamp) pairs are kept in :attr:`LogData.clock`."""
 
 BODIES = ("quadruped", "quadruped_com", "quadrotor", "payload")
 CABLES = ("quadruped", "quadrotor")
@@ -85,6 +88,9 @@ class LogData:
     """Robot link process -> pid -> the values of its last STATUS report."""
     fault_events: list[dict[str, Any]] = field(default_factory=list)
     exchange: dict[str, dict[str, list]] = field(default_factory=dict)
+    clock: dict[str, np.ndarray] = field(default_factory=dict)
+    """SIM_CLOCK, every tick in sim-time order: utime [us] and log_ns (the recorder's wall clock
+    [ns]), both int64."""
     quadrotor_mass_kg: float = 1.8
     quadrotor_mass_source: str = ""
     obstacles: list[dict[str, Any]] = field(default_factory=list)
@@ -99,8 +105,12 @@ def collect(log_path: str | os.PathLike) -> LogData:
     for _schema, ch, msg in scan:
         data = msg.data if isinstance(msg.data, bytes) else bytes(msg.data)
         seen = tally.see(ch.topic, msg.publish_time, data)  # wall clock (log_time is sim time)
-        if seen is not None and seen[0] is not None:
+        if seen is None:
+            continue
+        if seen[0] is not None:
             samples.add(ch.topic, seen[1], msg.publish_time, seen[0])
+        elif ch.topic == CLOCK_CHANNEL:  # not decoded: its header's utime is enough
+            samples.clock.append((seen[1], msg.publish_time))
     meta = {m.name: dict(m.metadata) for m in scan.metadata}  # a repeated name keeps the last
     if tally.messages == 0 and scan.report.damaged and not meta:
         raise ValueError(f"not a readable MCAP file ({'; '.join(scan.report.errors)})")
@@ -274,6 +284,7 @@ class _Samples:
         self.link_values: dict[str, dict[int, dict[str, float]]] = defaultdict(dict)
         self.faults: list[dict[str, Any]] = []
         self.exchange: dict[str, dict[str, list]] = {c: {"utime": [], "log_ns": []} for c in EXCHANGE_CHANNELS}
+        self.clock: list[tuple[int, int]] = []
 
     def add(self, ch: str, utime: int, log_ns: int, msg: Any) -> None:
         t = utime * 1e-6
@@ -330,6 +341,10 @@ class _Samples:
         d.link_values = dict(self.link_values)
         d.fault_events = self.faults
         d.exchange = self.exchange
+        if self.clock:
+            ticks = np.asarray(self.clock, dtype=np.int64)
+            ticks = ticks[np.argsort(ticks[:, 0], kind="stable")]
+            d.clock = {"utime": ticks[:, 0], "log_ns": ticks[:, 1]}
 
 
 def _truth_row(t: float, msg: Any) -> tuple:

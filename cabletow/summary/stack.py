@@ -1,5 +1,6 @@
 """How the process stack ran, from its own reports: each process's step timing, deadline
-misses, restarts, fallbacks and CPU per phase (its STATUS channel); messages recorded, lost
+misses, restarts, fallbacks and CPU per phase (its STATUS channel); how far the sim plant fell
+behind the wall clock (SIM_CLOCK against the recorder's stamps); messages recorded, lost
 (sequence gaps) and undecodable; the trajectories exchanged between the robots; the faults
 injected and what the stack did about each."""
 
@@ -20,6 +21,11 @@ CPU_FIELDS = tuple(f"cpu_{phase}_ms" for phase in (*CPU_PHASES, "other"))
 TIMING_FIELDS = ("p50_ms", "p99_ms", "max_ms", "deadline_misses", "restarts", "fallbacks", "seq_gaps",
                  "lockstep_timeouts", "exceptions", "reports", *CPU_FIELDS)
 """The per-process keys ``timing.<process>.<field>`` of a summary."""
+LAG_WINDOW_S = 1.0
+"""Sim time over which the plant's lag growth is measured [s]."""
+KEPT_REAL_TIME_S = 0.001
+"""Largest lag growth over one window that still counts as keeping real time: one physics
+step of the plant [s]."""
 
 
 def percentile(values: list[float], q: float) -> float | None:
@@ -64,6 +70,36 @@ def _process_timing(rows: list[dict[str, Any]]) -> dict[str, Any]:
     for phase in CPU_FIELDS:  # mean over the reports after the first (which covers no step)
         per_report = [r["cpu"][phase] for r in rows[1:] if phase in r.get("cpu", {})]
         s[phase] = float(np.mean(per_report)) if per_report else None
+    return s
+
+
+def plant_lag_figures(d: LogData) -> dict[str, Any]:
+    """``plant.*``: how far the sim plant's time fell behind the wall clock.
+
+    lag(t) = (wall − wall₀) − (t − t₀) over SIM_CLOCK's ticks, t its ``utime`` and wall the
+    recorder's stamp of it, both from the first tick. In real-time mode the plant paces physics
+    on the wall clock, so a lag that grows is a plant that cannot keep up; in lockstep it grows
+    by 1/realtime_factor − 1 per second of sim time. The recorder stamps a message when it
+    handles it, which is late by up to its batching period (it wakes every 5 ms) and never
+    early, so each window of sim time is represented by the floor (minimum) of its lags: the
+    promptly stamped ticks; the growth over a window is the change of that floor from the
+    previous window, per second of sim time (windows with no tick are spanned)."""
+    s: dict[str, Any] = {"plant.final_lag_s": None, "plant.max_lag_growth_s_per_s": None,
+                         "plant.behind_fraction": None, "plant.lag_windows": 0}
+    utime, log_ns = d.clock.get("utime"), d.clock.get("log_ns")
+    if utime is None or utime.size < 2:
+        return s
+    sim_us = utime - utime[0]  # int64 differences first: a ns stamp has 19 digits
+    lag = (log_ns - log_ns[0]) * 1e-9 - sim_us * 1e-6
+    window = sim_us // round(LAG_WINDOW_S * 1e6)
+    first = np.flatnonzero(np.r_[True, np.diff(window) > 0])  # each window's first tick (sorted)
+    floor = np.minimum.reduceat(lag, first)
+    growth = np.diff(floor) / (np.diff(window[first]) * LAG_WINDOW_S)
+    s["plant.final_lag_s"] = float(lag[-1])
+    s["plant.lag_windows"] = int(growth.size)
+    if growth.size:
+        s["plant.max_lag_growth_s_per_s"] = float(np.max(growth))
+        s["plant.behind_fraction"] = float(np.mean(growth * LAG_WINDOW_S > KEPT_REAL_TIME_S))
     return s
 
 
