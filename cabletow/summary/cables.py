@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from cabletow.summary.load import CABLES, LogData
+from cabletow.summary.values import sample_interval_s
 
 
 def box_clearance_xy(xy: np.ndarray, center: Any, size: Any) -> np.ndarray:
@@ -89,5 +90,5 @@ def cable_figures(d: LogData, tow: np.ndarray) -> dict[str, Any]:
         for robot in ("quadruped", "quadrotor"):
             crossing |= segments_hit_box(gt[f"{robot}.p"], gt["payload.p"], ob["center"], ob["size"])
     out["cable.obstacle_crossings"] = _episodes(crossing) if gt else None
-    out["cable.obstacle_crossing_s"] = float(crossing.sum() * np.median(np.diff(gt["t"]))) if crossing.any() else (0.0 if gt else None)
+    out["cable.obstacle_crossing_s"] = float(crossing.sum() * sample_interval_s(gt["t"])) if crossing.any() else (0.0 if gt else None)
     return out

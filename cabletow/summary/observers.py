@@ -24,7 +24,7 @@ from cabletow.models import a1
 from cabletow.observers import figures as observer_figures
 from cabletow.quadruped.kinematics import A1Kinematics, cross
 from cabletow.summary.load import LogData
-from cabletow.summary.scenario import PARAMS_METADATA, json_or_text
+from cabletow.summary.scenario import run_node_params
 from cabletow.summary.tracking import Tow
 from cabletow.summary.values import by_time, nearest, rms
 
@@ -40,8 +40,8 @@ def observer_gains(d: LogData, node: str, gains: tuple[str, str] = VELOCITY_GAIN
     cabletow.params), else the node's defaults; ``gains`` names the channel's (k1, k2):
     :data:`VELOCITY_GAINS` or :data:`ANGULAR_GAINS`. The gains sit in the node's parameters, or
     in their nested ``observer`` (the algorithm's parameters)."""
-    params = json_or_text((d.metadata.get(PARAMS_METADATA) or {}).get(node, ""))
-    if not isinstance(params, dict):
+    params = run_node_params(d.metadata, node)
+    if params is None:
         entry = nodes.REGISTRY[node]
         params = dataclasses.asdict(getattr(importlib.import_module(entry.module), entry.params_class)())
     if gains[0] not in params and isinstance(params.get("observer"), dict):

@@ -32,6 +32,13 @@ def parse_bool(text: Any, default: bool | None = None) -> bool | None:
         return default
 
 
+def run_node_params(metadata: dict[str, dict[str, str]], node: str) -> dict[str, Any] | None:
+    """``node``'s parameters as the run had them (the log's cabletow.params, the launcher's
+    checked groups), or None when the log does not record them."""
+    params = json_or_text((metadata.get(PARAMS_METADATA) or {}).get(node, ""))
+    return params if isinstance(params, dict) else None
+
+
 def json_or_text(text: str) -> Any:
     """JSON value of ``text``; else a Python literal (a dict or list stringified with ``str``
     by the writer); else the text itself."""

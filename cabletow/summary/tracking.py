@@ -20,8 +20,8 @@ from cabletow import verdict as V
 from cabletow.math import so3
 from cabletow.summary.cables import box_clearance_xy
 from cabletow.summary.load import LogData
-from cabletow.summary.scenario import PARAMS_METADATA, json_or_text
-from cabletow.summary.values import by_time, finite, nearest, rms
+from cabletow.summary.scenario import run_node_params
+from cabletow.summary.values import by_time, finite, nearest, rms, sample_interval_s
 
 TOW_MOTION_M = 1e-3
 """A plan's p_ref must move more than this from the previous plan's to count as towing [m]."""
@@ -180,7 +180,7 @@ def quadrotor_figures(d: LogData, tow: Tow) -> dict[str, Any]:
                   else np.zeros(err.size, dtype=bool)) & tow.mask
         if tow.mask.any():
             form, reachable = rms(err[tow.mask]), rms(err[tow.mask & ~inside])
-            unreachable_s = float(np.count_nonzero(inside) * _sample_interval_s(d.gt["t"]))
+            unreachable_s = float(np.count_nonzero(inside) * sample_interval_s(d.gt["t"]))
         hover = _hover_rms(d, tow, err)
     return {
         "quadrotor.crashed": crashed(d),
@@ -234,16 +234,10 @@ def within_obstacle_margin(xy: np.ndarray, obstacles: list[dict[str, Any]], r2_m
 def obstacle_r2_m(d: LogData) -> float:
     """r_2 of (10d) [m] as the run's quadrotor MPC had it (``quadrotor_mpc`` → ``mpc`` →
     ``obstacle_r2_m`` in the log's cabletow.params), else the parameter's default."""
-    node = json_or_text((d.metadata.get(PARAMS_METADATA) or {}).get("quadrotor_mpc", ""))
-    mpc = node.get("mpc") if isinstance(node, dict) else None
+    mpc = (run_node_params(d.metadata, "quadrotor_mpc") or {}).get("mpc")
     r2 = finite(mpc.get("obstacle_r2_m")) if isinstance(mpc, dict) else None
     if r2 is not None:
         return r2
     from cabletow.quadrotor.mpc import QuadrotorMpcParams  # imports the QP solver: only when needed
     return QuadrotorMpcParams().obstacle_r2_m
 
-
-def _sample_interval_s(t: np.ndarray) -> float:
-    """The median interval of sample times ``t`` [s], the time one sample stands for (0 for
-    fewer than two)."""
-    return float(np.median(np.diff(t))) if np.size(t) > 1 else 0.0

@@ -1,5 +1,5 @@
-"""Small numeric helpers of the summary: finite floats or None, RMS of the finite entries, and
-pairing samples of two channels by nearest time."""
+"""Small numeric helpers of the summary: finite floats or None, RMS of the finite entries, the
+time one sample stands for, and pairing samples of two channels by nearest time."""
 
 from __future__ import annotations
 
@@ -28,6 +28,12 @@ def rms(values: np.ndarray) -> float | None:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     return float(np.sqrt(np.mean(v * v))) if v.size else None
+
+
+def sample_interval_s(t: np.ndarray) -> float:
+    """The median interval of sample times ``t`` [s]: the time one sample stands for (0 for
+    fewer than two)."""
+    return float(np.median(np.diff(t))) if np.size(t) > 1 else 0.0
 
 
 def clean(obj: Any) -> Any:
