@@ -16,13 +16,13 @@ import importlib
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from cabletow import nodes
 from cabletow.math.so3 import quat_to_rot
 from cabletow.models import a1
 from cabletow.observers import figures as observer_figures
-from cabletow.quadruped.kinematics import A1Kinematics, cross
+from cabletow.quadruped.centroidal import CentroidalModel
+from cabletow.quadruped.kinematics import cross
 from cabletow.summary.load import LogData
 from cabletow.summary.scenario import run_node_params
 from cabletow.summary.tracking import Tow
@@ -61,11 +61,9 @@ def stand_inertia_and_trunk_com() -> tuple[np.ndarray, np.ndarray]:
     -9 %..+2.5 % (x), -2.5 %..+1.1 % (y), -0.2 %..+1.4 % (z) of the stand's, and
     |(I(q) - I) I^-1| (operator norm) has a median of 2.1 %, 7 % at the 95th percentile, 9 % at
     most. That is the moment figures' scale error (about 2.5 % on pitch, where the cable's
-    moment lies)."""
-    kin = A1Kinematics()
-    q = pin.neutral(kin.model)
-    q[7:] = a1.unitree_to_pin(a1.STAND_JOINT_POSITIONS_RAD)
-    return kin.centroidal_inertia_body(q), np.array(kin.model.inertias[1].lever)
+    moment lies). It is the I of the MPC's own (1c) (:class:`CentroidalModel`)."""
+    model = CentroidalModel()
+    return model.inertia_body.copy(), np.array(model.model.inertias[1].lever)
 
 
 def moment_about_com_body(p_trunk: np.ndarray, quat_trunk: np.ndarray, com_world: np.ndarray,
